@@ -1,0 +1,1 @@
+"""Navigation agents that consume (predicted) depth."""

@@ -1,0 +1,1 @@
+"""BDEdepth: networks, augmentations, losses, training and evaluation of self-supervised depth."""

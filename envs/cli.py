@@ -1,0 +1,64 @@
+"""The ``simdepth`` command line: one sub-command per job, each defined next to its code.
+
+Each entry below names a module that provides ``add_arguments(parser)`` and ``run(args) -> int``.
+Modules are imported lazily, so ``simdepth generate`` does not pay for importing torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help). Order is the order of ``simdepth --help``.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
+    "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
+    "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),
+}
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="simdepth",
+        description="Simulated cameras, BDEdepth self-supervised depth, and agents that use it.",
+        formatter_class=_Formatter,
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=_Formatter)
+        p.set_defaults(_module=module)
+        if only is None or only == name:
+            importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    # Import only the chosen command's module (the first word naming a command).
+    only = next((a for a in argv if a in COMMANDS), None)
+    parser = build_parser(only)
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted; run again with --resume to continue", file=sys.stderr)
+        return 130
+    except UserError as err:
+        print(f"simdepth {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+class UserError(Exception):
+    """A problem with the user's input: printed as one clear message, without a traceback."""
+
+
+if __name__ == "__main__":
+    sys.exit(main())
