@@ -83,26 +83,24 @@ def _listing(keys: Iterable[str]) -> str:
     return shown + (f", ... and {more} more" if more > 0 else "")
 
 
-def load_state_strict(
-    module: nn.Module,
+def check_state(
+    expected: Mapping[str, torch.Tensor],
     state: Mapping[str, torch.Tensor],
     what: str,
     ignore_prefixes: tuple[str, ...] = (),
 ) -> list[str]:
-    """Load ``state`` into ``module``, requiring every parameter and buffer to be present with
-    its exact shape. Keys under ``ignore_prefixes`` (e.g. an ImageNet classifier, which no
-    depth network uses) are skipped and returned; missing ``num_batches_tracked`` counters
-    (absent from older files, and unused with a fixed momentum) keep their current value.
+    """Check that ``state`` has every key of ``expected`` with its shape, and nothing else
+    except keys under ``ignore_prefixes`` (returned, sorted). Missing ``num_batches_tracked``
+    counters are tolerated: older files lack them and they are unused with a fixed momentum.
 
     Raises ``CheckpointError`` naming the missing, unexpected and wrongly shaped keys."""
-    own = module.state_dict()
-    ignored = [k for k in state if k not in own and k.startswith(ignore_prefixes)]
-    unexpected = [k for k in state if k not in own and k not in ignored]
-    missing = [k for k in own if k not in state and not k.endswith("num_batches_tracked")]
+    ignored = sorted(k for k in state if k not in expected and k.startswith(ignore_prefixes))
+    unexpected = [k for k in state if k not in expected and not k.startswith(ignore_prefixes)]
+    missing = [k for k in expected if k not in state and not k.endswith("num_batches_tracked")]
     wrong = [
-        f"{k} (file {tuple(state[k].shape)}, network {tuple(own[k].shape)})"
-        for k in own
-        if k in state and state[k].shape != own[k].shape
+        f"{k} (file {tuple(state[k].shape)}, network {tuple(v.shape)})"
+        for k, v in expected.items()
+        if k in state and tuple(state[k].shape) != tuple(v.shape)
     ]
     if missing or unexpected or wrong:
         parts = [f"the {what} weights do not fit the network"]
@@ -113,8 +111,20 @@ def load_state_strict(
         if wrong:
             parts.append(f"wrong shape {len(wrong)}: {_listing(wrong)}")
         raise CheckpointError("; ".join(parts))
-    merged = {k: state.get(k, v) for k, v in own.items()}
-    module.load_state_dict(merged, strict=True)
     if ignored:
         log.info("%s: ignored %d unused keys: %s", what, len(ignored), _listing(ignored))
-    return sorted(ignored)
+    return ignored
+
+
+def load_state_strict(
+    module: nn.Module,
+    state: Mapping[str, torch.Tensor],
+    what: str,
+    ignore_prefixes: tuple[str, ...] = (),
+) -> list[str]:
+    """Load ``state`` into ``module`` after ``check_state`` against the module's own state
+    dict; returns the ignored keys (e.g. an ImageNet classifier, which no depth network uses)."""
+    own = module.state_dict()
+    ignored = check_state(own, state, what, ignore_prefixes)
+    module.load_state_dict({k: state.get(k, v) for k, v in own.items()}, strict=True)
+    return ignored

@@ -1,0 +1,196 @@
+"""Depth from RGB images with a trained DepthNet: the inference API.
+
+>>> est = DepthEstimator.from_checkpoint("kitti_resnet18_640x192.pth")   # doctest: +SKIP
+>>> depth = est.predict(rgb_uint8)          # (N, H, W) float32, metres; est.scale says
+...                                         # "metric" (stereo-trained) or "relative"
+
+Images of any size are resized to the network's training size (bilinear, antialiased), the
+disparity is resized back (bilinear, as BDEdepth's evaluation does) and turned into depth with
+``disp_to_depth`` and the checkpoint's ``depth_scale``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from depth.checkpoint import CheckpointMeta, load_checkpoint
+from depth.geometry import disp_to_depth
+from depth.networks.depth_net import DepthNet
+
+
+class ImageInputError(ValueError):
+    """Images given to ``DepthEstimator.predict`` are not RGB images it can use."""
+
+
+@dataclass(frozen=True)
+class FastPath:
+    """Opt-in speed-ups of inference. Each is measured against plain float32 eager execution
+    in ``benchmarks/bench_depth_infer.py`` (figures in ``docs/benchmarks.md``) and bounded in
+    ``tests/test_estimator.py``."""
+
+    channels_last: bool = False
+    """NHWC memory layout (oneDNN's preferred layout on CPU). Float32: same result to float
+    tolerance."""
+    bf16: bool = False
+    """bfloat16 autocast (AMX on recent Xeons). Depth differs from float32 by well under 1 %
+    on average (bound tested: mean relative error < 1 %, 99th percentile < 3 %)."""
+    compile: bool = False
+    """``torch.compile`` the network (first call per input shape compiles: slow start)."""
+
+    @classmethod
+    def recommended(cls) -> FastPath:
+        """The fastest option set measured on this project's CPU (see docs/benchmarks.md):
+        channels-last with bf16 autocast. ``torch.compile`` is left off: it adds minutes of
+        compilation per shape for a small further gain."""
+        return cls(channels_last=True, bf16=True, compile=False)
+
+
+def _fast_path(fast: FastPath | bool | None) -> FastPath:
+    if isinstance(fast, FastPath):
+        return fast
+    return FastPath.recommended() if fast else FastPath()
+
+
+def as_image_batch(images: Any) -> tuple[torch.Tensor, bool]:
+    """Validate images and return them as a ``(N, H, W, 3)`` tensor plus whether the input was
+    NumPy. Accepts ``(H, W, 3)`` or ``(N, H, W, 3)``, uint8 in 0..255 or floating in [0, 1]."""
+    is_numpy = isinstance(images, np.ndarray)
+    if not is_numpy and not isinstance(images, torch.Tensor):
+        raise ImageInputError(
+            f"images must be a NumPy array or a torch tensor, got {type(images).__name__}"
+        )
+    shape = tuple(images.shape)
+    if len(shape) == 2 or (len(shape) in (3, 4) and shape[-1] == 1):
+        raise ImageInputError(
+            f"got a grayscale image {shape}; expected RGB (H, W, 3) or (N, H, W, 3)"
+        )
+    if len(shape) not in (3, 4) or shape[-1] != 3:
+        hint = (
+            " (channels first? expected channels last)"
+            if len(shape) in (3, 4) and shape[-3] == 3
+            else ""
+        )
+        hint = " (RGBA? drop the alpha channel)" if shape and shape[-1] == 4 else hint
+        raise ImageInputError(
+            f"expected RGB images (H, W, 3) or (N, H, W, 3), got shape {shape}{hint}"
+        )
+    if 0 in shape:
+        raise ImageInputError(f"empty image batch, shape {shape}")
+    t = torch.from_numpy(np.ascontiguousarray(images)) if is_numpy else images
+    if t.dtype == torch.uint8:
+        pass
+    elif t.is_floating_point():
+        if not bool(torch.isfinite(t).all()):
+            raise ImageInputError("images contain NaN or infinite values")
+        lo, hi = float(t.min()), float(t.max())
+        if lo < 0.0 or hi > 1.0:
+            raise ImageInputError(
+                f"floating-point images must lie in [0, 1], got values in [{lo:.3g}, {hi:.3g}]; "
+                "pass uint8 for 0..255"
+            )
+    else:
+        raise ImageInputError(
+            f"images must be uint8 (0..255) or floating point in [0, 1], got {t.dtype}"
+        )
+    return (t.unsqueeze(0) if t.dim() == 3 else t), is_numpy
+
+
+class DepthEstimator:
+    """Metric or relative depth from RGB images with a DepthNet.
+
+    Args:
+        net: the DepthNet (its weights are used as they are; it is put in eval mode).
+        meta: the checkpoint metadata (training size, depth range, scale).
+        device: where the network runs.
+        fast: ``True`` for ``FastPath.recommended()``, or a ``FastPath``; default plain float32.
+        batch_size: images per forward pass (bounds memory for long batches).
+    """
+
+    def __init__(
+        self,
+        net: DepthNet,
+        meta: CheckpointMeta,
+        device: str | torch.device = "cpu",
+        fast: FastPath | bool | None = None,
+        batch_size: int = 8,
+    ) -> None:
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.device = torch.device(device)
+        self.meta = meta
+        self.fast = _fast_path(fast)
+        self.batch_size = batch_size
+        self.net = net.to(self.device).eval()
+        if self.fast.channels_last:
+            self.net = self.net.to(memory_format=torch.channels_last)
+        self._forward = torch.compile(self.net, dynamic=False) if self.fast.compile else self.net
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | os.PathLike[str],
+        device: str | torch.device = "cpu",
+        *,
+        backbone: str | None = None,
+        fast: FastPath | bool | None = None,
+        batch_size: int = 8,
+    ) -> DepthEstimator:
+        """Load a checkpoint (ours or a released BDEdepth file). ``backbone``, when given
+        (``"resnet18"`` / ``"hrnet18"``), must be the checkpoint's."""
+        ckpt = load_checkpoint(path, map_location="cpu")
+        return cls(ckpt.build_depth_net(backbone), ckpt.meta, device, fast, batch_size)
+
+    @property
+    def scale(self) -> str:
+        """``"metric"`` (stereo-trained: metres) or ``"relative"`` (monocular: correct up to
+        one unknown factor per scene; compare after median scaling)."""
+        return self.meta.scale
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """``(height, width)`` the network runs at."""
+        return self.meta.height, self.meta.width
+
+    @torch.inference_mode()
+    def predict(self, images: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+        """Depth of ``images`` (uint8 RGB ``(H, W, 3)`` or ``(N, H, W, 3)``, or floating in
+        [0, 1]) as float32 ``(N, H, W)`` at the input size: metres when ``scale == "metric"``.
+        Returns NumPy for NumPy input, a CPU tensor for tensor input."""
+        batch, is_numpy = as_image_batch(images)
+        n, h, w, _ = batch.shape
+        out = torch.empty((n, h, w), dtype=torch.float32)
+        for start in range(0, n, self.batch_size):
+            chunk = batch[start : start + self.batch_size].to(self.device)
+            out[start : start + len(chunk)] = self._depth(chunk).cpu()
+        return out.numpy() if is_numpy else out
+
+    def _depth(self, chunk: torch.Tensor) -> torch.Tensor:
+        """``(n, H, W, 3)`` images -> ``(n, H, W)`` float32 depth."""
+        h, w = chunk.shape[1:3]
+        x = chunk.permute(0, 3, 1, 2).float()
+        if chunk.dtype == torch.uint8:
+            x = x / 255.0
+        if (h, w) != self.input_size:
+            x = F.interpolate(
+                x, size=self.input_size, mode="bilinear", align_corners=False, antialias=True
+            )
+            x = x.clamp_(0.0, 1.0)  # antialiasing kernels overshoot slightly
+        disp = self._disparity(x)
+        if (h, w) != self.input_size:
+            disp = F.interpolate(disp, size=(h, w), mode="bilinear", align_corners=False)
+        _, depth = disp_to_depth(disp, self.meta.min_depth, self.meta.max_depth)
+        return depth[:, 0] * self.meta.depth_scale
+
+    def _disparity(self, x: torch.Tensor) -> torch.Tensor:
+        """``(n, 3, h, w)`` at network size -> float32 disparity ``(n, 1, h, w)`` in (0, 1)."""
+        if self.fast.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.fast.bf16):
+            disp = self._forward(x)[0]
+        return disp.float().contiguous()

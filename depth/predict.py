@@ -1,0 +1,194 @@
+"""``simdepth predict``: depth maps for images, folders of images, and videos.
+
+For every input frame it writes ``<name>_depth.png`` (colourised inverse depth) and
+``<name>_depth.npy`` (float32 depth, metres if the checkpoint is metric) under ``--out``:
+
+* an image ``a/b.png``                -> ``OUT/b_depth.png``, ``OUT/b_depth.npy``
+* a folder ``a/imgs/`` (its images and videos, not recursive) -> ``OUT/imgs/...``
+* a video ``a/run.mp4``               -> ``OUT/run/000000_depth.png``, ... (one per frame)
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from envs.cli import UserError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "paths", nargs="+", type=Path, metavar="PATH", help="images, folders or videos"
+    )
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        required=True,
+        metavar="CKPT",
+        help="a simdepth or BDEdepth checkpoint",
+    )
+    parser.add_argument("--out", type=Path, default=Path("predictions"), help="output folder")
+    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    parser.add_argument(
+        "--backbone", choices=("resnet18", "hrnet18"), default=None, help="require this backbone"
+    )
+    parser.add_argument(
+        "--fast", action="store_true", help="channels-last + bf16 autocast (see docs/benchmarks.md)"
+    )
+    parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass")
+    parser.add_argument(
+        "--npy", action=argparse.BooleanOptionalAction, default=True, help="write .npy depth"
+    )
+    parser.add_argument(
+        "--png", action=argparse.BooleanOptionalAction, default=True, help="write colourised .png"
+    )
+    parser.add_argument(
+        "--vmax",
+        type=float,
+        default=None,
+        help="depth at the dark end of the colour scale; unset: each frame's farthest",
+    )
+    parser.add_argument("--every", type=int, default=1, help="for videos: use every n-th frame")
+    parser.add_argument(
+        "--max-frames", type=int, default=None, help="for videos: stop after this many frames"
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Inputs: (output stem, loader) pairs, resolved and checked before any network work.
+
+
+def _read_image(path: Path) -> np.ndarray:
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise UserError(f"cannot read image {path} (missing, corrupt or unsupported format)")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _video_frames(
+    path: Path, every: int, max_frames: int | None
+) -> Iterator[tuple[int, np.ndarray]]:
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise UserError(f"cannot open video {path}")
+    try:
+        index = kept = 0
+        while max_frames is None or kept < max_frames:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            if index % every == 0:
+                yield index, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                kept += 1
+            index += 1
+    finally:
+        cap.release()
+    if index == 0:
+        raise UserError(f"video {path} has no readable frames")
+
+
+def _resolve(paths: list[Path]) -> list[tuple[Path, Path]]:
+    """``(input file, output folder relative to --out)`` for every file to process."""
+    jobs: list[tuple[Path, Path]] = []
+    for p in paths:
+        if p.is_dir():
+            files = sorted(
+                f
+                for f in p.iterdir()
+                if f.is_file() and f.suffix.lower() in IMAGE_SUFFIXES + VIDEO_SUFFIXES
+            )
+            if not files:
+                raise UserError(
+                    f"folder {p} holds no images or videos "
+                    f"({', '.join(IMAGE_SUFFIXES + VIDEO_SUFFIXES)})"
+                )
+            jobs += [(f, Path(p.resolve().name)) for f in files]
+        elif p.is_file():
+            if p.suffix.lower() not in IMAGE_SUFFIXES + VIDEO_SUFFIXES:
+                raise UserError(f"{p}: not an image or video file by its extension")
+            jobs.append((p, Path()))
+        else:
+            raise UserError(f"no such file or folder: {p}")
+    return jobs
+
+
+def _batched(
+    items: Iterator[tuple[int, np.ndarray]], size: int
+) -> Iterator[list[tuple[int, np.ndarray]]]:
+    """Consecutive lists of up to ``size`` items, streaming (a video is never held whole)."""
+    batch: list[tuple[int, np.ndarray]] = []
+    for item in items:
+        batch.append(item)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def _write(out_stem: Path, depth: np.ndarray, args: argparse.Namespace, written: set[Path]) -> None:
+    from depth.colormap import colorize_depth
+
+    if out_stem in written:
+        raise UserError(
+            f"two inputs would both write {out_stem}_depth.*; give them different names"
+        )
+    written.add(out_stem)
+    out_stem.parent.mkdir(parents=True, exist_ok=True)
+    if args.npy:
+        np.save(f"{out_stem}_depth.npy", depth.astype(np.float32))
+    if args.png:
+        rgb = colorize_depth(depth, vmax=args.vmax)
+        cv2.imwrite(f"{out_stem}_depth.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+
+
+def run(args: argparse.Namespace) -> int:
+    from depth.estimator import DepthEstimator, ImageInputError
+    from depth.networks.weights import CheckpointError
+
+    if args.batch_size < 1 or args.every < 1:
+        raise UserError("--batch-size and --every must be at least 1")
+    if not (args.npy or args.png):
+        raise UserError("nothing to write: both --no-npy and --no-png given")
+    jobs = _resolve(list(args.paths))
+    try:
+        est = DepthEstimator.from_checkpoint(
+            args.checkpoint,
+            args.device,
+            backbone=args.backbone,
+            fast=args.fast,
+            batch_size=args.batch_size,
+        )
+    except CheckpointError as err:
+        raise UserError(str(err)) from None
+
+    written: set[Path] = set()
+    frames = 0
+    try:
+        for src, rel in jobs:
+            if src.suffix.lower() in IMAGE_SUFFIXES:
+                _write(args.out / rel / src.stem, est.predict(_read_image(src))[0], args, written)
+                frames += 1
+                continue
+            for batch in _batched(_video_frames(src, args.every, args.max_frames), args.batch_size):
+                depths = est.predict(np.stack([f for _, f in batch]))
+                for (index, _), d in zip(batch, depths, strict=True):
+                    _write(args.out / rel / src.stem / f"{index:06d}", d, args, written)
+                frames += len(batch)
+    except ImageInputError as err:
+        raise UserError(str(err)) from None
+    print(
+        f"wrote depth for {frames} frame(s) to {args.out} "
+        f"(scale: {est.scale}, network input {est.input_size[1]}x{est.input_size[0]})"
+    )
+    return 0
