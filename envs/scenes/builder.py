@@ -60,6 +60,8 @@ class SceneBuilder:
     spec: mujoco.MjSpec = field(default_factory=mujoco.MjSpec)
     assets: dict[str, bytes] = field(default_factory=dict)
     _n: int = 0
+    _per_metre: dict = field(default_factory=dict)
+    _sized: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.spec.modelname = self.name
@@ -83,23 +85,50 @@ class SceneBuilder:
     ) -> str:
         """A material with a freshly generated texture of ``kind`` (see ``envs.textures``).
 
-        ``uniform=True`` repeats the texture ``repeat`` times per metre, so the pattern keeps
-        its physical size on surfaces of any size."""
+        ``uniform=True`` means ``repeat`` is in repetitions per metre, so the pattern keeps
+        its physical size on every geom. MuJoCo's own ``texuniform`` stretches textures on
+        boxes, so :meth:`geom` derives a per-size material with explicit repeat counts."""
         kwargs = {} if color is None else {"color": color}
         image = GENERATORS[kind](self.tex_rng, self.texture_size, **kwargs)
         tex = self._uid(f"tex_{kind}_")
         fname = f"{tex}.png"
         self.assets[fname] = encode_png(image)
         self.spec.add_texture(name=tex, type=mujoco.mjtTexture.mjTEXTURE_2D, file=fname)
-        mat = self.spec.add_material(name=self._uid(f"mat_{kind}_"))
+        name = self._uid(f"mat_{kind}_")
+        self._make_material(name, tex, repeat, specular, rgba)
+        if uniform:
+            self._per_metre[name] = (tex, tuple(repeat), specular, tuple(rgba))
+        return name
+
+    def _make_material(self, name: str, tex: str, repeat, specular: float, rgba) -> None:
+        mat = self.spec.add_material(name=name)
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex
         mat.texrepeat = list(repeat)
-        mat.texuniform = uniform
+        mat.texuniform = False
         mat.specular = specular
         mat.shininess = 0.1
         mat.reflectance = 0.0  # reflections are view-dependent: they break photometric losses
         mat.rgba = list(rgba)
-        return mat.name
+
+    def _sized_material(self, name: str, kind, size) -> str:
+        """The material ``name`` with repeat counts for a geom of ``kind`` and ``size``."""
+        if name not in self._per_metre:
+            return name
+        tex, (du, dv), specular, rgba = self._per_metre[name]
+        if kind == GEOM.mjGEOM_PLANE:
+            return name  # planes tile per unit length correctly
+        if kind == GEOM.mjGEOM_BOX:
+            a, b = sorted(2.0 * np.asarray(size[:3]))[1:][::-1]  # the two largest extents
+        elif kind == GEOM.mjGEOM_CYLINDER:
+            a, b = 2 * math.pi * size[0], 2 * size[1]
+        else:
+            a = b = 2 * math.pi * size[0]
+        repeat = (max(0.5, round(a * du * 2) / 2), max(0.5, round(b * dv * 2) / 2))
+        key = (name, repeat)
+        if key not in self._sized:
+            self._sized[key] = self._uid(f"{name}_r")
+            self._make_material(self._sized[key], tex, repeat, specular, rgba)
+        return self._sized[key]
 
     def flat_material(self, rgba, specular: float = 0.3) -> str:
         mat = self.spec.add_material(name=self._uid("mat_flat_"))
@@ -116,7 +145,7 @@ class SceneBuilder:
         g.size = list(size) + [0.0] * (3 - len(size))
         g.quat = quat if quat is not None else yaw_quat(yaw)
         if material:
-            g.material = material
+            g.material = self._sized_material(material, kind, g.size)
         g.contype = g.conaffinity = 1
 
     def box(self, pos, half_size, yaw: float = 0.0, material: str | None = None) -> None:
