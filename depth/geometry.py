@@ -51,7 +51,9 @@ def scale_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
     return out
 
 
-def resize_intrinsics(K: np.ndarray, src_hw: tuple[int, int], dst_hw: tuple[int, int]) -> np.ndarray:
+def resize_intrinsics(
+    K: np.ndarray, src_hw: tuple[int, int], dst_hw: tuple[int, int]
+) -> np.ndarray:
     """``K`` of an image resized from ``src_hw = (H, W)`` to ``dst_hw = (h, w)``."""
     return scale_intrinsics(K, dst_hw[1] / src_hw[1], dst_hw[0] / src_hw[0])
 
@@ -121,7 +123,12 @@ def backproject(depth: torch.Tensor, inv_K: torch.Tensor) -> torch.Tensor:
 
 
 def project(
-    points: torch.Tensor, K: torch.Tensor, T: torch.Tensor, height: int, width: int, eps: float = 1e-7
+    points: torch.Tensor,
+    K: torch.Tensor,
+    T: torch.Tensor,
+    height: int,
+    width: int,
+    eps: float = 1e-7,
 ) -> torch.Tensor:
     """Sampling grid ``(B, H, W, 2)`` in ``grid_sample``'s ``[-1, 1]`` coordinates
     (``align_corners=False``) for points ``(B, 3, H*W)`` moved by ``T`` ``(B, 4, 4)`` and

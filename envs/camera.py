@@ -38,14 +38,16 @@ def camera_id(model: mujoco.MjModel, camera: int | str) -> int:
     return int(camera)
 
 
-def camera_intrinsics(model: mujoco.MjModel, camera: int | str, height: int, width: int) -> np.ndarray:
+def camera_intrinsics(
+    model: mujoco.MjModel, camera: int | str, height: int, width: int
+) -> np.ndarray:
     """``K`` (3x3, pixels) of a MuJoCo camera rendered at ``height`` x ``width``.
 
     From ``fovy`` (square pixels, centred principal point), or, when the camera sets
     ``sensorsize``, from its focal length and principal-point offset (``intrinsic``), both in
     length units, as MuJoCo builds its frustum: ``fx = focal_x * W / sensor_w``,
-    ``cx = W / 2 + principal_x * W / sensor_w - 0.5`` and ``cy = H / 2 - principal_y * H /
-    sensor_h - 0.5`` (MuJoCo's principal offset points up, image rows point down).
+    ``cx = W / 2 - principal_x * W / sensor_w - 0.5`` and ``cy = H / 2 - principal_y * H /
+    sensor_h - 0.5`` (signs measured against rendered markers in ``tests/test_conventions.py``).
     """
     cid = camera_id(model, camera)
     sensor = model.cam_sensorsize[cid]
@@ -54,7 +56,7 @@ def camera_intrinsics(model: mujoco.MjModel, camera: int | str, height: int, wid
         sx, sy = width / sensor[0], height / sensor[1]
         return np.array(
             [
-                [fx_len * sx, 0.0, width / 2.0 + px_len * sx - 0.5],
+                [fx_len * sx, 0.0, width / 2.0 - px_len * sx - 0.5],
                 [0.0, fy_len * sy, height / 2.0 - py_len * sy - 0.5],
                 [0.0, 0.0, 1.0],
             ]

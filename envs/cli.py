@@ -10,6 +10,10 @@ import argparse
 import importlib
 import sys
 
+from envs.errors import UserError
+
+__all__ = ["COMMANDS", "UserError", "main"]
+
 # name -> (module, one-line help). Order is the order of ``simdepth --help``.
 COMMANDS: dict[str, tuple[str, str]] = {
     "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
@@ -54,10 +58,6 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as err:
         print(f"simdepth {args.command}: error: {err}", file=sys.stderr)
         return 2
-
-
-class UserError(Exception):
-    """A problem with the user's input: printed as one clear message, without a traceback."""
 
 
 if __name__ == "__main__":

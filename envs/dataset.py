@@ -1,9 +1,9 @@
 """Reader for datasets written by ``simdepth generate`` (layout in ``docs/dataset.md``).
 
-    ds = SimDataset("data/street")
-    for seq, i, side in ds.split("test"):
-        rgb, depth = ds.rgb(seq, i, side), ds.depth(seq, i, side)   # uint8 (H,W,3), float32 m
-        K, T_world_cam = ds.intrinsics(seq), ds.pose(seq, i, side)
+ds = SimDataset("data/street")
+for seq, i, side in ds.split("test"):
+    rgb, depth = ds.rgb(seq, i, side), ds.depth(seq, i, side)   # uint8 (H,W,3), float32 m
+    K, T_world_cam = ds.intrinsics(seq), ds.pose(seq, i, side)
 """
 
 from __future__ import annotations
@@ -30,8 +30,10 @@ class SimDataset:
         self.root = Path(root)
         path = self.root / "manifest.json"
         if not path.exists():
-            raise DatasetError(f"{self.root} is not a simdepth dataset (no manifest.json); "
-                               "create one with `simdepth generate --out DIR`")
+            raise DatasetError(
+                f"{self.root} is not a simdepth dataset (no manifest.json); "
+                "create one with `simdepth generate --out DIR`"
+            )
         self.manifest = json.loads(path.read_text())
         self.config = self.manifest["config"]
         self.scene = self.config["scene"]
@@ -41,7 +43,9 @@ class SimDataset:
     @property
     def sequences(self) -> list[str]:
         """Names of the sequences on disk (complete or not), sorted."""
-        return sorted(p.name for p in (self.root / "sequences").iterdir() if (p / "calib.json").exists())
+        return sorted(
+            p.name for p in (self.root / "sequences").iterdir() if (p / "calib.json").exists()
+        )
 
     def split(self, name: str) -> list[tuple[str, int, str]]:
         """Entries ``(sequence, frame, side)`` of ``splits/<name>_files.txt``."""

@@ -73,7 +73,9 @@ class GenerateConfig:
             if getattr(self, name) <= 0:
                 problems.append(f"--{name} must be positive, got {getattr(self, name)}")
         if self.frames < 3:
-            problems.append(f"--frames must be at least 3 (training needs frames -1, 0, +1), got {self.frames}")
+            problems.append(
+                f"--frames must be at least 3 (training needs frames -1, 0, +1), got {self.frames}"
+            )
         if self.height > 4096 or self.width > 4096:
             problems.append(f"image size {self.height}x{self.width} exceeds 4096 pixels a side")
         if self.fps <= 0:
@@ -90,7 +92,8 @@ class GenerateConfig:
         test = auto if self.test_sequences is None else self.test_sequences
         if val + test >= self.sequences and self.sequences > 0 and (val or test):
             raise ValueError(
-                f"{val} val + {test} test sequences leave none of {self.sequences} for training")
+                f"{val} val + {test} test sequences leave none of {self.sequences} for training"
+            )
         return val, test
 
     def sequence_names(self) -> list[str]:
@@ -130,8 +133,14 @@ def plan_sequence(cfg: GenerateConfig, k: int) -> SequencePlan:
 
     seed = cfg.scene_seed(k)
     traj_rng = np.random.default_rng([seed, 2])
-    scfg = SceneConfig(scene=cfg.scene, seed=seed, stereo=cfg.stereo, baseline=cfg.baseline,
-                       shadows=cfg.shadows, texture_size=cfg.texture_size)
+    scfg = SceneConfig(
+        scene=cfg.scene,
+        seed=seed,
+        stereo=cfg.stereo,
+        baseline=cfg.baseline,
+        shadows=cfg.shadows,
+        texture_size=cfg.texture_size,
+    )
     if cfg.scene == "street":
         s = street_speed_profile(traj_rng, cfg.frames, cfg.fps)
         scfg.length = float(math.ceil(s[-1] + 120.0))  # the far plane (100 m) stays on the road
@@ -148,7 +157,9 @@ def plan_sequence(cfg: GenerateConfig, k: int) -> SequencePlan:
         for c in cams:
             poses[c][i] = camera_pose(data, c)
     K = camera_intrinsics(scene.model, "cam2", cfg.height, cfg.width)
-    return SequencePlan(name=cfg.sequence_names()[k], scene=scene, trajectory=traj, K=K, poses=poses)
+    return SequencePlan(
+        name=cfg.sequence_names()[k], scene=scene, trajectory=traj, K=K, poses=poses
+    )
 
 
 def set_rig(model, data, traj, i: int) -> None:
@@ -163,8 +174,14 @@ def set_rig(model, data, traj, i: int) -> None:
 
 def _frame_files(seq_dir: Path, i: int, stereo: bool) -> list[Path]:
     sides = ("02", "03") if stereo else ("02",)
-    return [p for s in sides for p in (seq_dir / f"image_{s}/data/{i:010d}.png",
-                                       seq_dir / f"depth_{s}/data/{i:010d}.npy")]
+    return [
+        p
+        for s in sides
+        for p in (
+            seq_dir / f"image_{s}/data/{i:010d}.png",
+            seq_dir / f"depth_{s}/data/{i:010d}.npy",
+        )
+    ]
 
 
 def _poses_text(poses: np.ndarray) -> str:
@@ -198,10 +215,12 @@ def write_sequence_metadata(cfg: GenerateConfig, plan: SequencePlan, seq_dir: Pa
     atomic_write_text(seq_dir / "poses_02.txt", _poses_text(plan.poses["cam2"]))
     if cfg.stereo:
         atomic_write_text(seq_dir / "poses_03.txt", _poses_text(plan.poses["cam3"]))
-    atomic_write_text(seq_dir / "timestamps.txt",
-                      "".join(f"{t:.6f}\n" for t in plan.trajectory.timestamps))
-    atomic_write_text(seq_dir / "static_frames.txt",
-                      "".join(f"{i}\n" for i in plan.trajectory.static_frames()))
+    atomic_write_text(
+        seq_dir / "timestamps.txt", "".join(f"{t:.6f}\n" for t in plan.trajectory.timestamps)
+    )
+    atomic_write_text(
+        seq_dir / "static_frames.txt", "".join(f"{i}\n" for i in plan.trajectory.static_frames())
+    )
     scene_dir = seq_dir / "scene"
     for name, data in plan.scene.assets.items():
         if not (scene_dir / name).exists():
@@ -221,8 +240,9 @@ _worker_state: dict = {}
 def _worker_init(cfg_dict: dict, out: str, queue) -> None:
     import envs  # noqa: F401 - sets MUJOCO_GL
 
-    _worker_state.update(cfg=GenerateConfig(**cfg_dict), out=Path(out), queue=queue, plan=None,
-                         renderer=None)
+    _worker_state.update(
+        cfg=GenerateConfig(**cfg_dict), out=Path(out), queue=queue, plan=None, renderer=None
+    )
 
 
 def render_chunk(k: int, start: int, stop: int) -> tuple[int, int, int]:
@@ -236,7 +256,11 @@ def render_chunk(k: int, start: int, stop: int) -> tuple[int, int, int]:
     st = _worker_state
     cfg, out = st["cfg"], st["out"]
     seq_dir = out / "sequences" / cfg.sequence_names()[k]
-    todo = [i for i in range(start, stop) if not all(p.exists() for p in _frame_files(seq_dir, i, cfg.stereo))]
+    todo = [
+        i
+        for i in range(start, stop)
+        if not all(p.exists() for p in _frame_files(seq_dir, i, cfg.stereo))
+    ]
     meta_missing = start == 0 and not (seq_dir / "scene" / "scene.xml").exists()
     if not todo and not meta_missing:
         _progress(stop - start)
@@ -300,8 +324,14 @@ def _versions() -> dict:
         simdepth = version("simdepth")
     except Exception:  # noqa: BLE001 - running from a source tree without install
         simdepth = "source"
-    return {"simdepth": simdepth, "format": FORMAT_VERSION, "mujoco": mujoco.__version__,
-            "numpy": np.__version__, "opencv": cv2.__version__, "python": platform.python_version()}
+    return {
+        "simdepth": simdepth,
+        "format": FORMAT_VERSION,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def write_splits(cfg: GenerateConfig, out: Path) -> None:
@@ -318,7 +348,9 @@ def write_splits(cfg: GenerateConfig, out: Path) -> None:
             lines["test"] += [f"{name} {i} l\n" for i in range(cfg.frames)]
             continue
         static_file = out / "sequences" / name / "static_frames.txt"
-        static = {int(x) for x in static_file.read_text().split()} if static_file.exists() else set()
+        static = (
+            {int(x) for x in static_file.read_text().split()} if static_file.exists() else set()
+        )
         for i in range(1, cfg.frames - 1):
             if i not in static:
                 lines[split] += [f"{name} {i} {s}\n" for s in sides]
@@ -347,8 +379,15 @@ def _clear_dataset(out: Path) -> None:
             p.unlink()
 
 
-def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, shard: str | None = None,
-             overwrite: bool = False, resume: bool = False, progress: bool = True) -> dict:
+def generate(
+    cfg: GenerateConfig,
+    out: str | Path,
+    workers: int = 1,
+    shard: str | None = None,
+    overwrite: bool = False,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict:
     """Render the dataset of ``cfg`` into ``out``; returns the manifest.
 
     Raises ``ValueError`` for bad arguments, ``FileExistsError`` for a non-empty ``out``
@@ -367,27 +406,40 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, shard: str 
     if out.exists() and any(out.iterdir()):
         if resume:
             if not manifest_path.exists():
-                raise FileExistsError(f"{out} has no manifest.json: it is not a simdepth dataset to resume")
+                raise FileExistsError(
+                    f"{out} has no manifest.json: it is not a simdepth dataset to resume"
+                )
             import json
 
             old = json.loads(manifest_path.read_text())
             if old.get("config") != asdict(cfg):
-                diff = {k: (old.get("config", {}).get(k), v) for k, v in asdict(cfg).items()
-                        if old.get("config", {}).get(k) != v}
-                raise ValueError(f"--resume with a different config than {manifest_path}: "
-                                 + ", ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in diff.items()))
+                diff = {
+                    k: (old.get("config", {}).get(k), v)
+                    for k, v in asdict(cfg).items()
+                    if old.get("config", {}).get(k) != v
+                }
+                raise ValueError(
+                    f"--resume with a different config than {manifest_path}: "
+                    + ", ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in diff.items())
+                )
         elif overwrite:
             _clear_dataset(out)
         else:
             raise FileExistsError(
-                f"output folder {out} is not empty: pass --overwrite to replace it or --resume to continue")
+                f"output folder {out} is not empty: pass --overwrite to replace it or --resume to continue"
+            )
     out.mkdir(parents=True, exist_ok=True)
+    if resume:  # temporary files of writes that a kill interrupted
+        for tmp in out.rglob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
     seqs = [k for k in range(cfg.sequences) if k % shard_n == shard_i]
     need = estimate_bytes(cfg, len(seqs))
     free = shutil.disk_usage(out).free
     if free < need:
-        raise OSError(f"not enough disk space in {out}: about {need / 1e9:.2f} GB needed, "
-                      f"{free / 1e9:.2f} GB free; free some space or generate fewer/smaller frames")
+        raise OSError(
+            f"not enough disk space in {out}: about {need / 1e9:.2f} GB needed, "
+            f"{free / 1e9:.2f} GB free; free some space or generate fewer/smaller frames"
+        )
 
     # A GL context must work before any worker starts.
     from envs.gl import gl_context_class
@@ -397,9 +449,16 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, shard: str 
         "format": "simdepth-sequences",
         "config": asdict(cfg),
         "shard": f"{shard_i}/{shard_n}",
-        "sequences": {name: {"scene_seed": cfg.scene_seed(k), "split": cfg.split_of(k),
-                             "frames": cfg.frames, "complete": False}
-                      for k, name in enumerate(cfg.sequence_names()) if k in seqs},
+        "sequences": {
+            name: {
+                "scene_seed": cfg.scene_seed(k),
+                "split": cfg.split_of(k),
+                "frames": cfg.frames,
+                "complete": False,
+            }
+            for k, name in enumerate(cfg.sequence_names())
+            if k in seqs
+        },
         "splits": {"val_sequences": val, "test_sequences": test},
         "versions": _versions(),
         "complete": False,
@@ -409,8 +468,13 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, shard: str 
     total = len(seqs) * cfg.frames
     t0 = time.perf_counter()
     rendered = 0
-    bar = tqdm(total=total, unit="frame", desc=f"generate {cfg.scene}", disable=not progress,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=total,
+        unit="frame",
+        desc=f"generate {cfg.scene}",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     remaining = {k: sum(1 for c in chunks if c[0] == k) for k in seqs}
 
     def done(result):
@@ -431,7 +495,9 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, shard: str 
         else:
             ctx = mp.get_context("spawn")
             queue = ctx.Queue()
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(asdict(cfg), str(out), queue)) as pool:
+            with ctx.Pool(
+                workers, initializer=_worker_init, initargs=(asdict(cfg), str(out), queue)
+            ) as pool:
                 pending = [pool.apply_async(render_chunk, c) for c in chunks]
                 while pending:
                     while not queue.empty():
@@ -444,7 +510,9 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int = 1, shard: str 
                     bar.update(queue.get())
     except OSError as err:
         if getattr(err, "errno", None) == 28:
-            raise OSError(f"disk full while writing {out}: free space, then run again with --resume") from err
+            raise OSError(
+                f"disk full while writing {out}: free space, then run again with --resume"
+            ) from err
         raise
     finally:
         bar.close()
@@ -469,13 +537,27 @@ def add_arguments(p) -> None:
     p.add_argument("--height", type=int, default=d.height, help="image height, pixels")
     p.add_argument("--width", type=int, default=d.width, help="image width, pixels")
     p.add_argument("--stereo", action="store_true", help="also render the right camera")
-    p.add_argument("--baseline", type=float, default=None, help="stereo baseline, m (default: 0.54 street, 0.2 indoor)")
+    p.add_argument(
+        "--baseline",
+        type=float,
+        default=None,
+        help="stereo baseline, m (default: 0.54 street, 0.2 indoor)",
+    )
     p.add_argument("--seed", type=int, default=d.seed, help="run seed")
     p.add_argument("--fps", type=float, default=d.fps, help="frames per second")
-    p.add_argument("--val-sequences", type=int, default=None, help="held-out validation sequences (default 1 in 8)")
-    p.add_argument("--test-sequences", type=int, default=None, help="held-out test sequences (default 1 in 8)")
+    p.add_argument(
+        "--val-sequences",
+        type=int,
+        default=None,
+        help="held-out validation sequences (default 1 in 8)",
+    )
+    p.add_argument(
+        "--test-sequences", type=int, default=None, help="held-out test sequences (default 1 in 8)"
+    )
     p.add_argument("--shadows", action="store_true", help="cast shadows (slower)")
-    p.add_argument("--texture-size", type=int, default=d.texture_size, help="procedural texture size, pixels")
+    p.add_argument(
+        "--texture-size", type=int, default=d.texture_size, help="procedural texture size, pixels"
+    )
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--shard", default=None, help="generate only part i of N of the run, as i/N")
     p.add_argument("--out", required=True, help="output folder")
@@ -486,25 +568,43 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from envs.cli import UserError
+    from envs.errors import UserError
 
-    cfg = GenerateConfig(scene=args.scene, sequences=args.sequences, frames=args.frames,
-                         height=args.height, width=args.width, stereo=args.stereo, seed=args.seed,
-                         fps=args.fps, val_sequences=args.val_sequences,
-                         test_sequences=args.test_sequences, baseline=args.baseline,
-                         shadows=args.shadows, texture_size=args.texture_size)
+    cfg = GenerateConfig(
+        scene=args.scene,
+        sequences=args.sequences,
+        frames=args.frames,
+        height=args.height,
+        width=args.width,
+        stereo=args.stereo,
+        seed=args.seed,
+        fps=args.fps,
+        val_sequences=args.val_sequences,
+        test_sequences=args.test_sequences,
+        baseline=args.baseline,
+        shadows=args.shadows,
+        texture_size=args.texture_size,
+    )
     from envs.gl import GLBackendError
 
     try:
-        manifest = generate(cfg, args.out, workers=args.workers, shard=args.shard,
-                            overwrite=args.overwrite, resume=args.resume,
-                            progress=not args.no_progress)
+        manifest = generate(
+            cfg,
+            args.out,
+            workers=args.workers,
+            shard=args.shard,
+            overwrite=args.overwrite,
+            resume=args.resume,
+            progress=not args.no_progress,
+        )
     except (ValueError, FileExistsError, GLBackendError) as err:
         raise UserError(str(err)) from None
     except OSError as err:
         raise UserError(str(err)) from None
     n = sum(1 for s in manifest["sequences"].values() if s["complete"])
-    print(f"wrote {n} sequences x {cfg.frames} frames to {args.out} in {manifest['seconds']:.1f} s "
-          f"({manifest['frames_rendered']} frames rendered)", file=sys.stderr)
+    print(
+        f"wrote {n} sequences x {cfg.frames} frames to {args.out} in {manifest['seconds']:.1f} s "
+        f"({manifest['frames_rendered']} frames rendered)",
+        file=sys.stderr,
+    )
     return 0
-

@@ -42,8 +42,9 @@ def atomic_write_json(path: str | Path, obj) -> None:
 
 def atomic_write_png(path: str | Path, rgb: np.ndarray, compression: int = 1) -> None:
     """Write an RGB uint8 image as PNG (``compression`` 0-9; 1 is fast and still lossless)."""
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_PNG_COMPRESSION, compression])
+    ok, buf = cv2.imencode(
+        ".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, compression]
+    )
     if not ok:
         raise OSError(f"could not encode PNG for {path}")
     atomic_write_bytes(path, buf.tobytes())

@@ -70,8 +70,11 @@ def occupancy_from_model(
         if kind == G.mjGEOM_BOX:
             half_z = np.abs(R[2]) @ size
         elif kind in (G.mjGEOM_CYLINDER, G.mjGEOM_CAPSULE):
-            half_z = abs(R[2, 2]) * size[1] + size[0] * math.sqrt(max(0.0, 1 - R[2, 2] ** 2)) + (
-                size[0] if kind == G.mjGEOM_CAPSULE else 0.0)
+            half_z = (
+                abs(R[2, 2]) * size[1]
+                + size[0] * math.sqrt(max(0.0, 1 - R[2, 2] ** 2))
+                + (size[0] if kind == G.mjGEOM_CAPSULE else 0.0)
+            )
         elif kind == G.mjGEOM_SPHERE:
             half_z = size[0]
         else:
@@ -83,21 +86,37 @@ def occupancy_from_model(
             return [(p[0] - xmin) / res - 0.5, (p[1] - ymin) / res - 0.5]
 
         if kind == G.mjGEOM_BOX:
-            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
+            corners = (
+                np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+                * size
+            )
             pts = np.array([px(pos + R @ c) for c in corners], np.float32)
             hull = cv2.convexHull(pts)
             cv2.fillConvexPoly(grid, np.round(hull * 16).astype(np.int32), 1, shift=4)
         else:
             # Footprint radius of a (possibly tilted) cylinder or a sphere, conservatively.
-            radius = size[0] if kind == G.mjGEOM_SPHERE else size[0] + size[1] * math.sqrt(
-                max(0.0, 1 - R[2, 2] ** 2))
+            radius = (
+                size[0]
+                if kind == G.mjGEOM_SPHERE
+                else size[0] + size[1] * math.sqrt(max(0.0, 1 - R[2, 2] ** 2))
+            )
             c = px(pos)
-            cv2.circle(grid, (round(c[0] * 16), round(c[1] * 16)), round(radius / res * 16), 1, -1, shift=4)
+            cv2.circle(
+                grid, (round(c[0] * 16), round(c[1] * 16)), round(radius / res * 16), 1, -1, shift=4
+            )
     return OccupancyGrid(grid > 0, xmin, ymin, res)
 
 
-_MOVES = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-          (-1, -1, _SQRT2), (-1, 1, _SQRT2), (1, -1, _SQRT2), (1, 1, _SQRT2)]
+_MOVES = [
+    (-1, 0, 1.0),
+    (1, 0, 1.0),
+    (0, -1, 1.0),
+    (0, 1, 1.0),
+    (-1, -1, _SQRT2),
+    (-1, 1, _SQRT2),
+    (1, -1, _SQRT2),
+    (1, 1, _SQRT2),
+]
 
 
 def distance_field(grid: OccupancyGrid, goal: tuple[float, float]) -> np.ndarray:
@@ -128,7 +147,9 @@ def distance_field(grid: OccupancyGrid, goal: tuple[float, float]) -> np.ndarray
     return dist
 
 
-def shortest_path(grid: OccupancyGrid, start: tuple[float, float], goal: tuple[float, float]) -> np.ndarray | None:
+def shortest_path(
+    grid: OccupancyGrid, start: tuple[float, float], goal: tuple[float, float]
+) -> np.ndarray | None:
     """World-coordinate waypoints ``(N, 2)`` of a shortest free path, or None if unreachable."""
     dist = distance_field(grid, goal)
     i, j = grid.to_cell(*start)

@@ -11,8 +11,14 @@ import numpy as np
 from envs.dataset import DatasetError, SimDataset
 
 
-def contact_sheet(ds: SimDataset, sequences: list[str] | None = None, frames: int = 4,
-                  side: str = "l", max_depth: float | None = None, width: int = 640) -> np.ndarray:
+def contact_sheet(
+    ds: SimDataset,
+    sequences: list[str] | None = None,
+    frames: int = 4,
+    side: str = "l",
+    max_depth: float | None = None,
+    width: int = 640,
+) -> np.ndarray:
     """RGB uint8 image: one row per (sequence, frame), RGB beside its depth, each ``width`` wide.
 
     Depth uses one colour scale for the whole sheet (``max_depth``: the far end, default 80 m
@@ -32,24 +38,32 @@ def contact_sheet(ds: SimDataset, sequences: list[str] | None = None, frames: in
             pair = [cv2.resize(x, (width, h), interpolation=cv2.INTER_AREA) for x in (rgb, vis)]
             row = np.concatenate([pair[0], np.full((h, 4, 3), 255, np.uint8), pair[1]], 1)
             label = f"{seq}  frame {int(i)}"
-            cv2.putText(row, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.putText(row, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+            cv2.putText(
+                row, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA
+            )
+            cv2.putText(
+                row, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA
+            )
             rows += [row, np.full((4, row.shape[1], 3), 255, np.uint8)]
     return np.concatenate(rows[:-1], 0)
 
 
 def add_arguments(p) -> None:
     p.add_argument("dataset", help="dataset folder written by `simdepth generate`")
-    p.add_argument("--seq", nargs="*", default=None, help="sequences to show (default: the first 4)")
+    p.add_argument(
+        "--seq", nargs="*", default=None, help="sequences to show (default: the first 4)"
+    )
     p.add_argument("--frames", type=int, default=4, help="frames per sequence, evenly spaced")
     p.add_argument("--side", default="l", choices=["l", "r"], help="left or right camera")
     p.add_argument("--max-depth", type=float, default=None, help="far end of the colour scale, m")
     p.add_argument("--width", type=int, default=640, help="width of each picture in the sheet")
-    p.add_argument("--out", default=None, help="PNG to write (default: <dataset>/contact_sheet.png)")
+    p.add_argument(
+        "--out", default=None, help="PNG to write (default: <dataset>/contact_sheet.png)"
+    )
 
 
 def run(args) -> int:
-    from envs.cli import UserError
+    from envs.errors import UserError
     from envs.io import atomic_write_png
 
     if args.frames < 1 or args.width < 16:

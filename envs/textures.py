@@ -14,7 +14,9 @@ import numpy as np
 Rng = np.random.Generator
 
 
-def value_noise(rng: Rng, size: int, octaves: int = 5, base: int = 4, persistence: float = 0.55) -> np.ndarray:
+def value_noise(
+    rng: Rng, size: int, octaves: int = 5, base: int = 4, persistence: float = 0.55
+) -> np.ndarray:
     """Tileable fractal value noise in [0, 1], ``(size, size)`` float32."""
     out = np.zeros((size, size), np.float32)
     amp, total = 1.0, 0.0
@@ -25,7 +27,9 @@ def value_noise(rng: Rng, size: int, octaves: int = 5, base: int = 4, persistenc
         grid = rng.random((cells, cells)).astype(np.float32)
         # Wrap so the layer tiles, then upsample smoothly.
         grid = np.pad(grid, ((0, 1), (0, 1)), mode="wrap")
-        up = cv2.resize(grid, (size + size // cells, size + size // cells), interpolation=cv2.INTER_CUBIC)
+        up = cv2.resize(
+            grid, (size + size // cells, size + size // cells), interpolation=cv2.INTER_CUBIC
+        )
         out += amp * up[:size, :size]
         total += amp
         amp *= persistence
@@ -49,7 +53,9 @@ def noise(rng: Rng, size: int = 256, color=(0.6, 0.6, 0.6), jitter: float = 0.2)
     return _tint(value_noise(rng, size), _color(rng, color, jitter), 0.6)
 
 
-def asphalt(rng: Rng, size: int = 256, color=(0.33, 0.33, 0.35), jitter: float = 0.15) -> np.ndarray:
+def asphalt(
+    rng: Rng, size: int = 256, color=(0.33, 0.33, 0.35), jitter: float = 0.15
+) -> np.ndarray:
     """Dark road surface: coarse mottling plus fine grain."""
     coarse = value_noise(rng, size, octaves=4, base=4)
     grain = rng.random((size, size)).astype(np.float32)
@@ -66,7 +72,9 @@ def bricks(rng: Rng, size: int = 256, color=(0.62, 0.30, 0.22), jitter: float = 
     r = np.floor(y / bh)
     xs = x + (r % 2) * bw / 2
     c = np.floor(xs / bw) % cols
-    shade = rng.uniform(0.55, 1.0, (rows, cols)).astype(np.float32)[r.astype(int) % rows, c.astype(int)]
+    shade = rng.uniform(0.55, 1.0, (rows, cols)).astype(np.float32)[
+        r.astype(int) % rows, c.astype(int)
+    ]
     mortar = ((y % bh) < 0.09 * bh) | ((xs % bw) < 0.06 * bw)
     g = np.where(mortar, 0.95, 0.3 * shade + 0.5 * value_noise(rng, size, octaves=4, base=8))
     img = _tint(g.astype(np.float32), _color(rng, color, jitter), 0.9)
@@ -96,7 +104,9 @@ def tiles(rng: Rng, size: int = 256, color=(0.8, 0.8, 0.78), jitter: float = 0.2
     return _tint(g.astype(np.float32), _color(rng, color, jitter), 0.8)
 
 
-def foliage(rng: Rng, size: int = 256, color=(0.25, 0.45, 0.18), jitter: float = 0.25) -> np.ndarray:
+def foliage(
+    rng: Rng, size: int = 256, color=(0.25, 0.45, 0.18), jitter: float = 0.25
+) -> np.ndarray:
     """Leafy canopy: high-contrast blotches."""
     g = value_noise(rng, size, octaves=6, base=8, persistence=0.7) ** 1.5
     return _tint(g, _color(rng, color, jitter), 1.2)

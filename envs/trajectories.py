@@ -46,8 +46,14 @@ class Trajectory:
 
 
 def rig_rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
-    cy, sy, cp, sp, cr, sr = (math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch),
-                              math.cos(roll), math.sin(roll))
+    cy, sy, cp, sp, cr, sr = (
+        math.cos(yaw),
+        math.sin(yaw),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(roll),
+        math.sin(roll),
+    )
     Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
     Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
@@ -68,14 +74,22 @@ def street_speed_profile(rng: np.random.Generator, frames: int, fps: float) -> n
     dt = 1.0 / fps
     v = rng.uniform(5.0, 15.0)
     target, hold = v, 0.0
-    stop_at = int(rng.integers(frames // 5, max(frames // 5 + 1, frames // 2))) if rng.random() < 0.5 else -1
+    stop_at = (
+        int(rng.integers(frames // 5, max(frames // 5 + 1, frames // 2)))
+        if rng.random() < 0.5
+        else -1
+    )
     stop_len = int(rng.uniform(1.0, 3.0) * fps)
     s = np.zeros(frames)
     for i in range(1, frames):
         hold -= dt
         if hold <= 0:
             target, hold = rng.uniform(5.0, 15.0), rng.uniform(2.0, 5.0)
-        want = 0.0 if stop_at >= 0 and stop_at <= i < stop_at + stop_len + int(v / 4.0 * fps) else target
+        want = (
+            0.0
+            if stop_at >= 0 and stop_at <= i < stop_at + stop_len + int(v / 4.0 * fps)
+            else target
+        )
         # Brake hard enough to stop within the stop window; accelerate gently.
         v = float(np.clip(want, v - 6.0 * dt, v + 2.0 * dt))
         v = max(v, 0.0)
@@ -110,7 +124,9 @@ def street_drive(layout: dict, rng: np.random.Generator, s: np.ndarray, fps: flo
     return Trajectory(np.stack([x, y, np.zeros(n)], 1), yaw, pitch, roll, np.arange(n) / fps)
 
 
-def indoor_walk(scene, rng: np.random.Generator, frames: int, fps: float, clearance: float = 0.45) -> Trajectory:
+def indoor_walk(
+    scene, rng: np.random.Generator, frames: int, fps: float, clearance: float = 0.45
+) -> Trajectory:
     """A smooth, collision-free walk through the rooms: shortest paths between random free
     points on the occupancy grid (obstacles grown by ``clearance``), smoothed, walked at
     0.4–1.0 m/s with the view following the direction of travel."""
@@ -118,8 +134,9 @@ def indoor_walk(scene, rng: np.random.Generator, frames: int, fps: float, cleara
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     x0, y0, x1, y1 = scene.layout["bounds"]
-    grid = occupancy_from_model(model, data, (x0 - 0.5, y0 - 0.5, x1 + 0.5, y1 + 0.5), res=0.1,
-                                exclude_bodies=("rig",)).inflate(clearance)
+    grid = occupancy_from_model(
+        model, data, (x0 - 0.5, y0 - 0.5, x1 + 0.5, y1 + 0.5), res=0.1, exclude_bodies=("rig",)
+    ).inflate(clearance)
     free = np.argwhere(~grid.occupied)
     if len(free) == 0:
         raise RuntimeError("indoor scene has no free space for a walk")
@@ -163,4 +180,6 @@ def indoor_walk(scene, rng: np.random.Generator, frames: int, fps: float, cleara
     yaw += _smooth_noise(rng, frames, math.radians(4.0), 8)
     pitch = _smooth_noise(rng, frames, math.radians(1.5), 6)
     roll = _smooth_noise(rng, frames, math.radians(0.5), 6)
-    return Trajectory(np.stack([x, y, np.zeros(frames)], 1), yaw, pitch, roll, np.arange(frames) / fps)
+    return Trajectory(
+        np.stack([x, y, np.zeros(frames)], 1), yaw, pitch, roll, np.arange(frames) / fps
+    )

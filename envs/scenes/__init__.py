@@ -28,9 +28,13 @@ def build_scene(config: SceneConfig) -> Scene:
 
         layout = build_street(builder, config.length, config.color_jitter)
         az, el = layout_rng.uniform(0, 2 * np.pi), layout_rng.uniform(0.5, 1.2) * (1 + 0.3 * lj)
-        builder.sun([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), -np.sin(el)],
-                    diffuse=0.6 * (1 + lj * layout_rng.uniform(-1, 1)), ambient=0.25, shadows=config.shadows)
-        builder.headlight(ambient=0.2 * (1 + lj * layout_rng.uniform(-1, 1)), diffuse=0.15)
+        builder.sun(
+            [np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), -np.sin(el)],
+            diffuse=0.6 * (1 + lj * layout_rng.uniform(-1, 1)),
+            ambient=0.25,
+            shadows=config.shadows,
+        )
+        builder.headlight(ambient=0.3 * (1 + lj * layout_rng.uniform(-1, 1)), diffuse=0.0)
         builder.skybox()
     else:
         from envs.scenes.indoor import build_indoor
@@ -39,4 +43,11 @@ def build_scene(config: SceneConfig) -> Scene:
     builder.rig(rig, stereo=config.stereo)
     builder.spec.assets = dict(builder.assets)
     model = builder.spec.compile()
-    return Scene(config=config, spec=builder.spec, assets=dict(builder.assets), model=model, rig=rig, layout=layout)
+    return Scene(
+        config=config,
+        spec=builder.spec,
+        assets=dict(builder.assets),
+        model=model,
+        rig=rig,
+        layout=layout,
+    )

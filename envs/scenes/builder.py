@@ -137,7 +137,9 @@ class SceneBuilder:
         mat.reflectance = 0.0
         return mat.name
 
-    def geom(self, kind, pos, size, yaw: float = 0.0, material: str | None = None, quat=None, body=None) -> None:
+    def geom(
+        self, kind, pos, size, yaw: float = 0.0, material: str | None = None, quat=None, body=None
+    ) -> None:
         """A static primitive (``kind`` a ``mjtGeom``) in the world (or ``body``)."""
         g = (body or self.spec.worldbody).add_geom()
         g.type = kind
@@ -175,7 +177,9 @@ class SceneBuilder:
         light.specular = [0.05] * 3
         light.castshadow = shadows
 
-    def headlight(self, ambient: float, diffuse: float) -> None:
+    def headlight(self, ambient: float, diffuse: float = 0.0) -> None:
+        """MuJoCo's headlight moves with the camera: keep its ``diffuse`` at 0 for datasets,
+        or shading changes from frame to frame and breaks photometric consistency."""
         self.spec.visual.headlight.ambient = [ambient] * 3
         self.spec.visual.headlight.diffuse = [diffuse] * 3
         self.spec.visual.headlight.specular = [0.0] * 3
@@ -199,9 +203,13 @@ class SceneBuilder:
         mount = body.add_body(name="rig_mount", pos=[0.0, 0.0, rig.height])
         p = math.radians(rig.pitch_deg)
         # Pitch down by p: rotate about the rig's y axis (left) by +p.
-        R_pitch = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+        R_pitch = np.array(
+            [[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]]
+        )
         mount.quat = mat_to_quat(R_pitch)
         quat = mat_to_quat(_CAM_IN_RIG)
         mount.add_camera(name="cam2", pos=[0.0, 0.0, 0.0], quat=quat, fovy=rig.fovy_deg)
         if stereo:
-            mount.add_camera(name="cam3", pos=[0.0, -rig.baseline, 0.0], quat=quat, fovy=rig.fovy_deg)
+            mount.add_camera(
+                name="cam3", pos=[0.0, -rig.baseline, 0.0], quat=quat, fovy=rig.fovy_deg
+            )

@@ -11,11 +11,21 @@ WALL_T = 0.15  # wall thickness, metres
 DOOR_HEIGHT = 2.1
 
 
-def _wall_with_door(b: SceneBuilder, a: float, b_: float, fixed: float, axis: int, height: float,
-                    door: tuple[float, float] | None, mat: str) -> None:
+def _wall_with_door(
+    b: SceneBuilder,
+    a: float,
+    b_: float,
+    fixed: float,
+    axis: int,
+    height: float,
+    door: tuple[float, float] | None,
+    mat: str,
+) -> None:
     """A wall from ``a`` to ``b_`` along ``axis`` (0: x, 1: y) at ``fixed`` on the other axis,
     with an optional doorway ``(centre, width)`` along the wall."""
-    pieces = [(a, b_)] if door is None else [(a, door[0] - door[1] / 2), (door[0] + door[1] / 2, b_)]
+    pieces = (
+        [(a, b_)] if door is None else [(a, door[0] - door[1] / 2), (door[0] + door[1] / 2, b_)]
+    )
     for lo, hi in pieces:
         if hi - lo < 1e-3:
             continue
@@ -60,8 +70,12 @@ def _furniture(b: SceneBuilder, x: float, y: float, yaw: float, kind: str, mats:
         for k in range(n):  # books: a coloured block on some shelves
             if rng.random() < 0.7:
                 w = rng.uniform(0.2, sx)
-                b.box(at(rng.uniform(-sx + w, sx - w), 0, 0.04 + k * (h - 0.04) / n + 0.1),
-                      [w, sy * 0.8, 0.1], yaw, mats["books"])
+                b.box(
+                    at(rng.uniform(-sx + w, sx - w), 0, 0.04 + k * (h - 0.04) / n + 0.1),
+                    [w, sy * 0.8, 0.1],
+                    yaw,
+                    mats["books"],
+                )
         b.box(at(0, -sy + 0.01, h / 2), [sx, 0.01, h / 2], yaw, mats["wood"])  # back panel
         return float(np.hypot(sx, sy))
     # cylinder: a bin, a stool or a column
@@ -81,8 +95,11 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
     floor = b.material(str(rng.choice(["wood", "tiles"])), repeat=(0.6, 0.6))
     ceiling = b.material("noise", repeat=(0.5, 0.5), color=(0.9, 0.9, 0.88))
     wall_mats = [
-        b.material(str(rng.choice(["noise", "bricks", "tiles"])), repeat=(0.5, 0.5),
-                   color=tuple(rng.uniform(0.5, 0.95, 3)))
+        b.material(
+            str(rng.choice(["noise", "bricks", "tiles"])),
+            repeat=(0.5, 0.5),
+            color=tuple(rng.uniform(0.5, 0.95, 3)),
+        )
         for _ in range(nx * ny)
     ]
     mats = {
@@ -104,8 +121,16 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
                 w = rng.uniform(0.9, 1.3)
                 door = (rng.uniform(xs[i] + 0.4 + w / 2, xs[i + 1] - 0.4 - w / 2), w)
                 doors.append((door[0], yw, 0, w))
-            _wall_with_door(b, xs[i] - WALL_T / 2, xs[i + 1] + WALL_T / 2, yw, 0, height, door,
-                            wall_mats[min(j, ny - 1) * nx + i])
+            _wall_with_door(
+                b,
+                xs[i] - WALL_T / 2,
+                xs[i + 1] + WALL_T / 2,
+                yw,
+                0,
+                height,
+                door,
+                wall_mats[min(j, ny - 1) * nx + i],
+            )
     for i, xw in enumerate(xs):
         for j in range(ny):
             door = None
@@ -113,14 +138,25 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
                 w = rng.uniform(0.9, 1.3)
                 door = (rng.uniform(ys[j] + 0.4 + w / 2, ys[j + 1] - 0.4 - w / 2), w)
                 doors.append((xw, door[0], 1, w))
-            _wall_with_door(b, ys[j] - WALL_T / 2, ys[j + 1] + WALL_T / 2, xw, 1, height, door,
-                            wall_mats[j * nx + min(i, nx - 1)])
+            _wall_with_door(
+                b,
+                ys[j] - WALL_T / 2,
+                ys[j + 1] + WALL_T / 2,
+                xw,
+                1,
+                height,
+                door,
+                wall_mats[j * nx + min(i, nx - 1)],
+            )
 
     rooms = [(xs[i], ys[j], xs[i + 1], ys[j + 1]) for j in range(ny) for i in range(nx)]
     for x0, y0, x1, y1 in rooms:
         # Ceiling light per room.
-        b.point_light([(x0 + x1) / 2, (y0 + y1) / 2, height - 0.3],
-                      diffuse=0.35 * (1 + light_jitter * rng.uniform(-1, 1)), shadows=config.shadows)
+        b.point_light(
+            [(x0 + x1) / 2, (y0 + y1) / 2, height - 0.3],
+            diffuse=0.35 * (1 + light_jitter * rng.uniform(-1, 1)),
+            shadows=config.shadows,
+        )
         placed: list[tuple[float, float, float]] = []
         for _ in range(int(rng.integers(2, 6))):
             kind = str(rng.choice(["box", "table", "shelf", "cylinder"]))
@@ -134,5 +170,10 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
                 continue
             r = _furniture(b, x, y, rng.uniform(0, np.pi), kind, mats)
             placed.append((x, y, r))
-    b.headlight(ambient=0.3 * (1 + light_jitter * rng.uniform(-1, 1)), diffuse=0.25)
-    return {"rooms": rooms, "doors": doors, "bounds": (0.0, 0.0, float(W), float(H)), "height": float(height)}
+    b.headlight(ambient=0.35 * (1 + light_jitter * rng.uniform(-1, 1)), diffuse=0.0)
+    return {
+        "rooms": rooms,
+        "doors": doors,
+        "bounds": (0.0, 0.0, float(W), float(H)),
+        "height": float(height),
+    }

@@ -26,7 +26,10 @@ class Centreline:
         period = rng.uniform(150.0, 400.0, 2)
         phase = rng.uniform(0, 2 * math.pi, 2)
         self.s = np.arange(start, end + step, step)
-        heading = sum(a * (np.sin(2 * math.pi * self.s / p + f) - math.sin(f)) for a, p, f in zip(amp, period, phase))
+        heading = sum(
+            a * (np.sin(2 * math.pi * self.s / p + f) - math.sin(f))
+            for a, p, f in zip(amp, period, phase, strict=True)
+        )
         self.heading = np.asarray(heading, dtype=np.float64)
         # Integrate the heading from s = 0 (trapezoidal), both directions.
         ds = np.diff(self.s)
@@ -45,7 +48,9 @@ class Centreline:
         return x - np.sin(h) * lateral, y + np.cos(h) * lateral, h
 
 
-def _car(b: SceneBuilder, x: float, y: float, yaw: float, paint: str, glass: str, tyre: str) -> None:
+def _car(
+    b: SceneBuilder, x: float, y: float, yaw: float, paint: str, glass: str, tyre: str
+) -> None:
     """A parked car of about 4.3 x 1.8 x 1.5 m: body, cabin with dark glass, four wheels."""
     c, s = math.cos(yaw), math.sin(yaw)
 
@@ -58,10 +63,14 @@ def _car(b: SceneBuilder, x: float, y: float, yaw: float, paint: str, glass: str
     wheel_quat = yaw_quat(yaw)
     # A cylinder's axis is its local z: roll it onto the car's lateral axis.
     q = np.zeros(4)
-    mujoco.mju_mulQuat(q, np.asarray(wheel_quat), np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]))
+    mujoco.mju_mulQuat(
+        q, np.asarray(wheel_quat), np.array([math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0])
+    )
     for dx in (-length * 0.32, length * 0.32):
         for dy in (-width / 2 + 0.05, width / 2 - 0.05):
-            b.geom(GEOM.mjGEOM_CYLINDER, at(dx, dy, 0.33), [0.33, 0.11], material=tyre, quat=q.tolist())
+            b.geom(
+                GEOM.mjGEOM_CYLINDER, at(dx, dy, 0.33), [0.33, 0.11], material=tyre, quat=q.tolist()
+            )
 
 
 def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
@@ -70,7 +79,9 @@ def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
     rng = b.rng
     line = Centreline(rng, -40.0, length + 40.0)
     asphalt = b.material("asphalt", repeat=(0.25, 0.25), color=(0.3, 0.3, 0.32))
-    paving = b.material(str(rng.choice(["tiles", "noise"])), repeat=(0.5, 0.5), color=(0.62, 0.6, 0.57))
+    paving = b.material(
+        str(rng.choice(["tiles", "noise"])), repeat=(0.5, 0.5), color=(0.62, 0.6, 0.57)
+    )
     kerb = b.material("noise", repeat=(1.0, 1.0), color=(0.7, 0.7, 0.68))
     grass = b.material("foliage", repeat=(0.2, 0.2), color=(0.3, 0.42, 0.2))
     paint = b.flat_material([0.92, 0.92, 0.88, 1.0])
@@ -85,9 +96,19 @@ def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
         b.box([x, y, -0.05], [SEGMENT / 2 + 0.3, ROAD_HALF_WIDTH, 0.05], h, asphalt)
         for side in (-1, 1):
             xs, ys, _ = line.at(s0 + SEGMENT / 2, side * side_off)
-            b.box([xs, ys, KERB_HEIGHT / 2], [SEGMENT / 2 + 0.3, SIDEWALK_WIDTH / 2, KERB_HEIGHT / 2], h, paving)
+            b.box(
+                [xs, ys, KERB_HEIGHT / 2],
+                [SEGMENT / 2 + 0.3, SIDEWALK_WIDTH / 2, KERB_HEIGHT / 2],
+                h,
+                paving,
+            )
             xk, yk, _ = line.at(s0 + SEGMENT / 2, side * (ROAD_HALF_WIDTH + 0.1))
-            b.box([xk, yk, KERB_HEIGHT / 2 + 0.005], [SEGMENT / 2 + 0.3, 0.1, KERB_HEIGHT / 2 + 0.005], h, kerb)
+            b.box(
+                [xk, yk, KERB_HEIGHT / 2 + 0.005],
+                [SEGMENT / 2 + 0.3, 0.1, KERB_HEIGHT / 2 + 0.005],
+                h,
+                kerb,
+            )
         # Dashed centre line: a 3 m dash every 12 m; solid edge lines near the parking strip.
         if (s0 // SEGMENT) % 3 == 0:
             xd, yd, _ = line.at(s0 + 1.5)
@@ -97,7 +118,13 @@ def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
             b.box([xe, ye, 0.004], [SEGMENT / 2 + 0.05, 0.06, 0.004], h, paint)
 
     facade_kinds = ["bricks", "noise", "tiles", "bricks"]
-    facade_colors = [(0.62, 0.3, 0.22), (0.8, 0.75, 0.65), (0.7, 0.7, 0.72), (0.55, 0.45, 0.35), (0.85, 0.82, 0.7)]
+    facade_colors = [
+        (0.62, 0.3, 0.22),
+        (0.8, 0.75, 0.65),
+        (0.7, 0.7, 0.72),
+        (0.55, 0.45, 0.35),
+        (0.85, 0.82, 0.7),
+    ]
     window = b.flat_material([0.12, 0.14, 0.18, 1.0], specular=0.6)
     for side in (-1, 1):
         s = -40.0 + rng.uniform(0, 8)

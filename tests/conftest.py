@@ -1,0 +1,38 @@
+"""Shared fixtures: tiny generated datasets (built once per test session)."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+
+from envs.generate import GenerateConfig, generate  # noqa: E402
+
+TINY = dict(
+    sequences=3,
+    frames=6,
+    height=96,
+    width=320,
+    stereo=True,
+    seed=7,
+    val_sequences=1,
+    test_sequences=1,
+)
+
+
+@pytest.fixture(scope="session")
+def street_data(tmp_path_factory):
+    """A generated street dataset: 3 stereo sequences x 6 frames at 96x320."""
+    out = tmp_path_factory.mktemp("street")
+    generate(GenerateConfig(scene="street", **TINY), out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def indoor_data(tmp_path_factory):
+    """A generated indoor dataset: 3 stereo sequences x 6 frames at 96x320."""
+    out = tmp_path_factory.mktemp("indoor")
+    generate(GenerateConfig(scene="indoor", **TINY), out, progress=False)
+    return out
