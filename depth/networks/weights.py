@@ -8,6 +8,7 @@ from __future__ import annotations
 import logging
 import os
 import pickle
+import re
 import zipfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -36,12 +37,13 @@ def read_weights_file(path: str | os.PathLike[str], map_location: str | torch.de
     try:
         return torch.load(p, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
-        if "weights only" in str(err).lower() or "weights_only" in str(err).lower():
+        found = re.search(r"GLOBAL (\S+)", str(err))
+        if found:
             raise CheckpointError(
-                f"{p} holds objects other than tensors, numbers, strings and plain containers; "
-                "refusing to load it, since that would run code from the file"
+                f"{p} holds objects other than tensors, numbers, strings and plain containers "
+                f"({found.group(1)}); refusing to load it, since that would run code from the file"
             ) from None
-        raise CheckpointError(f"{p} is not a readable PyTorch file (corrupt?): {err}") from None
+        raise CheckpointError(f"{p} is not a readable PyTorch file (corrupt?)") from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as err:
         raise CheckpointError(
             f"{p} is not a readable PyTorch file (corrupt or truncated?): {err}"
