@@ -272,10 +272,15 @@ def depth_boundary_errors(
     gt: Any, pred: Any, valid: Any | None = None, *, space: EdgeSpace = "log"
 ) -> tuple[np.float64, np.float64] | None:
     """:func:`boundary_errors` on the :func:`depth_edges` of dense ``(H, W)`` true and predicted
-    depth [m]. ``valid`` marks usable true depth; the prediction is used everywhere."""
-    p = _as_array(pred)
+    depth [m].
+
+    ``valid`` marks usable true depth (default: finite and > 0). Pixels without true depth (sky,
+    holes) take the farthest valid value in *both* maps before edge detection, so the prediction
+    is judged only where the truth is known, as every other metric is."""
+    g, p = _as_array(gt), _as_array(pred)
+    v = (np.isfinite(g) & (g > 0)) if valid is None else np.asarray(valid, dtype=bool)
     return boundary_errors(
-        depth_edges(gt, valid, space=space), depth_edges(p, np.isfinite(p) & (p > 0), space=space)
+        depth_edges(g, v, space=space), depth_edges(p, v & np.isfinite(p) & (p > 0), space=space)
     )
 
 

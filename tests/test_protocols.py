@@ -160,3 +160,17 @@ def test_resize_in_disparity_space() -> None:
     np.testing.assert_allclose(out, [[1.0, 1 / 0.75, 2.0]])
     out = resize_prediction(pred, (1, 3), "bilinear", True, "depth")
     np.testing.assert_allclose(out, [[1.0, 1.5, 2.0]])
+
+
+def test_sim_protocol_ignores_sky_and_scores_boundaries() -> None:
+    p = get_protocol("sim", "street")
+    gt = np.full((48, 64), 8.0)
+    gt[:, 40:] = 30.0  # a depth boundary at column 40
+    gt[:10] = 0.0  # sky: no surface
+    pred = 2.0 * np.where(gt > 0, gt, 500.0)  # a monocular model, scale off by 2
+    acc_cfg = p.metric_config("M")
+    r = p.evaluate(gt, pred, acc_cfg)
+    assert r.n_pixels == 38 * 64
+    assert r.metrics["abs_rel"] == pytest.approx(0.0, abs=1e-12)
+    assert r.dbe is not None and r.dbe[0] == pytest.approx(0.0)
+    assert r.bin_counts.tolist() == [38 * 40, 0, 38 * 24, 0]

@@ -373,3 +373,19 @@ def test_cityscapes_disparity_and_camera(tmp_path: Path) -> None:
     np.save(gt_dir / "000_depth.npy", np.full((8, 16), 7.0, np.float32))
     (s,) = list(iter_cityscapes(tmp_path, split, gt_dir=gt_dir, with_rgb=False))
     assert s.depth.max() == 7.0 and s.rgb is None
+
+
+def test_exported_kitti_gt_through_the_eigen_protocol(tmp_path: Path) -> None:
+    from depth.protocols import get_protocol
+
+    make_kitti_tree(tmp_path)
+    export_kitti_gt.run(_export(tmp_path))
+    d0 = load_gt_depths(tmp_path / "out" / "gt_depths.npz")[0]
+    p = get_protocol("kitti-eigen")
+    # Garg crop of 40 x 100: rows 16:39, cols 3:96, so both points are scored
+    r = p.evaluate(d0, np.full((20, 64), 3.0), p.metric_config("M"))
+    gt = np.array([10.27, 20.27])
+    med = np.median(gt)
+    assert r.n_pixels == 2
+    assert r.ratio == pytest.approx(med / 3.0, rel=1e-6)
+    assert r.metrics["abs_rel"] == pytest.approx(np.mean(np.abs(gt - med) / gt), rel=1e-6)
