@@ -16,6 +16,7 @@ __all__ = ["COMMANDS", "UserError", "main"]
 
 # name -> (module, one-line help). Order is the order of ``simdepth --help``.
 COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("agents.demo", "the main job on built-in defaults, written as demo_out/report.md"),
     "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
     "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
     "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),

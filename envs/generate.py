@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 import platform
 import shutil
 import sys
@@ -237,7 +238,11 @@ def write_sequence_metadata(cfg: GenerateConfig, plan: SequencePlan, seq_dir: Pa
 _worker_state: dict = {}
 
 
-def _worker_init(cfg_dict: dict, out: str, queue) -> None:
+def _worker_init(cfg_dict: dict, out: str, queue, render_threads: int | None = None) -> None:
+    if render_threads:
+        # Mesa's llvmpipe rasterises with one thread per core by default; with one process
+        # per core, extra threads only contend.
+        os.environ["LP_NUM_THREADS"] = str(render_threads)
     import envs  # noqa: F401 - sets MUJOCO_GL
 
     _worker_state.update(
@@ -495,9 +500,9 @@ def generate(
         else:
             ctx = mp.get_context("spawn")
             queue = ctx.Queue()
-            with ctx.Pool(
-                workers, initializer=_worker_init, initargs=(asdict(cfg), str(out), queue)
-            ) as pool:
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            init_args = (asdict(cfg), str(out), queue, threads)
+            with ctx.Pool(workers, initializer=_worker_init, initargs=init_args) as pool:
                 pending = [pool.apply_async(render_chunk, c) for c in chunks]
                 while pending:
                     while not queue.empty():

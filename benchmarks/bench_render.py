@@ -1,0 +1,80 @@
+"""Rendering throughput: plain mujoco.Renderer vs the dataset generator (1 and 2 workers).
+
+    python benchmarks/bench_render.py [--scene street] [--frames 100] [--sequences 2]
+
+Prints frames/s for
+  (a) a plain ``mujoco.Renderer`` RGB + depth loop on the same scenes, poses and size,
+  (b) ``simdepth generate`` end to end (scene building, rendering, PNG/npy writing) in one worker,
+  (c) the same with two worker processes,
+and the ratios (b)/(a) (target >= 0.8) and (c)/(b) (target >= 1.7 on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+
+from envs.generate import GenerateConfig, generate, plan_sequence, set_rig  # noqa: E402
+
+
+def plain_renderer_fps(cfg: GenerateConfig) -> float:
+    """(a): scenes built beforehand (not timed), then Renderer RGB + depth per frame."""
+    plans = [plan_sequence(cfg, k) for k in range(cfg.sequences)]
+    n, t = 0, 0.0
+    for plan in plans:
+        model = plan.scene.model
+        data = mujoco.MjData(model)
+        with mujoco.Renderer(model, cfg.height, cfg.width) as r:
+            t0 = time.perf_counter()
+            for i in range(cfg.frames):
+                set_rig(model, data, plan.trajectory, i)
+                r.update_scene(data, "cam2")
+                r.render()
+                r.enable_depth_rendering()
+                r.render()
+                r.disable_depth_rendering()
+                n += 1
+            t += time.perf_counter() - t0
+    return n / t
+
+
+def generator_fps(cfg: GenerateConfig, workers: int) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        generate(cfg, Path(tmp) / "ds", workers=workers, progress=False)
+        return cfg.sequences * cfg.frames / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", default="street", choices=["street", "indoor"])
+    p.add_argument("--frames", type=int, default=100)
+    p.add_argument("--sequences", type=int, default=2)
+    p.add_argument("--height", type=int, default=192)
+    p.add_argument("--width", type=int, default=640)
+    a = p.parse_args()
+    cfg = GenerateConfig(scene=a.scene, sequences=a.sequences, frames=a.frames, height=a.height,
+                         width=a.width, val_sequences=0, test_sequences=0)
+    print(f"scene={a.scene} {a.sequences} sequences x {a.frames} frames at {a.width}x{a.height}, "
+          f"mono, {os.cpu_count()} CPUs, MUJOCO_GL={os.environ['MUJOCO_GL']}")
+    fa = plain_renderer_fps(cfg)
+    print(f"(a) mujoco.Renderer RGB+depth loop : {fa:7.2f} frames/s")
+    fb = generator_fps(cfg, 1)
+    print(f"(b) generator, 1 worker, end to end: {fb:7.2f} frames/s")
+    fc = generator_fps(cfg, 2)
+    print(f"(c) generator, 2 workers           : {fc:7.2f} frames/s")
+    print(f"(b)/(a) = {fb / fa:.2f}  (target >= 0.8)")
+    print(f"(c)/(b) = {fc / fb:.2f}  (target >= 1.7)")
+
+
+if __name__ == "__main__":
+    main()
