@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
     "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
     "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),
+    "export-kitti-gt": ("depth.export_kitti_gt", "export KITTI ground-truth depth of a split to .npz"),
 }
 
 
