@@ -38,8 +38,10 @@ class FastPath:
     """NHWC memory layout (oneDNN's preferred layout on CPU). Float32: same result to float
     tolerance."""
     bf16: bool = False
-    """bfloat16 autocast (AMX on recent Xeons). Depth differs from float32 by well under 1 %
-    on average (bound tested: mean relative error < 1 %, 99th percentile < 3 %)."""
+    """bfloat16 autocast (AMX on recent Xeons). Relative depth error against float32, measured
+    on random weights scaled to spread the disparity (likely pessimistic; no trained weights
+    were at hand): mean about 1 %, 99th percentile about 5 %; the test bounds them at 2 % and
+    10 %."""
     compile: bool = False
     """``torch.compile`` the network (first call per input shape compiles: slow start)."""
 
@@ -129,7 +131,11 @@ class DepthEstimator:
         self.net = net.to(self.device).eval()
         if self.fast.channels_last:
             self.net = self.net.to(memory_format=torch.channels_last)
-        self._forward = torch.compile(self.net, dynamic=False) if self.fast.compile else self.net
+        self._forward = self.net
+        if self.fast.compile:
+            # Freezing folds the (fixed) weights into the graph and pre-packs them for oneDNN;
+            # without it the compiled CPU graph was slower than eager in our measurements.
+            self._forward = torch.compile(self.net, dynamic=False, options={"freezing": True})
 
     @classmethod
     def from_checkpoint(

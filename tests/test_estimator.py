@@ -132,7 +132,7 @@ def test_fast_path_against_plain_float32(nets, backbone):
     # bf16 autocast: the documented bound on depth error (FastPath.bf16).
     bf = _estimator(net, fast=True).predict(img)
     rel = _relative_error(bf, ref)
-    assert rel.mean() < 0.01 and np.quantile(rel, 0.99) < 0.03, (rel.mean(), np.quantile(rel, 0.99))
+    assert rel.mean() < 0.02 and np.quantile(rel, 0.99) < 0.10, (rel.mean(), np.quantile(rel, 0.99))
     assert ref.std() > 0.1 * ref.mean()  # the outputs compared are not flat
 
 

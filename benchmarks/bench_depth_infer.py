@@ -1,0 +1,220 @@
+"""Inference speed of the ResNet18 and HRNet18 DepthNets: plain eager float32 against each
+fast-path option of ``depth.DepthEstimator`` (channels-last, bf16 autocast, torch.compile).
+
+Timings go through ``DepthEstimator.predict`` on uint8 images already at the network size (no
+resizing), so they include the uint8 -> float conversion and ``disp_to_depth``. Modes are
+interleaved round by round, so that load from other processes affects them alike; the median
+of the rounds is reported. Peak memory is the growth of the process's peak resident set
+(``VmHWM``, reset before the measured call) during one call. Depth differences are relative
+to the eager float32 depth of the same images, with random weights scaled so that disparities
+span (0, 1) (the default initialisation gives a flat 0.5, which would hide rounding).
+
+    .venv/bin/python benchmarks/bench_depth_infer.py              # ~10 min on 2 cores
+    .venv/bin/python benchmarks/bench_depth_infer.py --no-compile  # ~2 min
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from depth.checkpoint import CheckpointMeta
+from depth.estimator import DepthEstimator, FastPath
+from depth.networks import build_depth_net
+
+SIZES = ((192, 640), (96, 320))  # (H, W): KITTI training size and a quarter of it
+BATCHES = (1, 8)
+MODES: dict[str, FastPath] = {
+    "eager fp32": FastPath(),
+    "channels-last": FastPath(channels_last=True),
+    "bf16": FastPath(bf16=True),
+    "channels-last + bf16": FastPath(channels_last=True, bf16=True),
+    "compile": FastPath(compile=True),
+    "compile + channels-last + bf16": FastPath(channels_last=True, bf16=True, compile=True),
+}
+
+
+def _status_kib(field: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def _peak_growth_mib(fn) -> float:
+    """Growth of the peak resident set during ``fn()`` (Linux; 0 where unsupported)."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")  # resets VmHWM to the current RSS
+    except OSError:
+        return float("nan")
+    before = _status_kib("VmRSS")
+    fn()
+    return (_status_kib("VmHWM") - before) / 1024.0
+
+
+@torch.no_grad()
+def spread_weights_(net: nn.Module, seed: int = 0) -> nn.Module:
+    """He-normal convolutions, random BN statistics, and disparity heads scaled to a
+    pre-sigmoid spread of ~1.5, so that a random net's depth varies like a trained one's."""
+    g = torch.Generator().manual_seed(seed)
+    for m in net.modules():
+        if isinstance(m, nn.Conv2d):
+            fan_in = m.in_channels * m.kernel_size[0] * m.kernel_size[1]
+            m.weight.copy_(torch.randn(m.weight.shape, generator=g) * (2.0 / fan_in) ** 0.5)
+            if m.bias is not None:
+                m.bias.zero_()
+        elif isinstance(m, nn.BatchNorm2d):
+            m.running_mean.copy_(0.1 * torch.randn(m.running_mean.shape, generator=g))
+            m.running_var.copy_(0.5 + torch.rand(m.running_var.shape, generator=g))
+    heads = [m for m in net.modules() if isinstance(m, nn.Conv2d) and m.out_channels == 1]
+    seen: dict[nn.Module, torch.Tensor] = {}
+    hooks = [
+        h.register_forward_hook(lambda mod, _i, out: seen.__setitem__(mod, out)) for h in heads
+    ]
+    net.eval()(torch.rand(1, 3, 96, 320, generator=g))
+    for h in hooks:
+        h.remove()
+    for head in heads:
+        std, mean = float(seen[head].std()), float(seen[head].mean())
+        head.weight.mul_(1.5 / std)
+        head.bias.fill_(-mean * 1.5 / std)
+    return net
+
+
+@dataclass
+class Row:
+    mode: str
+    first_s: float
+    ms: float
+    ratio: float
+    images_per_s: float
+    peak_mib: float
+    rel_mean: float
+    rel_p99: float
+    rel_max: float
+
+
+def bench_config(
+    backbone: str, hw: tuple[int, int], batch: int, modes: list[str], rounds: int
+) -> list[Row]:
+    h, w = hw
+    torch.manual_seed(0)
+    net = spread_weights_(build_depth_net(backbone))
+    meta = CheckpointMeta(net.config, h, w, use_stereo=False)
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (batch, h // 8, w // 8, 3), dtype=np.uint8)
+    images = np.repeat(np.repeat(images, 8, axis=1), 8, axis=2)  # blocky, not pure noise
+
+    estimators, first, peak, depth = {}, {}, {}, {}
+    for mode in modes:
+        # Each estimator gets its own copy: channels-last converts the module in place.
+        est = DepthEstimator(_copy(net), meta, fast=MODES[mode], batch_size=batch)
+        t = time.perf_counter()
+        est.predict(images)  # warm-up; compiles for compiled modes
+        first[mode] = time.perf_counter() - t
+        out: dict[str, np.ndarray] = {}
+        peak[mode] = _peak_growth_mib(
+            lambda est=est, out=out: out.setdefault("d", est.predict(images))
+        )
+        depth[mode] = out["d"]
+        estimators[mode] = est
+
+    times: dict[str, list[float]] = {m: [] for m in modes}
+    for _ in range(rounds):
+        for mode in modes:
+            t = time.perf_counter()
+            estimators[mode].predict(images)
+            times[mode].append(time.perf_counter() - t)
+
+    ref_ms = 1000 * statistics.median(times[modes[0]])
+    ref = depth[modes[0]]
+    rows = []
+    for mode in modes:
+        ms = 1000 * statistics.median(times[mode])
+        rel = np.abs(depth[mode] - ref) / ref
+        rows.append(
+            Row(
+                mode, first[mode], ms, ref_ms / ms, 1000 * batch / ms, peak[mode],
+                float(rel.mean()), float(np.quantile(rel, 0.99)), float(rel.max()),
+            )
+        )  # fmt: skip
+    return rows
+
+
+def _copy(net: nn.Module) -> nn.Module:
+    clone = build_depth_net(net.config.backbone, net.config.decoder, net.config.full_scale)
+    clone.load_state_dict(net.state_dict())
+    return clone.eval()
+
+
+def markdown(backbone: str, hw: tuple[int, int], batch: int, rows: list[Row]) -> str:
+    lines = [
+        f"**{backbone}, {hw[1]}x{hw[0]}, batch {batch}**",
+        "",
+        "| mode | ms / batch | speed-up | images / s | first call s | peak MiB | "
+        "depth rel. err. mean / p99 / max |",
+        "|---|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in rows:
+        err = "0 (reference)" if r.mode == rows[0].mode else (
+            f"{r.rel_mean:.1e} / {r.rel_p99:.1e} / {r.rel_max:.1e}"
+        )  # fmt: skip
+        lines.append(
+            f"| {r.mode} | {r.ms:.1f} | {r.ratio:.2f}x | {r.images_per_s:.1f} | {r.first_s:.1f} | "
+            f"{r.peak_mib:.0f} | {err} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--rounds", type=int, default=5, help="timed rounds per mode")
+    parser.add_argument(
+        "--threads", type=int, default=None, help="torch threads (default: torch's)"
+    )
+    parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile modes")
+    parser.add_argument(
+        "--compile-all", action="store_true", help="compile at every size (default: 640x192 only)"
+    )
+    parser.add_argument("--backbones", nargs="+", default=["resnet18", "hrnet18"])
+    parser.add_argument("--out", type=Path, default=None, help="also write the markdown here")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+
+    header = (
+        f"CPU: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
+        f"load average at start {os.getloadavg()[0]:.2f}\n"
+    )
+    print(header)
+    text = [header]
+    for backbone in args.backbones:
+        for hw in SIZES:
+            for batch in BATCHES:
+                modes = [m for m in MODES if not MODES[m].compile]
+                if not args.no_compile and (args.compile_all or hw == SIZES[0]):
+                    modes += [m for m in MODES if MODES[m].compile]
+                block = markdown(
+                    backbone, hw, batch, bench_config(backbone, hw, batch, modes, args.rounds)
+                )
+                print(block, flush=True)
+                text.append(block)
+    text.append(f"load average at end {os.getloadavg()[0]:.2f}\n")
+    if args.out:
+        args.out.write_text("\n".join(text))
+
+
+if __name__ == "__main__":
+    main()
