@@ -1,0 +1,314 @@
+"""The navigation world behind the PointNav environment: a procedural scene with the
+differential-drive robot in place of the dataset camera rig, its free space for the robot on an
+occupancy grid, kinematic motion with collision checks, and shortest-path distances to a goal.
+
+The robot is moved kinematically: each step sets its free joint to the integrated unicycle
+pose, in sub-steps of at most ``MAX_SUBSTEP_M`` / ``MAX_SUBSTEP_RAD``, and stops at the last
+sub-step whose centre lies in free space (the occupancy grid grown by the robot's radius).
+That is deterministic, costs one ``mj_kinematics`` per step, and cannot tunnel or tip over; the
+grid is conservative, so a pose it calls free has no contact between the robot and the scene
+(``tests/test_pointnav.py`` checks this against MuJoCo's collision detection).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import mujoco
+import numpy as np
+
+from envs.occupancy import OccupancyGrid, distance_field, occupancy_from_model
+from envs.robot import MAX_WHEEL_SPEED, PREFIX, WHEEL_RADIUS, WHEEL_SEPARATION, add_robot
+from envs.scenes import Scene, SceneConfig, build_scene
+
+#: Radius of a disc that holds the robot's footprint (chassis corners at 0.20 x 0.14 m,
+#: wheels out to 0.19 m), metres.
+ROBOT_RADIUS = 0.25
+#: Longest straight sub-step between collision checks, metres (half a default grid cell).
+MAX_SUBSTEP_M = 0.05
+#: Largest rotation per sub-step, radians.
+MAX_SUBSTEP_RAD = 0.1
+#: Fastest body speed the wheels allow, m/s.
+MAX_BODY_SPEED = MAX_WHEEL_SPEED * WHEEL_RADIUS
+#: Geoms lower than this (floor, road, lane paint) are ground, not obstacles, metres.
+GROUND_TOP = 0.05
+
+
+@dataclass(frozen=True)
+class Pose2D:
+    """The robot's ground pose: position ``(x, y)`` in metres, heading ``yaw`` in radians
+    (counter-clockwise from world +x)."""
+
+    x: float
+    y: float
+    yaw: float
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.x, self.y])
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` wrapped to ``[-pi, pi)``."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def body_velocity(forward: float, turn: float) -> tuple[float, float]:
+    """The body speed (m/s) and turn rate (rad/s) the wheels deliver for a commanded
+    ``forward`` and ``turn``, after clipping each wheel to its actuator range."""
+    wl = (forward - turn * WHEEL_SEPARATION / 2) / WHEEL_RADIUS
+    wr = (forward + turn * WHEEL_SEPARATION / 2) / WHEEL_RADIUS
+    wl, wr = np.clip([wl, wr], -MAX_WHEEL_SPEED, MAX_WHEEL_SPEED)
+    return float(WHEEL_RADIUS * (wl + wr) / 2), float(WHEEL_RADIUS * (wr - wl) / WHEEL_SEPARATION)
+
+
+def _add_street_props(spec: mujoco.MjSpec, layout: dict, length: float, count: int, seed: int):
+    """Obstacles on the road of a street scene: cones, barrels and crates in the lanes, and a
+    barrier across the road at each end of the segment ``s = 0 .. length``."""
+    rng = np.random.default_rng([seed, 6])
+    line, half = layout["centreline"], layout["road_half_width"]
+    mats = {}
+    for name, rgba in (
+        ("nav_cone", (0.95, 0.45, 0.08, 1)),
+        ("nav_barrel", (0.85, 0.2, 0.15, 1)),
+        ("nav_crate", (0.55, 0.42, 0.25, 1)),
+        ("nav_barrier", (0.9, 0.9, 0.9, 1)),
+    ):
+        mat = spec.add_material(name=name)
+        mat.rgba = list(rgba)
+        mat.specular = 0.2
+        mats[name] = name
+    for s_end in (0.0, length):
+        x, y, h = line.at(s_end)
+        spec.worldbody.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[float(x), float(y), 0.5],
+            size=[0.15, half + 0.3, 0.5],
+            quat=[math.cos(h / 2), 0, 0, math.sin(h / 2)],
+            material=mats["nav_barrier"],
+        )
+    for _ in range(count):
+        s = rng.uniform(2.0, length - 2.0)
+        lateral = rng.uniform(-half + 2.5, half - 2.5)  # clear of the parking strips
+        x, y, h = line.at(s, lateral)
+        kind = rng.choice(["cone", "barrel", "crate"])
+        if kind == "crate":
+            a, b, c = rng.uniform(0.25, 0.5, 3)
+            spec.worldbody.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                pos=[float(x), float(y), c],
+                size=[a, b, c],
+                quat=[math.cos(h / 2), 0, 0, math.sin(h / 2)],
+                material=mats["nav_crate"],
+            )
+        else:
+            r, hh = (0.18, 0.35) if kind == "cone" else (0.3, 0.45)
+            spec.worldbody.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                pos=[float(x), float(y), hh],
+                size=[r, hh, 0],
+                material=mats[f"nav_{kind}"],
+            )
+
+
+def _street_bounds(layout: dict, length: float, margin: float) -> tuple[float, float, float, float]:
+    line = layout["centreline"]
+    s = np.linspace(-1.0, length + 1.0, 64)
+    pts = np.concatenate([np.stack(line.at(s, side * margin)[:2], 1) for side in (-1, 1)])
+    (x0, y0), (x1, y1) = pts.min(0), pts.max(0)
+    return float(x0), float(y0), float(x1), float(y1)
+
+
+class NavWorld:
+    """One scene with the robot in it, ready for navigation.
+
+    Args:
+        scene: ``"indoor"`` or ``"street"``.
+        seed: the scene seed (layout, textures, lights, props).
+        texture_size: side of the generated textures, pixels.
+        grid_resolution: cell size of the occupancy grid, metres.
+        street_length: length of the street segment the robot may use, metres.
+        street_obstacles: cones, barrels and crates placed in the street's lanes.
+        rooms: indoor room grid ``(nx, ny)``; None draws it from the seed.
+    """
+
+    def __init__(
+        self,
+        scene: str,
+        seed: int,
+        *,
+        texture_size: int = 128,
+        grid_resolution: float = 0.1,
+        street_length: float = 30.0,
+        street_obstacles: int = 8,
+        rooms: tuple[int, int] | None = None,
+    ) -> None:
+        kwargs = {"length": street_length} if scene == "street" else {"rooms": rooms}
+        config = SceneConfig(
+            scene=scene, seed=seed, stereo=False, texture_size=texture_size, **kwargs
+        )
+        self.scene: Scene = build_scene(config)
+        spec = self.scene.spec
+        # The dataset camera rig is not needed: the robot carries the cameras.
+        spec.delete(spec.body("rig"))
+        if scene == "street":
+            _add_street_props(spec, self.scene.layout, street_length, street_obstacles, seed)
+        add_robot(spec, (0.0, 0.0, 0.0), 0.0, self.scene.rig)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, self.data)
+
+        joint = self.model.joint(PREFIX + "root")
+        self._qpos = int(joint.qposadr[0])
+        self._wheels = [
+            int(self.model.joint(PREFIX + w).qposadr[0]) for w in ("wheel_left", "wheel_right")
+        ]
+        self.robot_geoms = frozenset(
+            g
+            for g in range(self.model.ngeom)
+            if self.model.body(self.model.geom_bodyid[g]).name.startswith(PREFIX)
+        )
+        robot_bodies = tuple(
+            self.model.body(b).name
+            for b in range(self.model.nbody)
+            if self.model.body(b).name.startswith(PREFIX)
+        )
+        if scene == "street":
+            bounds = _street_bounds(
+                self.scene.layout, street_length, self.scene.layout["road_half_width"] + 2.0
+            )
+        else:
+            x0, y0, x1, y1 = self.scene.layout["bounds"]
+            bounds = (x0 - 0.3, y0 - 0.3, x1 + 0.3, y1 + 0.3)
+        self.occupancy: OccupancyGrid = occupancy_from_model(
+            self.model,
+            self.data,
+            bounds,
+            res=grid_resolution,
+            z_range=(GROUND_TOP, 2.0),
+            exclude_bodies=robot_bodies,
+        )
+        # Free space for the robot's centre: obstacles grown by the robot's radius plus half a
+        # cell (a centre anywhere inside a free cell keeps the disc clear of what was drawn).
+        self.free_space = self.occupancy.inflate(ROBOT_RADIUS + 0.5 * grid_resolution)
+        self.episode_area = self._episode_area(scene, street_length)
+        self.pose = Pose2D(0.0, 0.0, 0.0)
+        self._wheel_angles = np.zeros(2)
+
+    def _episode_area(self, scene: str, street_length: float) -> np.ndarray:
+        """Cells where starts and goals may lie: free cells, and on the street only the road
+        between the barriers (not the yards behind the pavements)."""
+        area = ~self.free_space.occupied
+        if scene == "street":
+            line, half = self.scene.layout["centreline"], self.scene.layout["road_half_width"]
+            s = np.linspace(0.0, street_length, 128)
+            left = np.stack(line.at(s, half)[:2], 1)
+            right = np.stack(line.at(s, -half)[:2], 1)
+            poly = np.concatenate([left, right[::-1]])
+            g = self.free_space
+            px = (poly - [g.x0, g.y0]) / g.res - 0.5
+            road = np.zeros(area.shape, np.uint8)
+            cv2.fillPoly(road, [np.round(px * 16).astype(np.int32)], 1, shift=4)
+            area &= road > 0
+        return area
+
+    # ------------------------------------------------------------------------------------
+    # Robot pose and motion
+
+    def is_free(self, x: float, y: float) -> bool:
+        """Whether the robot's centre may be at ``(x, y)`` without touching an obstacle."""
+        return self.free_space.is_free(x, y)
+
+    def set_pose(self, pose: Pose2D) -> None:
+        """Place the robot at ``pose`` and update the kinematics (camera poses included)."""
+        self.pose = pose
+        q = self.data.qpos
+        a = self._qpos
+        q[a : a + 3] = [pose.x, pose.y, 0.0]
+        q[a + 3 : a + 7] = [math.cos(pose.yaw / 2), 0.0, 0.0, math.sin(pose.yaw / 2)]
+        for adr, angle in zip(self._wheels, self._wheel_angles, strict=True):
+            q[adr] = angle
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)  # camera poses are not part of kinematics
+
+    def move(self, forward: float, turn: float) -> tuple[float, bool]:
+        """Drive ``forward`` metres along an arc that turns by ``turn`` radians, stopping at the
+        last collision-free sub-step. Returns ``(distance travelled, collided)``."""
+        n = max(1, math.ceil(abs(forward) / MAX_SUBSTEP_M), math.ceil(abs(turn) / MAX_SUBSTEP_RAD))
+        ds, dyaw = forward / n, turn / n
+        x, y, yaw = self.pose.x, self.pose.y, self.pose.yaw
+        travelled, collided = 0.0, False
+        for _ in range(n):
+            mid = yaw + dyaw / 2  # midpoint rule: exact for arcs to second order
+            nx, ny = x + ds * math.cos(mid), y + ds * math.sin(mid)
+            if ds != 0.0 and not self.is_free(nx, ny):
+                collided = True
+                break
+            x, y, yaw = nx, ny, yaw + dyaw
+            travelled += abs(ds)
+        # Wheels roll with the motion: left = (s - turn * sep / 2) / r, right likewise.
+        turned = yaw - self.pose.yaw
+        signed = math.copysign(travelled, forward)
+        self._wheel_angles += (
+            np.array(
+                [signed - turned * WHEEL_SEPARATION / 2, signed + turned * WHEEL_SEPARATION / 2]
+            )
+            / WHEEL_RADIUS
+        )
+        self.set_pose(Pose2D(x, y, wrap_angle(yaw)))
+        return travelled, collided
+
+    def robot_contacts(self) -> int:
+        """Contacts between the robot and anything above the ground, by MuJoCo's collision
+        detection at the current pose (a check on the grid, not used to drive)."""
+        mujoco.mj_forward(self.model, self.data)
+        n = 0
+        for c in self.data.contact[: self.data.ncon]:
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if (g1 in self.robot_geoms) == (g2 in self.robot_geoms):
+                continue
+            other = g2 if g1 in self.robot_geoms else g1
+            top = self.data.geom_xpos[other][2] + self._half_height(other)
+            if top > GROUND_TOP and c.dist < 0:
+                n += 1
+        return n
+
+    def _half_height(self, g: int) -> float:
+        kind, size = self.model.geom_type[g], self.model.geom_size[g]
+        R = self.data.geom_xmat[g].reshape(3, 3)
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            return float(np.abs(R[2]) @ size)
+        if kind == mujoco.mjtGeom.mjGEOM_PLANE:
+            return 0.0
+        return float(self.model.geom_rbound[g])
+
+
+class GoalField:
+    """Shortest-path distances to one goal over the robot's free space.
+
+    ``distance(x, y)`` is continuous in the position: the smallest ``d(cell) + |p - centre|``
+    over the 3 x 3 cells around ``p``, where ``d`` is the 8-connected grid distance, so that it
+    decreases smoothly as the robot drives and equals the straight-line distance next to the
+    goal (the goal lies on a cell centre)."""
+
+    def __init__(self, free_space: OccupancyGrid, goal: tuple[float, float]) -> None:
+        self.grid = free_space
+        self.goal = (float(goal[0]), float(goal[1]))
+        self.field = distance_field(free_space, self.goal)
+
+    def distance(self, x: float, y: float) -> float:
+        g = self.grid
+        i, j = g.to_cell(x, y)
+        best = math.inf
+        h, w = self.field.shape
+        for a in range(max(i - 1, 0), min(i + 2, h)):
+            for b in range(max(j - 1, 0), min(j + 2, w)):
+                d = self.field[a, b]
+                if np.isfinite(d):
+                    cx, cy = g.to_world(a, b)
+                    best = min(best, d + math.hypot(x - cx, y - cy))
+        if not np.isfinite(best):  # off the grid's reachable cells: fall back to a straight line
+            best = math.hypot(x - self.goal[0], y - self.goal[1])
+        return best

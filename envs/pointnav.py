@@ -1,0 +1,554 @@
+"""PointNav: drive the differential-drive robot to a goal given relative to it, seeing the world
+through its forward camera (RGB and true depth), in the procedural ``indoor`` and ``street``
+scenes. Registered as ``SimDepth/PointNav-Indoor-v0`` and ``SimDepth/PointNav-Street-v0``
+(``envs.registration``); the manual is the docstring of :class:`PointNavEnv`."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import cv2
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from depth.metrics import MAX_DEPTH_INDOOR, MAX_DEPTH_STREET
+from envs.camera import FAR_M, CameraRenderer
+from envs.nav_world import MAX_BODY_SPEED, GoalField, NavWorld, Pose2D, body_velocity, wrap_angle
+from envs.occupancy import shortest_path
+
+DepthEncoding = Literal["uint8", "float"]
+OBS_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal", "stereo_rgb")
+"""Every observation key the environment offers."""
+DEFAULT_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal")
+POINTGOAL_MAX_M = 1000.0
+"""Upper bound of the goal distance in ``pointgoal`` (beyond any scene's extent), metres."""
+
+# Discrete actions (Habitat's PointNav set).
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = range(4)
+FORWARD_STEP_M = 0.25
+TURN_STEP_RAD = math.radians(10.0)
+
+
+def encode_depth(depth: np.ndarray, encoding: DepthEncoding, max_depth: float) -> np.ndarray:
+    """Depth maps ``(..., H, W)`` in metres (0 = no surface) as a ``(..., H, W, 1)`` observation.
+
+    ``"uint8"``: ``round(255 * min(depth, max_depth) / max_depth)``, with no surface (0) read as
+    ``max_depth`` (255): far, which is what the robot needs to know. A level is
+    ``max_depth / 255`` metres. ``"float"``: float32 metres (0 = no surface), capped at the
+    renderer's far plane ``FAR_M`` (nothing deeper is ever measured)."""
+    d = np.asarray(depth, dtype=np.float32)
+    if encoding == "float":
+        return np.minimum(d, np.float32(FAR_M))[..., None]
+    if encoding != "uint8":
+        raise ValueError(f"unknown depth encoding {encoding!r}; choose 'uint8' or 'float'")
+    far = np.where(d > 0, np.minimum(d, max_depth), max_depth)
+    return np.round(far * (255.0 / max_depth)).astype(np.uint8)[..., None]
+
+
+def decode_depth(obs: np.ndarray, encoding: DepthEncoding, max_depth: float) -> np.ndarray:
+    """The inverse of :func:`encode_depth`: ``(..., H, W)`` float32 metres (``uint8`` levels
+    back to metres, 255 meaning at least ``max_depth``)."""
+    if encoding == "float":
+        return np.asarray(obs[..., 0], dtype=np.float32)
+    return obs[..., 0].astype(np.float32) * np.float32(max_depth / 255.0)
+
+
+def depth_space(height: int, width: int, encoding: DepthEncoding, max_depth: float) -> spaces.Box:
+    """The observation space of a depth map in ``encoding``."""
+    if encoding == "uint8":
+        return spaces.Box(0, 255, (height, width, 1), np.uint8)
+    if encoding == "float":
+        return spaces.Box(0.0, FAR_M, (height, width, 1), np.float32)
+    raise ValueError(f"unknown depth encoding {encoding!r}; choose 'uint8' or 'float'")
+
+
+class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
+    """Point-goal navigation with a differential-drive robot in a procedural scene.
+
+    ## Description
+    Each episode places the robot at a random free pose and a goal at a random free point
+    whose shortest collision-free path from the start is ``min_goal_distance`` to
+    ``max_goal_distance`` metres long (checked on the scene's occupancy grid). The robot knows
+    the goal's distance and bearing (GPS + compass, as Habitat's PointNav) and sees through its
+    forward camera. Scenes: ``indoor`` (rooms, doorways, furniture) and ``street`` (a road
+    segment closed by barriers, with cones, barrels and crates in the lanes and parked cars at
+    its sides). A new scene is drawn from ``scene_seeds`` every ``episodes_per_scene`` resets.
+
+    The robot moves kinematically (see ``envs.nav_world``): each action becomes a forward
+    distance and a turn, driven in short sub-steps that stop at the first one that would touch
+    an obstacle (a collision).
+
+    ## Action Space
+    Continuous (default), ``Box(-1, 1, (2,), float32)``:
+
+    | index | action | unit after scaling |
+    |---|---|---|
+    | 0 | forward speed, times ``max_forward`` | m/s (negative: backwards) |
+    | 1 | turn rate, times ``max_turn`` | rad/s (positive: left, counter-clockwise) |
+
+    held for ``control_dt`` seconds; wheel speeds are clipped to the actuators' range (so a full
+    turn while driving at full speed is slower than commanded). Out-of-range values are
+    clipped to [-1, 1]; NaN or infinite values raise ``ValueError``.
+
+    Discrete (``discrete_actions=True``), ``Discrete(4)``:
+
+    | action | effect |
+    |---|---|
+    | 0 | stop: ends the episode (a success if within ``success_distance``) |
+    | 1 | forward 0.25 m |
+    | 2 | turn left 10° |
+    | 3 | turn right 10° |
+
+    ## Observation Space
+    A ``Dict`` with the keys in ``obs_keys`` (default ``rgb``, ``depth``, ``pointgoal``):
+
+    | key | space | meaning |
+    |---|---|---|
+    | ``rgb`` | ``Box(0, 255, (H, W, 3), uint8)`` | forward (left) camera image |
+    | ``depth`` | ``Box(0, 255, (H, W, 1), uint8)`` | true depth of the same camera, ``255 * min(d, max_depth) / max_depth``; no surface reads 255 |
+    | ``depth`` (``depth_encoding="float"``) | ``Box(0, 100, (H, W, 1), float32)`` | true planar depth in metres, 0 = no surface (100 m: the far plane) |
+    | ``pointgoal`` | ``Box([0, -pi], [1000, pi], (2,), float32)`` | straight-line distance to the goal (m) and its bearing in the robot frame (rad, positive to the left) |
+    | ``stereo_rgb`` | ``Box(0, 255, (H, W, 3), uint8)`` | right camera of the stereo pair |
+
+    The uint8 depth is what SB3's ``MultiInputPolicy`` passes to its CNN without warnings (it
+    divides by 255, so the CNN sees ``d / max_depth``); the float form is for analysis and for
+    other learners (SB3 would treat it as a non-image).
+
+    ## Rewards
+    ``reward = progress + time + collision + success`` with
+
+    | term | value | info key |
+    |---|---|---|
+    | progress | ``progress_weight * (previous - current shortest-path distance to the goal)`` | ``reward_progress`` |
+    | time | ``-time_penalty`` every step | ``reward_time`` |
+    | collision | ``-collision_penalty`` on a step that hit an obstacle | ``reward_collision`` |
+    | success | ``+success_bonus`` on the step that succeeds | ``reward_success`` |
+
+    ## Starting State
+    A uniformly drawn free cell and heading; the goal as above. ``reset(options=...)`` may fix
+    ``scene_seed`` (int), ``start`` (``(x, y, yaw)``) and ``goal`` (``(x, y)``); a start in an
+    obstacle or a goal that cannot be reached from it raises ``ValueError``.
+
+    ## Episode End
+    Termination: continuous, on reaching ``success_distance`` of the goal (shortest-path
+    distance); discrete, on ``stop`` (a success only within ``success_distance``). Truncation
+    is left to ``TimeLimit`` (500 steps for the registered ids).
+
+    ## Info
+    | key | meaning |
+    |---|---|
+    | ``is_success`` | the episode succeeded |
+    | ``distance_to_goal`` | shortest-path distance to the goal, m |
+    | ``spl`` | success weighted by path length, ``S * l / max(p, l)`` with ``l`` the shortest path from the start and ``p`` the path driven |
+    | ``collisions`` | steps with a collision so far |
+    | ``collided`` | this step hit an obstacle |
+    | ``path_length`` | distance driven so far, m |
+    | ``reward_*`` | the reward terms above |
+    | ``scene_seed`` | the seed of the current scene |
+    | ``depth_true`` | with ``info_depth_true=True``: exact depth, float32 ``(H, W)`` m, 0 = none |
+
+    ## Arguments
+    | argument | default | meaning |
+    |---|---|---|
+    | ``scene`` | ``"indoor"`` | ``"indoor"`` or ``"street"`` |
+    | ``height``, ``width`` | 96, 320 | camera image size (the datasets' 10:3 aspect) |
+    | ``obs_keys`` | ``("rgb", "depth", "pointgoal")`` | any of ``rgb``, ``depth``, ``pointgoal``, ``stereo_rgb`` |
+    | ``depth_encoding`` | ``"uint8"`` | ``"uint8"`` or ``"float"`` (metres) |
+    | ``max_depth`` | 10 indoor, 80 street | depth of uint8 level 255, m |
+    | ``discrete_actions`` | False | Habitat's four actions instead of ``Box(2)`` |
+    | ``max_forward``, ``max_turn`` | 1.0 m/s, pi/2 rad/s | continuous action scale |
+    | ``control_dt`` | 0.25 | seconds per continuous action |
+    | ``success_distance`` | 0.3 | m |
+    | ``progress_weight``, ``time_penalty``, ``collision_penalty``, ``success_bonus`` | 1.0, 0.01, 0.1, 2.5 | reward weights |
+    | ``min_goal_distance``, ``max_goal_distance`` | 1.5, 10 (indoor) / 20 (street) | shortest-path start-goal range, m |
+    | ``scene_seeds`` | ``range(8)`` | scene seeds to draw from |
+    | ``episodes_per_scene`` | 4 | resets between scene changes (building one takes ~0.2 s) |
+    | ``rooms`` | None | indoor room grid ``(nx, ny)``; None: drawn per scene |
+    | ``street_length``, ``street_obstacles`` | 30, 8 | street segment (m) and props in its lanes |
+    | ``grid_resolution`` | 0.1 | occupancy-grid cell, m |
+    | ``texture_size`` | 128 | scene texture side, pixels |
+    | ``info_depth_true`` | False | add the exact depth to ``info`` |
+    | ``render_mode`` | None | ``"rgb_array"``: a top-down map with the robot, its path, the shortest path and the goal |
+
+    ## Version History
+    * v0: first version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        scene: Literal["indoor", "street"] = "indoor",
+        height: int = 96,
+        width: int = 320,
+        obs_keys: Sequence[str] = DEFAULT_KEYS,
+        depth_encoding: DepthEncoding = "uint8",
+        max_depth: float | None = None,
+        discrete_actions: bool = False,
+        max_forward: float = 1.0,
+        max_turn: float = math.pi / 2,
+        control_dt: float = 0.25,
+        success_distance: float = 0.3,
+        progress_weight: float = 1.0,
+        time_penalty: float = 0.01,
+        collision_penalty: float = 0.1,
+        success_bonus: float = 2.5,
+        min_goal_distance: float = 1.5,
+        max_goal_distance: float | None = None,
+        scene_seeds: Sequence[int] = tuple(range(8)),
+        episodes_per_scene: int = 4,
+        rooms: tuple[int, int] | None = None,
+        street_length: float = 30.0,
+        street_obstacles: int = 8,
+        grid_resolution: float = 0.1,
+        texture_size: int = 128,
+        info_depth_true: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        if scene not in ("indoor", "street"):
+            raise ValueError(f"unknown scene {scene!r}; choose 'indoor' or 'street'")
+        unknown = [k for k in obs_keys if k not in OBS_KEYS]
+        if unknown or not obs_keys:
+            raise ValueError(
+                f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}"
+                if unknown
+                else "obs_keys is empty"
+            )
+        if depth_encoding not in ("uint8", "float"):
+            raise ValueError(
+                f"unknown depth encoding {depth_encoding!r}; choose 'uint8' or 'float'"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} not supported; use 'rgb_array' or None")
+        if not scene_seeds:
+            raise ValueError("scene_seeds is empty")
+        if episodes_per_scene < 1:
+            raise ValueError(f"episodes_per_scene must be >= 1, got {episodes_per_scene}")
+        if height < 8 or width < 8:
+            raise ValueError(f"camera size must be at least 8x8, got {height}x{width}")
+        if max_forward <= 0 or max_turn <= 0 or control_dt <= 0:
+            raise ValueError("max_forward, max_turn and control_dt must be positive")
+        self.scene_name = scene
+        self.height, self.width = int(height), int(width)
+        self.obs_keys = tuple(dict.fromkeys(obs_keys))
+        self.depth_encoding: DepthEncoding = depth_encoding
+        default_far = MAX_DEPTH_INDOOR if scene == "indoor" else MAX_DEPTH_STREET
+        self.max_depth = float(default_far if max_depth is None else max_depth)
+        self.discrete_actions = discrete_actions
+        self.max_forward = float(min(max_forward, MAX_BODY_SPEED))
+        self.max_turn, self.control_dt = float(max_turn), float(control_dt)
+        self.success_distance = float(success_distance)
+        self.progress_weight, self.time_penalty = float(progress_weight), float(time_penalty)
+        self.collision_penalty, self.success_bonus = float(collision_penalty), float(success_bonus)
+        self.min_goal_distance = float(min_goal_distance)
+        default_max = 10.0 if scene == "indoor" else 20.0
+        self.max_goal_distance = float(
+            default_max if max_goal_distance is None else max_goal_distance
+        )
+        if not 0 <= self.min_goal_distance < self.max_goal_distance:
+            raise ValueError("need 0 <= min_goal_distance < max_goal_distance")
+        self.scene_seeds = tuple(int(s) for s in scene_seeds)
+        self.episodes_per_scene = int(episodes_per_scene)
+        self._world_kwargs = dict(
+            texture_size=texture_size,
+            grid_resolution=grid_resolution,
+            street_length=street_length,
+            street_obstacles=street_obstacles,
+            rooms=rooms,
+        )
+        self.info_depth_true = info_depth_true
+        self.render_mode = render_mode
+
+        if discrete_actions:
+            self.action_space = spaces.Discrete(4)
+        else:
+            self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        obs = {
+            "rgb": spaces.Box(0, 255, (self.height, self.width, 3), np.uint8),
+            "stereo_rgb": spaces.Box(0, 255, (self.height, self.width, 3), np.uint8),
+            "depth": depth_space(self.height, self.width, depth_encoding, self.max_depth),
+            "pointgoal": spaces.Box(
+                np.array([0.0, -math.pi], np.float32),
+                np.array([POINTGOAL_MAX_M, math.pi], np.float32),
+                (2,),
+                np.float32,
+            ),
+        }
+        self.observation_space = spaces.Dict({k: obs[k] for k in self.obs_keys})
+
+        self.world: NavWorld | None = None
+        self._renderer: CameraRenderer | None = None
+        self._world_seed: int | None = None
+        self._episodes_in_scene = 0
+        self._goal_field: GoalField | None = None
+        self._frame_depth: np.ndarray | None = None
+
+    # ------------------------------------------------------------------------------------
+    # Gymnasium API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"scene_seed", "start", "goal"}
+        if unknown:
+            raise ValueError(
+                f"unknown reset options {sorted(unknown)}; use scene_seed, start, goal"
+            )
+        if seed is not None:
+            self._episodes_in_scene = 0  # a reseeded env starts a fresh scene sequence
+        if "scene_seed" in options:
+            scene_seed = int(options["scene_seed"])
+        elif self._world_seed is None or self._episodes_in_scene % self.episodes_per_scene == 0:
+            scene_seed = self.scene_seeds[int(self.np_random.integers(len(self.scene_seeds)))]
+        else:
+            scene_seed = self._world_seed
+        self._load_scene(scene_seed)
+        self._episodes_in_scene += 1
+
+        start, goal = self._draw_episode(options.get("start"), options.get("goal"))
+        assert self.world is not None and self._goal_field is not None
+        self.world.set_pose(start)
+        self._start = start
+        self._path = [start.xy]
+        self._geodesic = self._goal_field.distance(start.x, start.y)
+        self._shortest = self._geodesic
+        self._path_length = 0.0
+        self._collisions = 0
+        self._success = False
+        self._planned_path: np.ndarray | None = None
+        obs = self._get_obs()
+        return obs, self._get_info(collided=False, reward_info=None)
+
+    def step(
+        self, action: np.ndarray | int
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        forward, turn, stop = self._decode_action(action)
+        travelled, collided = self.world.move(forward, turn)
+        pose = self.world.pose
+        self._path_length += travelled
+        self._collisions += int(collided)
+        if travelled > 0:
+            self._path.append(pose.xy)
+        previous = self._geodesic
+        self._geodesic = self._goal_field.distance(pose.x, pose.y)
+        within = bool(self._geodesic <= self.success_distance)
+        if self.discrete_actions:
+            success, terminated = stop and within, stop
+        else:
+            success = terminated = within
+        self._success = success
+        reward, reward_info = self._get_rew(previous - self._geodesic, collided, success)
+        obs = self._get_obs()
+        return obs, reward, terminated, False, self._get_info(collided, reward_info)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array" or self.world is None:
+            return None
+        return self._top_down()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.world = None
+
+    # ------------------------------------------------------------------------------------
+    # Pieces
+
+    def _decode_action(self, action: np.ndarray | int) -> tuple[float, float, bool]:
+        """``(forward metres, turn radians, stop)`` of one action."""
+        if self.discrete_actions:
+            a = np.asarray(action)
+            if a.size != 1 or not np.issubdtype(a.dtype, np.integer) or not 0 <= int(a) < 4:
+                raise ValueError(f"discrete action must be an integer in 0..3, got {action!r}")
+            a = int(a)
+            forward = FORWARD_STEP_M if a == MOVE_FORWARD else 0.0
+            turn = {TURN_LEFT: TURN_STEP_RAD, TURN_RIGHT: -TURN_STEP_RAD}.get(a, 0.0)
+            return forward, turn, a == STOP
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (2,):
+            raise ValueError(f"continuous action must have 2 values, got shape {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action contains NaN or infinite values: {action!r}")
+        a = np.clip(a, -1.0, 1.0)
+        v, w = body_velocity(a[0] * self.max_forward, a[1] * self.max_turn)
+        return v * self.control_dt, w * self.control_dt, False
+
+    def _get_rew(
+        self, progress: float, collided: bool, success: bool
+    ) -> tuple[float, dict[str, float]]:
+        reward_info = {
+            "reward_progress": float(self.progress_weight * progress),
+            "reward_time": -self.time_penalty,
+            "reward_collision": -self.collision_penalty if collided else 0.0,
+            "reward_success": self.success_bonus if success else 0.0,
+        }
+        return float(sum(reward_info.values())), reward_info
+
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        assert self.world is not None and self._renderer is not None
+        frame = self._renderer.render(self.world.data, "robot/cam2")
+        self._frame_depth = frame.depth
+        obs: dict[str, np.ndarray] = {}
+        for key in self.obs_keys:
+            if key == "rgb":
+                obs[key] = frame.rgb
+            elif key == "depth":
+                obs[key] = encode_depth(frame.depth, self.depth_encoding, self.max_depth)
+            elif key == "pointgoal":
+                obs[key] = self._pointgoal()
+            else:
+                obs[key] = self._renderer.render(self.world.data, "robot/cam3").rgb
+        return obs
+
+    def _pointgoal(self) -> np.ndarray:
+        pose = self.world.pose
+        gx, gy = self._goal_field.goal
+        dist = math.hypot(gx - pose.x, gy - pose.y)
+        bearing = wrap_angle(math.atan2(gy - pose.y, gx - pose.x) - pose.yaw)
+        # float32 rounding is monotone, so the values stay inside the float32 bounds.
+        return np.array([dist, bearing], np.float32)
+
+    def _get_info(self, collided: bool, reward_info: dict[str, float] | None) -> dict[str, Any]:
+        spl = 0.0
+        if self._success:
+            spl = self._shortest / max(self._path_length, self._shortest, 1e-9)
+        info: dict[str, Any] = {
+            "is_success": bool(self._success),
+            "distance_to_goal": float(self._geodesic),
+            "spl": float(spl),
+            "collisions": int(self._collisions),
+            "collided": bool(collided),
+            "path_length": float(self._path_length),
+            "scene_seed": self._world_seed,
+        }
+        if reward_info is not None:
+            info.update(reward_info)
+        if self.info_depth_true:
+            info["depth_true"] = self._frame_depth.copy()
+        return info
+
+    # ------------------------------------------------------------------------------------
+    # Scenes and episodes
+
+    def _load_scene(self, seed: int) -> None:
+        if self.world is not None and seed == self._world_seed:
+            return
+        if self._renderer is not None:
+            self._renderer.close()
+        self.world = NavWorld(self.scene_name, seed, **self._world_kwargs)
+        self._renderer = CameraRenderer(self.world.model, self.height, self.width)
+        self._world_seed = seed
+        self._episodes_in_scene = 0
+        self._map_base: np.ndarray | None = None
+
+    def _draw_episode(
+        self, start: Sequence[float] | None, goal: Sequence[float] | None
+    ) -> tuple[Pose2D, GoalField]:
+        """The start pose, with the goal field set for the goal (given or drawn)."""
+        world = self.world
+        grid = world.free_space
+        rng = self.np_random
+        if start is not None:
+            if len(start) != 3:
+                raise ValueError(f"start must be (x, y, yaw), got {start!r}")
+            start_pose = Pose2D(float(start[0]), float(start[1]), wrap_angle(float(start[2])))
+            if not world.is_free(start_pose.x, start_pose.y):
+                raise ValueError(f"start {tuple(start)} is not in free space for the robot")
+        if goal is not None:
+            if len(goal) != 2:
+                raise ValueError(f"goal must be (x, y), got {goal!r}")
+            if not world.is_free(float(goal[0]), float(goal[1])):
+                raise ValueError(f"goal {tuple(goal)} is not in free space for the robot")
+            self._goal_field = GoalField(grid, (float(goal[0]), float(goal[1])))
+            if start is None:
+                start_pose = self._draw_start(rng)
+                if start_pose is None:
+                    raise ValueError(
+                        f"no free start lies {self.min_goal_distance}-{self.max_goal_distance} m "
+                        f"from goal {tuple(goal)}"
+                    )
+            if not math.isfinite(self._goal_field.field[grid.to_cell(start_pose.x, start_pose.y)]):
+                raise ValueError(f"goal {tuple(goal)} cannot be reached from start {start_pose}")
+            return start_pose, self._goal_field
+        area = np.argwhere(world.episode_area)
+        if len(area) == 0:
+            raise RuntimeError(f"scene {self._world_seed} has no free space for the robot")
+        for _ in range(50):
+            gi, gj = area[int(rng.integers(len(area)))]
+            self._goal_field = GoalField(grid, grid.to_world(gi, gj))
+            if start is not None:
+                d = self._goal_field.field[grid.to_cell(start_pose.x, start_pose.y)]
+                if self.min_goal_distance <= d <= self.max_goal_distance:
+                    return start_pose, self._goal_field
+                continue
+            drawn = self._draw_start(rng)
+            if drawn is not None:
+                return drawn, self._goal_field
+        raise RuntimeError(
+            f"could not draw a start and goal {self.min_goal_distance}-{self.max_goal_distance} m "
+            f"apart in scene {self._world_seed}"
+        )
+
+    def _draw_start(self, rng: np.random.Generator) -> Pose2D | None:
+        field = self._goal_field.field
+        ok = (
+            self.world.episode_area
+            & (field >= self.min_goal_distance)
+            & (field <= self.max_goal_distance)
+        )
+        cells = np.argwhere(ok)
+        if len(cells) == 0:
+            return None
+        i, j = cells[int(rng.integers(len(cells)))]
+        x, y = self.world.free_space.to_world(i, j)
+        return Pose2D(x, y, float(rng.uniform(-math.pi, math.pi)))
+
+    # ------------------------------------------------------------------------------------
+    # Rendering
+
+    def _top_down(self, max_side: int = 480) -> np.ndarray:
+        world = self.world
+        grid = world.free_space
+        h, w = grid.occupied.shape
+        scale = max(1, int(max_side // max(h, w)))
+        if self._map_base is None:
+            img = np.full((h, w, 3), 235, np.uint8)
+            img[grid.occupied] = (170, 170, 170)  # too close for the robot's centre
+            img[world.occupancy.occupied] = (60, 60, 60)  # obstacles
+            self._map_base = cv2.resize(
+                img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST
+            )
+        img = self._map_base.copy()
+
+        def px(xy) -> tuple[int, int]:
+            return (
+                int(round(((xy[0] - grid.x0) / grid.res) * scale)),
+                int(round(((xy[1] - grid.y0) / grid.res) * scale)),
+            )
+
+        if self._planned_path is None:
+            path = shortest_path(grid, (self._start.x, self._start.y), self._goal_field.goal)
+            self._planned_path = np.empty((0, 2)) if path is None else path
+        if len(self._planned_path) > 1:
+            pts = np.array([px(p) for p in self._planned_path], np.int32)
+            cv2.polylines(img, [pts], False, (90, 160, 240), max(1, scale // 2), cv2.LINE_AA)
+        if len(self._path) > 1:
+            pts = np.array([px(p) for p in self._path], np.int32)
+            cv2.polylines(img, [pts], False, (220, 60, 60), max(1, scale // 2), cv2.LINE_AA)
+        r_goal = max(2, int(self.success_distance / grid.res * scale))
+        cv2.circle(img, px(self._goal_field.goal), r_goal, (40, 170, 60), -1, cv2.LINE_AA)
+        pose = world.pose
+        r = max(2, int(0.25 / grid.res * scale))
+        cv2.circle(img, px(pose.xy), r, (30, 60, 200), -1, cv2.LINE_AA)
+        tip = pose.xy + 0.5 * np.array([math.cos(pose.yaw), math.sin(pose.yaw)])
+        cv2.line(img, px(pose.xy), px(tip), (250, 200, 40), max(1, scale // 2), cv2.LINE_AA)
+        # Image rows grow with y: flip so that +y points up, as on a map.
+        return np.ascontiguousarray(img[::-1])
