@@ -152,6 +152,17 @@ def _write(out_stem: Path, depth: np.ndarray, args: argparse.Namespace, written:
         cv2.imwrite(f"{out_stem}_depth.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
 
+def _check_device(name: str) -> None:
+    import torch
+
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise UserError(f"not a torch device: {name!r} (try cpu or cuda)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise UserError("--device cuda given, but no CUDA device is available here")
+
+
 def run(args: argparse.Namespace) -> int:
     from depth.estimator import DepthEstimator, ImageInputError
     from depth.networks.weights import CheckpointError
@@ -161,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
     if not (args.npy or args.png):
         raise UserError("nothing to write: both --no-npy and --no-png given")
     jobs = _resolve(list(args.paths))
+    _check_device(args.device)
     try:
         est = DepthEstimator.from_checkpoint(
             args.checkpoint,

@@ -108,6 +108,8 @@ def test_predict_errors(inputs, tmp_path, capsys):
     broken.write_bytes(b"\x89PNG broken")
     assert _run(["--checkpoint", ckpt, "--out", tmp_path / "o", broken]) == 2
     assert "cannot read image" in capsys.readouterr().err
+    assert _run(["--checkpoint", ckpt, "--device", "bogus", img]) == 2
+    assert "not a torch device" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     assert _run(["--checkpoint", ckpt, tmp_path / "empty"]) == 2
     assert "holds no images or videos" in capsys.readouterr().err
