@@ -65,7 +65,8 @@ def occupancy_from_model(
     for g in range(model.ngeom):
         if model.geom_bodyid[g] in skip or model.geom_rgba[g, 3] == 0:
             continue
-        kind, size = model.geom_type[g], model.geom_size[g]
+        # As an enum: ``np.int32 in (enum, enum)`` is False even when ``==`` holds.
+        kind, size = G(int(model.geom_type[g])), model.geom_size[g]
         pos, R = data.geom_xpos[g], data.geom_xmat[g].reshape(3, 3)
         if kind == G.mjGEOM_BOX:
             half_z = np.abs(R[2]) @ size

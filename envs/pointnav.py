@@ -280,6 +280,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self.observation_space = spaces.Dict({k: obs[k] for k in self.obs_keys})
 
         self.world: NavWorld | None = None
+        self._planned_path: np.ndarray | None = None
         self._renderer: CameraRenderer | None = None
         self._world_seed: int | None = None
         self._episodes_in_scene = 0
@@ -358,6 +359,31 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             self._renderer.close()
             self._renderer = None
         self.world = None
+
+    # ------------------------------------------------------------------------------------
+    # Privileged state, for scripted baselines, tests and analysis (never in observations)
+
+    @property
+    def robot_pose(self) -> Pose2D:
+        """The robot's ground pose ``(x, y, yaw)`` in the world frame."""
+        if self.world is None:
+            raise RuntimeError("call reset() first")
+        return self.world.pose
+
+    @property
+    def goal(self) -> tuple[float, float]:
+        """The goal ``(x, y)`` in the world frame, metres."""
+        if self._goal_field is None:
+            raise RuntimeError("call reset() first")
+        return self._goal_field.goal
+
+    def shortest_path(self) -> np.ndarray:
+        """Waypoints ``(N, 2)`` of a shortest collision-free path from the episode's start to
+        the goal on the grid (cell centres), metres."""
+        if self._planned_path is None:
+            path = shortest_path(self.world.free_space, (self._start.x, self._start.y), self.goal)
+            self._planned_path = np.empty((0, 2)) if path is None else path
+        return self._planned_path
 
     # ------------------------------------------------------------------------------------
     # Pieces
@@ -534,11 +560,9 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
                 int(round(((xy[1] - grid.y0) / grid.res) * scale)),
             )
 
-        if self._planned_path is None:
-            path = shortest_path(grid, (self._start.x, self._start.y), self._goal_field.goal)
-            self._planned_path = np.empty((0, 2)) if path is None else path
-        if len(self._planned_path) > 1:
-            pts = np.array([px(p) for p in self._planned_path], np.int32)
+        planned = self.shortest_path()
+        if len(planned) > 1:
+            pts = np.array([px(p) for p in planned], np.int32)
             cv2.polylines(img, [pts], False, (90, 160, 240), max(1, scale // 2), cv2.LINE_AA)
         if len(self._path) > 1:
             pts = np.array([px(p) for p in self._path], np.int32)

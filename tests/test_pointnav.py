@@ -1,0 +1,301 @@
+"""PointNav environment: registration, both checkers, determinism, reward bookkeeping, motion
+and collisions against MuJoCo's own collision detection, a scripted shortest-path policy, a
+wall-driving policy, rendering and bad input."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import envs  # noqa: F401  (registers the ids)
+from envs.nav_world import wrap_angle
+from envs.pointnav import (
+    FORWARD_STEP_M,
+    MOVE_FORWARD,
+    STOP,
+    TURN_LEFT,
+    TURN_STEP_RAD,
+    PointNavEnv,
+    decode_depth,
+    encode_depth,
+)
+from envs.registration import ENV_IDS
+
+# Small and quick: one scene, tiny textures, a two-room flat.
+FAST = dict(height=48, width=160, scene_seeds=(3,), texture_size=16)
+INDOOR = dict(FAST, rooms=(2, 1))
+
+
+def _make(env_id: str = ENV_IDS[0], **kwargs) -> gym.Env:
+    extra = INDOOR if "Indoor" in env_id else dict(FAST, street_length=20.0)
+    return gym.make(env_id, **{**extra, **kwargs})
+
+
+@pytest.mark.parametrize("discrete", [False, True], ids=["box", "discrete"])
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_checkers_pass_without_warnings(env_id, discrete):
+    env = _make(env_id, discrete_actions=discrete, render_mode="rgb_array")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped, skip_render_check=False)
+        sb3_check_env(env)
+    env.close()
+
+
+def test_registered_ids_and_spaces():
+    env = _make()
+    assert env.spec.max_episode_steps == 500 and env.spec.id == "SimDepth/PointNav-Indoor-v0"
+    space = env.observation_space
+    assert set(space.spaces) == {"rgb", "depth", "pointgoal"}
+    assert space["rgb"].shape == (48, 160, 3) and space["rgb"].dtype == np.uint8
+    assert space["depth"].shape == (48, 160, 1) and space["depth"].dtype == np.uint8
+    assert env.action_space == gym.spaces.Box(-1, 1, (2,), np.float32)
+    with pytest.raises(gym.error.Error):
+        gym.make("SimDepth/PointNav-Nowhere-v0")
+    env.close()
+
+
+def test_determinism_for_a_seed():
+    runs = []
+    for _ in range(2):
+        env = _make(info_depth_true=True)
+        env.action_space.seed(5)
+        obs, info = env.reset(seed=11)
+        trace = [(obs, 0.0, info)]
+        for _ in range(6):
+            obs, r, _, _, info = env.step(env.action_space.sample())
+            trace.append((obs, r, info))
+        runs.append(trace)
+        env.close()
+    for (o1, r1, i1), (o2, r2, i2) in zip(*runs, strict=True):
+        for k in o1:
+            np.testing.assert_array_equal(o1[k], o2[k])
+        assert r1 == r2
+        np.testing.assert_array_equal(i1["depth_true"], i2["depth_true"])
+        assert {k: v for k, v in i1.items() if k != "depth_true"} == {
+            k: v for k, v in i2.items() if k != "depth_true"
+        }
+
+
+def test_reward_terms_add_up_and_info_keys():
+    env = _make(collision_penalty=0.3, time_penalty=0.02, progress_weight=2.0)
+    env.reset(seed=2)
+    env.action_space.seed(0)
+    for _ in range(15):
+        _, r, term, _, info = env.step(env.action_space.sample())
+        terms = [
+            info[k]
+            for k in ("reward_progress", "reward_time", "reward_collision", "reward_success")
+        ]
+        assert r == pytest.approx(sum(terms), abs=1e-12)
+        assert info["reward_time"] == -0.02
+        assert info["reward_collision"] == (-0.3 if info["collided"] else 0.0)
+        for key in ("is_success", "distance_to_goal", "spl", "collisions", "path_length"):
+            assert key in info
+        if term:
+            break
+    env.close()
+
+
+def test_depth_observation_encodes_true_depth():
+    env = _make(info_depth_true=True, max_depth=8.0)
+    obs, info = env.reset(seed=0)
+    true = info["depth_true"]
+    assert true.dtype == np.float32 and true.shape == (48, 160)
+    np.testing.assert_array_equal(obs["depth"], encode_depth(true, "uint8", 8.0))
+    back = decode_depth(obs["depth"], "uint8", 8.0)
+    near = (true > 0) & (true < 8.0)
+    assert np.abs(back - true)[near].max() <= 8.0 / 255 / 2 + 1e-6
+    env.close()
+    env = _make(depth_encoding="float", info_depth_true=True)
+    obs, info = env.reset(seed=0)
+    assert obs["depth"].dtype == np.float32
+    np.testing.assert_array_equal(obs["depth"][..., 0], info["depth_true"])
+    env.close()
+
+
+def test_pointgoal_is_distance_and_bearing_in_robot_frame():
+    env = _make(obs_keys=("pointgoal", "stereo_rgb"))
+    obs, _ = env.reset(seed=4)
+    assert set(obs) == {"pointgoal", "stereo_rgb"}
+    u = env.unwrapped
+    pose, (gx, gy) = u.robot_pose, u.goal
+    dist, bearing = obs["pointgoal"]
+    assert dist == pytest.approx(math.hypot(gx - pose.x, gy - pose.y), rel=1e-6)
+    # Rotating the goal vector into the robot frame: x forward, y left.
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    fx, fy = c * (gx - pose.x) + s * (gy - pose.y), -s * (gx - pose.x) + c * (gy - pose.y)
+    assert bearing == pytest.approx(math.atan2(fy, fx), abs=1e-5)
+    env.close()
+
+
+def test_discrete_actions_move_and_turn_exactly():
+    env = _make(discrete_actions=True)
+    env.reset(seed=1)
+    u = env.unwrapped
+    p0 = u.robot_pose
+    env.step(TURN_LEFT)
+    assert wrap_angle(u.robot_pose.yaw - p0.yaw) == pytest.approx(TURN_STEP_RAD)
+    _, _, _, _, info = env.step(MOVE_FORWARD)
+    if not info["collided"]:
+        assert info["path_length"] == pytest.approx(FORWARD_STEP_M)
+        moved = math.hypot(u.robot_pose.x - p0.x, u.robot_pose.y - p0.y)
+        assert moved == pytest.approx(FORWARD_STEP_M, abs=1e-9)
+    _, _, term, _, info = env.step(STOP)
+    assert term and not info["is_success"]  # stop far from the goal: over, no success
+    env.close()
+
+
+def _clear(world, a: np.ndarray, b: np.ndarray) -> bool:
+    n = max(2, int(np.hypot(*(b - a)) / 0.03))
+    return all(world.is_free(*(a + t * (b - a))) for t in np.linspace(0, 1, n))
+
+
+def _follow_path(env: gym.Env, discrete: bool, max_steps: int = 400) -> dict:
+    """A scripted policy: steer towards the farthest point of the shortest path, up to 1 m
+    ahead, that the robot can reach in a straight line."""
+    u = env.unwrapped
+    path = u.shortest_path()
+    info: dict = {}
+    k = 0
+    for _ in range(max_steps):
+        pose = u.robot_pose
+        window = path[k : k + 12]
+        k += int(np.argmin(np.hypot(*(window - pose.xy).T)))
+        ahead = k
+        for m in range(k + 1, min(k + 11, len(path))):
+            if _clear(u.world, pose.xy, path[m]):
+                ahead = m
+        tx, ty = path[ahead]
+        bearing = wrap_angle(math.atan2(ty - pose.y, tx - pose.x) - pose.yaw)
+        if discrete:
+            if info and info["distance_to_goal"] <= u.success_distance:
+                action = STOP
+            elif abs(bearing) > TURN_STEP_RAD / 2:
+                action = TURN_LEFT if bearing > 0 else 3
+            else:
+                action = MOVE_FORWARD
+        else:
+            turn = np.clip(bearing / (u.max_turn * u.control_dt), -1, 1)
+            forward = max(0.0, math.cos(bearing)) ** 4 * 0.6
+            action = np.array([forward, turn], np.float32)
+        _, _, term, trunc, info = env.step(action)
+        if term or trunc:
+            break
+    return info
+
+
+@pytest.mark.parametrize("discrete", [False, True], ids=["box", "discrete"])
+def test_shortest_path_policy_reaches_goal_with_spl_near_one(discrete):
+    env = _make(discrete_actions=discrete)
+    env.reset(seed=7)
+    info = _follow_path(env, discrete)
+    assert info["is_success"] and info["collisions"] == 0
+    assert info["spl"] > 0.9
+    env.close()
+
+
+def test_street_shortest_path_policy_succeeds():
+    env = _make(ENV_IDS[1])
+    env.reset(seed=3)
+    info = _follow_path(env, discrete=False)
+    assert info["is_success"] and info["spl"] > 0.9
+    env.close()
+
+
+def test_driving_into_a_wall_collides_without_success():
+    env = _make()
+    env.reset(seed=0)
+    infos = [env.step(np.array([1.0, 0.0], np.float32))[4] for _ in range(120)]
+    last = infos[-1]
+    assert last["collisions"] > 0 and not last["is_success"]
+    assert all(i["reward_collision"] < 0 for i in infos if i["collided"])
+    # Stuck against the wall, the robot no longer moves forward.
+    assert infos[-1]["path_length"] == infos[-2]["path_length"]
+    env.close()
+
+
+def test_free_poses_have_no_contacts_and_blocked_moves_stop_short():
+    env = _make()
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    rng = np.random.default_rng(0)
+    free = np.argwhere(~world.free_space.occupied)
+    from envs.nav_world import Pose2D
+
+    for i, j in free[rng.choice(len(free), 40, replace=False)]:
+        x, y = world.free_space.to_world(i, j)
+        world.set_pose(Pose2D(x, y, rng.uniform(-np.pi, np.pi)))
+        assert world.robot_contacts() == 0, (x, y)
+    # Deep inside an obstacle the robot's geoms do touch the scene.
+    occ = np.argwhere(world.occupancy.occupied)
+    i, j = occ[len(occ) // 2]
+    world.set_pose(Pose2D(*world.occupancy.to_world(i, j), 0.0))
+    assert world.robot_contacts() > 0
+    env.close()
+
+
+def test_options_fix_start_and_goal_and_bad_ones_raise():
+    env = _make()
+    env.reset(seed=0)
+    u = env.unwrapped
+    start = (*u.robot_pose.xy, 0.3)
+    goal = u.goal
+    obs, info = env.reset(options={"start": start, "goal": goal, "scene_seed": 3})
+    assert u.robot_pose.x == pytest.approx(start[0]) and u.goal == pytest.approx(goal)
+    occupied = np.argwhere(u.world.occupancy.occupied)[0]
+    wall = u.world.occupancy.to_world(*occupied)
+    with pytest.raises(ValueError, match="free space"):
+        env.reset(options={"start": (*wall, 0.0)})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(options={"goal_xy": goal})
+    env.close()
+
+
+def test_bad_actions_and_arguments():
+    env = _make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([np.nan, 0.0], np.float32))
+    with pytest.raises(ValueError, match="2 values"):
+        env.step(np.zeros(3, np.float32))
+    env.close()
+    # Out of range is clipped: the same motion as full speed.
+    a, b = _make(), _make()
+    a.reset(seed=5)
+    b.reset(seed=5)
+    a.step(np.array([7.0, -3.0], np.float32))
+    b.step(np.array([1.0, -1.0], np.float32))
+    assert a.unwrapped.robot_pose == b.unwrapped.robot_pose
+    a.close()
+    b.close()
+    d = _make(discrete_actions=True)
+    d.reset(seed=0)
+    with pytest.raises(ValueError, match="0..3"):
+        d.step(4)
+    d.close()
+    with pytest.raises(ValueError, match="unknown observation keys"):
+        PointNavEnv(obs_keys=("rgb", "lidar"))
+    with pytest.raises(ValueError, match="unknown scene"):
+        PointNavEnv(scene="forest")
+    with pytest.raises(ValueError, match="depth encoding"):
+        PointNavEnv(depth_encoding="png")
+
+
+def test_render_top_down_shows_robot_path_and_goal():
+    env = _make(render_mode="rgb_array")
+    env.reset(seed=7)
+    for _ in range(5):
+        env.step(np.array([0.5, 0.2], np.float32))
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+    colours = {tuple(c) for c in img.reshape(-1, 3)[::7]}
+    assert (40, 170, 60) in colours  # goal
+    assert (30, 60, 200) in colours  # robot
+    env.close()
