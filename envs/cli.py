@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("agents.demo", "the main job on built-in defaults, written as demo_out/report.md"),
     "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
     "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
+    "train-depth": ("depth.train", "train BDEdepth (or the Monodepth2 baseline) self-supervised, M or MS"),
     "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),
     "export-kitti-gt": ("depth.export_kitti_gt", "export KITTI ground-truth depth of a split to .npz"),
 }

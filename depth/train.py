@@ -1,0 +1,521 @@
+"""``simdepth train-depth``: BDEdepth self-supervised training, M (monocular) or MS (+ stereo).
+
+Read top to bottom: the config, seeding, data, networks, then the loop. Everything random is a
+pure function of (seed, epoch, step), so ``--resume`` after a kill continues exactly.
+
+    simdepth train-depth --data data/street --out runs/street_bdedepth --epochs 20
+    torchrun --nproc_per_node 2 -m depth.train --data data/street --out runs/ddp
+
+The run folder holds ``config.json``, TensorBoard logs (``tb/``), ``last.pth`` (every
+``--checkpoint-every`` steps and at the end), ``best.pth`` (lowest validation abs_rel) and
+``log.jsonl`` (one line per validation).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+PRESETS = ("bdedepth", "monodepth2")
+
+
+@dataclass
+class TrainConfig:
+    """Every knob of a training run (the CLI is built from these fields)."""
+
+    data: str = ""
+    """dataset root: a `simdepth generate` folder, or KITTI raw (with --dataset kitti)"""
+    out: str = "runs/depth"
+    """run folder"""
+    dataset: str = "sim"
+    """sim (generated layout) or kitti (raw layout + Monodepth2 split files)"""
+    train_split: str = "train"
+    """sim: split name; kitti: path of the training split file"""
+    val_split: str = "val"
+    """sim: split name (empty: no validation); kitti: path of a split file (empty: none)"""
+    mode: str = "M"
+    """M (monocular video) or MS (monocular video + stereo pairs)"""
+    preset: str = "bdedepth"
+    """bdedepth (grid decoder, full-scale branch, RC + SP + distillation) or monodepth2"""
+    backbone: str = "resnet18"
+    """resnet18 or hrnet18"""
+    height: int = 192
+    """training image height"""
+    width: int = 640
+    """training image width"""
+    resize_crop: bool = True
+    """Resizing-Cropping view (bdedepth preset)"""
+    split_permute: bool = True
+    """Splitting-Permuting view (bdedepth preset)"""
+    distill: bool = True
+    """self-distillation terms (bdedepth preset)"""
+    detach: str = "teacher"
+    """stop-gradient of the distillation: teacher, none or student"""
+    full_scale: bool = True
+    """full-scale encoder branch (bdedepth preset)"""
+    epochs: int = 20
+    """epochs (paper: 20)"""
+    max_steps: int = 0
+    """stop after this many steps (0: epochs decide); the LR schedule follows it"""
+    batch_size: int = 10
+    """images per step and process (paper: 10)"""
+    lr: float = 1e-4
+    """AdamW learning rate (paper: 1e-4, then 1e-5 for the last quarter)"""
+    lr_drop: float = 0.75
+    """fraction of training after which the LR drops 10x (paper: 15 of 20 epochs)"""
+    weight_decay: float = 1e-2
+    """AdamW weight decay (PyTorch's default)"""
+    min_depth: float = 0.1
+    max_depth: float = 100.0
+    pretrained: str = ""
+    """local ImageNet weights for the encoder (torchvision resnet18 / HRNet-W18-C file)"""
+    pose_pretrained: str = ""
+    """local ImageNet resnet18 weights for the PoseNet"""
+    precision: str = "fp32"
+    """fp32 or bf16 (autocast; losses stay float32)"""
+    workers: int = 2
+    """data-loader worker processes"""
+    preload: bool = True
+    """decode and resize the split's frames once into memory"""
+    seed: int = 0
+    checkpoint_every: int = 200
+    """steps between checkpoints (atomic)"""
+    log_every: int = 10
+    """steps between TensorBoard scalars"""
+    val_images: int = 200
+    """validation images per evaluation (0: all)"""
+    device: str = "cpu"
+    """cpu or cuda"""
+    sync_bn: bool = False
+    """SyncBatchNorm across processes (DDP)"""
+    threads: int = 0
+    """torch CPU threads per process (0: PyTorch's default)"""
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        problems = []
+        if self.mode not in ("M", "MS"):
+            problems.append(f"mode must be M or MS, got {self.mode!r}")
+        if self.preset not in PRESETS:
+            problems.append(f"preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.precision not in ("fp32", "bf16"):
+            problems.append(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.dataset not in ("sim", "kitti"):
+            problems.append(f"dataset must be sim or kitti, got {self.dataset!r}")
+        for name in ("height", "width", "batch_size", "epochs"):
+            if getattr(self, name) <= 0:
+                problems.append(f"{name} must be positive, got {getattr(self, name)}")
+        if self.height % 32 or self.width % 32:
+            problems.append(
+                f"height and width must be multiples of 32, got {self.height}x{self.width}"
+            )
+        if problems:
+            raise ValueError("; ".join(problems))
+        if self.preset == "monodepth2":
+            self.resize_crop = self.split_permute = self.distill = self.full_scale = False
+
+    @property
+    def decoder(self) -> str:
+        return "grid" if self.preset == "bdedepth" else "unet"
+
+
+# ------------------------------------------------------------------------------------------
+# Pieces
+
+
+def build_datasets(cfg: TrainConfig):
+    from depth.data import KittiTripletDataset, SimTripletDataset
+
+    frame_ids = (0, -1, 1, "s") if cfg.mode == "MS" else (0, -1, 1)
+    common = dict(height=cfg.height, width=cfg.width, frame_ids=frame_ids, seed=cfg.seed)
+    if cfg.dataset == "sim":
+        train = SimTripletDataset(cfg.data, cfg.train_split, train=True, **common)
+        val = (
+            SimTripletDataset(
+                cfg.data,
+                cfg.val_split,
+                train=False,
+                with_depth=True,
+                **{**common, "frame_ids": (0,)},
+            )
+            if cfg.val_split
+            else None
+        )
+    else:
+        train = KittiTripletDataset(cfg.data, cfg.train_split, train=True, **common)
+        val = None  # KITTI validation needs projected LiDAR: evaluate with `simdepth eval-depth`
+    return train, val
+
+
+class EpochSampler(torch.utils.data.Sampler):
+    """The epoch's permutation (from seed and epoch), this rank's share, from ``skip`` on."""
+
+    def __init__(
+        self, n: int, seed: int, epoch: int, rank: int, world: int, per_rank: int, skip: int = 0
+    ):
+        perm = np.random.default_rng([seed, epoch, 99]).permutation(n)
+        self.indices = perm[rank::world][:per_rank][skip:].tolist()
+
+    def __iter__(self):
+        return iter(self.indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
+    return cfg.lr * (0.1 if step >= round(cfg.lr_drop * total_steps) else 1.0)
+
+
+def step_generator(cfg: TrainConfig, step: int, rank: int) -> torch.Generator:
+    """The augmentation / auto-mask random stream of one step."""
+    g = torch.Generator()
+    g.manual_seed(int(np.random.default_rng([cfg.seed, step, rank, 7]).integers(2**62)))
+    return g
+
+
+@torch.inference_mode()
+def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
+    """Median-scaled (M) or metric (MS) errors against the exact depth of the val split."""
+    from depth.geometry import disp_to_depth
+    from depth.metrics import MetricAccumulator
+    from depth.protocols import get_protocol
+
+    protocol = get_protocol("sim", scene)
+    acc = MetricAccumulator(protocol.metric_config(cfg.mode))
+    was_training = depth_net.training
+    depth_net.eval()
+    n = len(val_ds) if not cfg.val_images else min(cfg.val_images, len(val_ds))
+    idx = np.linspace(0, len(val_ds) - 1, n).round().astype(int)
+    for i in idx:
+        item = val_ds[int(i)]
+        x = item["color"][0][None].to(device)
+        disp = depth_net(x)[0].float()
+        _, depth = disp_to_depth(disp, cfg.min_depth, cfg.max_depth)
+        gt = item["depth_gt"].numpy()
+        acc.add_result(protocol.evaluate(gt, depth[0, 0].cpu().numpy(), acc.config))
+    depth_net.train(was_training)
+    s = acc.summary()
+    return {
+        "abs_rel": float(s["metrics"]["abs_rel"]),
+        "rmse": float(s["metrics"]["rmse"]),
+        "delta1": float(s["metrics"]["delta1"]),
+        "n_images": int(s["n_images"]),
+    }
+
+
+def save_run_checkpoint(
+    path: Path,
+    cfg: TrainConfig,
+    depth_net,
+    pose_net,
+    optimizer,
+    step: int,
+    epoch: int,
+    best: float,
+    val: dict | None,
+) -> None:
+    from depth.checkpoint import save_checkpoint
+
+    unwrap = lambda m: m.module if hasattr(m, "module") else m  # noqa: E731
+    save_checkpoint(
+        path,
+        unwrap(depth_net),
+        height=cfg.height,
+        width=cfg.width,
+        use_stereo=cfg.mode == "MS",
+        pose_net=unwrap(pose_net) if pose_net else None,
+        min_depth=cfg.min_depth,
+        max_depth=cfg.max_depth,
+        config=asdict(cfg),
+        extra={
+            "optimizer": optimizer.state_dict(),
+            "step": step,
+            "epoch": epoch,
+            "best_abs_rel": best,
+            "val": val or {},
+        },
+    )
+
+
+# ------------------------------------------------------------------------------------------
+# The run
+
+
+def train(cfg: TrainConfig, resume: bool = False) -> dict:
+    """Run (or resume) training; returns the last validation numbers."""
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    from depth.data import collate, steps_per_epoch
+    from depth.networks import PoseNet, build_depth_net
+    from depth.objective import BDEdepthObjective, ObjectiveConfig
+    from envs.io import atomic_write_json
+
+    # -- processes and seeding
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if cfg.device == "cuda" else "gloo")
+    device = torch.device(
+        f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if cfg.device == "cuda" else "cpu"
+    )
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    out = Path(cfg.out)
+    last_path = out / "last.pth"
+    if rank == 0:
+        if out.exists() and any(out.iterdir()) and not resume:
+            raise FileExistsError(
+                f"run folder {out} is not empty: pass --resume to continue it "
+                "or choose another --out"
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", asdict(cfg))
+
+    # -- data
+    train_ds, val_ds = build_datasets(cfg)
+    scene = getattr(getattr(train_ds, "ds", None), "scene", "street")
+    if cfg.preload:
+        train_ds.preload(progress=cfg.progress and rank == 0)
+    per_epoch = steps_per_epoch(len(train_ds), cfg.batch_size, world)
+    total = cfg.max_steps or per_epoch * cfg.epochs
+    epochs = math.ceil(total / per_epoch)
+
+    # -- networks and optimiser
+    depth_net = build_depth_net(
+        cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
+    ).to(device)
+    pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
+    params = list(depth_net.parameters()) + list(pose_net.parameters())
+    optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    step, best, last_val = 0, math.inf, None
+    if resume and last_path.exists():
+        from depth.checkpoint import load_checkpoint, load_released
+
+        ck = load_checkpoint(last_path)
+        for module, key in (
+            (depth_net.encoder, "encoder"),
+            (depth_net.decoder, "depth"),
+            (pose_net.encoder, "pose_encoder"),
+            (pose_net.decoder, "pose"),
+        ):
+            load_released(module, ck.states[key], key)
+        optimizer.load_state_dict(ck.extra["optimizer"])
+        step, best = int(ck.extra["step"]), float(ck.extra["best_abs_rel"])
+        last_val = ck.extra.get("val") or None
+        if rank == 0:
+            print(f"resumed {last_path} at step {step}", file=sys.stderr)
+    if world > 1:
+        if cfg.sync_bn:
+            depth_net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(depth_net)
+            pose_net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(pose_net)
+        depth_net = torch.nn.parallel.DistributedDataParallel(depth_net)
+        pose_net = torch.nn.parallel.DistributedDataParallel(pose_net)
+    objective = BDEdepthObjective(
+        depth_net,
+        pose_net,
+        ObjectiveConfig(
+            resize_crop=cfg.resize_crop,
+            split_permute=cfg.split_permute,
+            distill=cfg.distill,
+            detach=cfg.detach,
+            min_depth=cfg.min_depth,
+            max_depth=cfg.max_depth,
+        ),
+    )
+    writer = SummaryWriter(str(out / "tb"), purge_step=step) if rank == 0 else None
+    if writer is not None and step == 0:
+        writer.add_text("config", "\n".join(f"    {k}: {v}" for k, v in asdict(cfg).items()))
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+
+    def checkpoint(epoch: int) -> None:
+        if rank == 0:
+            save_run_checkpoint(
+                last_path, cfg, depth_net, pose_net, optimizer, step, epoch, best, last_val
+            )
+
+    bar = tqdm(
+        total=total,
+        initial=step,
+        unit="step",
+        desc="train-depth",
+        dynamic_ncols=True,
+        disable=not cfg.progress or rank != 0,
+    )
+    t_data = t_step = 0.0
+    losses: list[float] = []
+    depth_net.train()
+    pose_net.train()
+    for epoch in range(step // per_epoch, epochs):
+        train_ds.set_epoch(epoch)
+        skip = step - epoch * per_epoch
+        sampler = EpochSampler(
+            len(train_ds),
+            cfg.seed,
+            epoch,
+            rank,
+            world,
+            per_epoch * cfg.batch_size,
+            skip * cfg.batch_size,
+        )
+        loader = torch.utils.data.DataLoader(
+            train_ds,
+            batch_size=cfg.batch_size,
+            sampler=sampler,
+            num_workers=cfg.workers,
+            collate_fn=collate,
+            drop_last=True,
+            persistent_workers=False,
+        )
+        t0 = time.perf_counter()
+        for batch in loader:
+            if step >= total:
+                break
+            t1 = time.perf_counter()
+            batch = {
+                k: (
+                    {f: v.to(device) for f, v in b.items()} if isinstance(b, dict) else b.to(device)
+                )
+                for k, b in batch.items()
+            }
+            lr = learning_rate(cfg, step, total)
+            for g in optimizer.param_groups:
+                g["lr"] = lr
+            with autocast:
+                terms = objective(batch, step_generator(cfg, step, rank))
+            loss = terms["loss"]
+            if not torch.isfinite(loss):
+                if rank == 0:
+                    print(
+                        f"\nloss is {loss.item()} at step {step}: stopping; the last good checkpoint "
+                        f"{last_path} is kept (resume with a lower --lr or fp32)",
+                        file=sys.stderr,
+                    )
+                raise FloatingPointError(f"non-finite loss at step {step}")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            step += 1
+            losses.append(float(loss.detach()))
+            t2 = time.perf_counter()
+            t_data, t_step = t_data + (t1 - t0), t_step + (t2 - t1)
+            bar.update(1)
+            bar.set_postfix(
+                loss=f"{loss.item():.4f}",
+                samples_s=f"{cfg.batch_size * world / max(t2 - t0, 1e-9):.1f}",
+            )
+            if writer is not None and step % cfg.log_every == 0:
+                for k, v in terms.items():
+                    if v.dim() == 0:
+                        writer.add_scalar(f"loss/{k}", float(v), step)
+                writer.add_scalar("lr", lr, step)
+                writer.add_scalar("time/data_fraction", t_data / max(t_data + t_step, 1e-9), step)
+                writer.add_image("disp", (terms["disp"][0] / terms["disp"][0].max()).cpu(), step)
+            if step % cfg.checkpoint_every == 0:
+                checkpoint(epoch)
+            t0 = time.perf_counter()
+        # -- end of epoch: validation against the exact depth, best checkpoint
+        if val_ds is not None and rank == 0 and (step % per_epoch == 0 or step >= total):
+            net = depth_net.module if hasattr(depth_net, "module") else depth_net
+            last_val = validate(cfg, net, val_ds, device, scene) | {"step": step, "epoch": epoch}
+            if writer is not None:
+                for k in ("abs_rel", "rmse", "delta1"):
+                    writer.add_scalar(f"val/{k}", last_val[k], step)
+            with open(out / "log.jsonl", "a") as f:
+                f.write(json.dumps(last_val) + "\n")
+            if last_val["abs_rel"] < best:
+                best = last_val["abs_rel"]
+                save_run_checkpoint(
+                    out / "best.pth",
+                    cfg,
+                    depth_net,
+                    pose_net,
+                    optimizer,
+                    step,
+                    epoch,
+                    best,
+                    last_val,
+                )
+        if step >= total:
+            break
+    checkpoint(epochs - 1)
+    bar.close()
+    if writer is not None:
+        writer.close()
+    if world > 1:
+        dist.barrier()
+    return {
+        "step": step,
+        "val": last_val,
+        "best_abs_rel": best,
+        "losses": losses,
+        "data_fraction": t_data / max(t_data + t_step, 1e-9),
+    }
+
+
+# ------------------------------------------------------------------------------------------
+# CLI
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from envs.clitools import add_dataclass_arguments
+
+    add_dataclass_arguments(p, TrainConfig)
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from last.pth")
+
+
+def config_from_args(args) -> TrainConfig:
+    from envs.clitools import dataclass_from_args
+
+    return dataclass_from_args(TrainConfig, args)
+
+
+def run(args) -> int:
+    from envs.errors import UserError
+
+    if not args.data:
+        raise UserError("--data is required (a `simdepth generate` folder or KITTI raw root)")
+    try:
+        cfg = config_from_args(args)
+        result = train(cfg, resume=args.resume)
+    except (ValueError, FileExistsError, FileNotFoundError) as err:
+        raise UserError(str(err)) from None
+    except FloatingPointError as err:
+        raise UserError(str(err)) from None
+    if int(os.environ.get("RANK", "0")) == 0:
+        result.pop("losses")
+        print(json.dumps(result))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m depth.train`` / ``torchrun -m depth.train``."""
+    from envs.errors import UserError
+
+    p = argparse.ArgumentParser(
+        prog="depth.train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_arguments(p)
+    try:
+        return run(p.parse_args(argv))
+    except UserError as err:
+        print(f"depth.train: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

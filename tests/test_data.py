@@ -1,0 +1,127 @@
+"""Training data: triplets, K at the training size, colour jitter only on network inputs,
+flips with K and the stereo sign, missing and corrupt files."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from depth.data import ColorJitter, SimTripletDataset, adjust_hue, apply_color_jitter, collate
+from depth.geometry import warp
+
+
+def test_items_and_intrinsics(street_data):
+    ds = SimTripletDataset(street_data, "train", 64, 160, frame_ids=(0, -1, 1, "s"))
+    item = ds[0]
+    assert set(item["color"]) == {0, -1, 1, "s"} and item["color"][0].shape == (3, 64, 160)
+    K_full = ds.ds.intrinsics(ds.entries[0].sequence)
+    assert item["K"][0, 0] == pytest.approx(K_full[0, 0] / 2, rel=1e-6)
+    assert item["K"][0, 2] == pytest.approx((K_full[0, 2] + 0.5) / 2 - 0.5, rel=1e-6)
+    batch = collate([ds[0], ds[1]])
+    assert batch["color"]["s"].shape == (2, 3, 64, 160) and batch["stereo_T"].shape == (2, 4, 4)
+
+
+def test_jitter_touches_network_inputs_only(street_data):
+    ds = SimTripletDataset(street_data, "train", 96, 320, jitter=ColorJitter(p=1.0), flip_p=0.0)
+    item = ds[0]
+    raw = torch.from_numpy(
+        ds.ds.rgb(*map(lambda x: x, (ds.entries[0].sequence, ds.entries[0].frame, "l")))
+    )
+    assert torch.allclose(item["color"][0], raw.permute(2, 0, 1).float() / 255)
+    assert not torch.allclose(item["color_aug"][0], item["color"][0])
+    # the same jitter on every frame of the item
+    d0 = item["color_aug"][0] - item["color"][0]
+    d1 = item["color_aug"][1] - item["color"][1]
+    assert abs(d0.mean() - d1.mean()) < 0.05
+
+
+def test_hue_rotation_known_values():
+    red = torch.tensor([1.0, 0.0, 0.0]).reshape(3, 1, 1)
+    assert torch.allclose(
+        adjust_hue(red, 1 / 3), torch.tensor([0.0, 1.0, 0.0]).reshape(3, 1, 1), atol=1e-5
+    )
+    img = torch.rand(3, 8, 8)
+    assert torch.allclose(adjust_hue(img, 0.0), img, atol=1e-5)
+    assert torch.allclose(apply_color_jitter(img, (1.0, 1.0, 1.0, 0.0)), img, atol=1e-6)
+
+
+def test_item_is_pure_function_of_seed_epoch_index(street_data):
+    ds = SimTripletDataset(street_data, "train", 96, 320)
+    a, b = ds[3], ds[3]
+    assert torch.equal(a["color_aug"][0], b["color_aug"][0])
+    ds.set_epoch(1)
+    c = ds[3]
+    assert not torch.equal(a["color_aug"][0], c["color_aug"][0]) or not torch.equal(a["K"], c["K"])
+
+
+def _stereo_error(item, depth):
+    warped = warp(item["color"]["s"][None], depth, item["stereo_T"][None], item["K"][None])
+    valid = depth[0, 0] > 0
+    return (warped[0] - item["color"][0]).abs().mean(0)[valid].mean().item()
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_flip_keeps_stereo_geometry_exact(street_data, flip):
+    """Flipped or not, the item's K and stereo_T warp the partner onto the target with the
+    (equally flipped) exact depth; the wrong stereo sign does not."""
+    ds = SimTripletDataset(
+        street_data,
+        "train",
+        96,
+        320,
+        frame_ids=(0, "s"),
+        flip_p=1.0 if flip else 0.0,
+        with_depth=True,
+        jitter=None,
+    )
+    item = ds[0]
+    depth = item["depth_gt"][None, None].float()
+    good = _stereo_error(item, depth)
+    item["stereo_T"][0, 3] *= -1
+    bad = _stereo_error(item, depth)
+    assert good < 0.03 and bad > 2 * good, (good, bad)
+
+
+def test_missing_files_are_listed_at_start(street_data, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(street_data, copy)
+    ds = SimTripletDataset(copy, "train", 96, 320)
+    victim = ds.ds.image_path(ds.entries[0].sequence, ds.entries[0].frame, "l")
+    victim.unlink()
+    with pytest.raises(FileNotFoundError, match="missing files") as err:
+        SimTripletDataset(copy, "train", 96, 320)
+    assert str(victim) in str(err.value)
+
+
+def test_corrupt_image_names_its_path(street_data, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(street_data, copy)
+    ds = SimTripletDataset(copy, "train", 96, 320)
+    victim = ds.ds.image_path(ds.entries[0].sequence, ds.entries[0].frame, "l")
+    victim.write_bytes(b"not a png")
+    with pytest.raises(OSError, match=str(victim)):
+        ds[0]
+
+
+def test_ms_needs_stereo(indoor_data, tmp_path):
+    from envs.generate import GenerateConfig, generate
+
+    generate(
+        GenerateConfig(
+            scene="indoor",
+            sequences=1,
+            frames=4,
+            height=32,
+            width=32,
+            val_sequences=0,
+            test_sequences=0,
+        ),
+        tmp_path / "mono",
+        progress=False,
+    )
+    with pytest.raises(ValueError, match="--stereo"):
+        SimTripletDataset(tmp_path / "mono", "train", 32, 32, frame_ids=(0, -1, 1, "s"))
+    assert np.isfinite(SimTripletDataset(indoor_data, "train", 32, 32)[0]["K"].numpy()).all()

@@ -1,0 +1,283 @@
+"""BDEdepth training: Resizing-Cropping against exact ground truth, a tiny run that learns,
+kill-and-resume equality, a 2-process DDP run, and bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from depth import augment as A
+from depth.data import SimTripletDataset
+from depth.geometry import relative_pose, warp
+from envs.dataset import SimDataset
+from envs.generate import GenerateConfig, generate
+
+TINY_ARGS = [
+    "--height",
+    "64",
+    "--width",
+    "96",
+    "--batch-size",
+    "2",
+    "--workers",
+    "0",
+    "--no-preload",
+    "--no-progress",
+    "--val-images",
+    "4",
+    "--threads",
+    "1",
+]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    generate(
+        GenerateConfig(
+            scene="street",
+            sequences=2,
+            frames=8,
+            height=64,
+            width=96,
+            stereo=True,
+            seed=21,
+            val_sequences=1,
+            test_sequences=0,
+        ),
+        out,
+        progress=False,
+    )
+    return out
+
+
+def _cli(*args, env=None, **kw):
+    return subprocess.run(
+        [sys.executable, "-m", "envs.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+        **kw,
+    )
+
+
+def test_resize_crop_with_true_depth_and_pose(street_data):
+    """Warping the cropped source into the cropped target with depth / f_s, unchanged K and the
+    rectified pose (eqs. 6-9) matches; the unrectified pose does not."""
+    ds = SimDataset(street_data)
+    seq = ds.sequences[0]
+    t, s = 2, 3
+    img = lambda i: torch.from_numpy(ds.rgb(seq, i)).permute(2, 0, 1)[None].float() / 255  # noqa: E731
+    depth = torch.from_numpy(ds.depth(seq, t))[None, None]
+    K = torch.tensor(ds.intrinsics(seq), dtype=torch.float32)[None]
+    T = torch.tensor(relative_pose(ds.pose(seq, t), ds.pose(seq, s)), dtype=torch.float32)[None]
+    h, w = depth.shape[-2:]
+    g = torch.Generator().manual_seed(0)
+    good, bad = [], []
+    for _ in range(4):
+        p = A.sample_resize_crop(1, (h, w), generator=g)
+        tgt, src = A.apply_resize_crop(img(t), p), A.apply_resize_crop(img(s), p)
+        # nearest-like depth: resample, then drop pixels where the depth varies (edges, sky)
+        d_rc = A.apply_resize_crop(depth, p)
+        d_max = -torch.nn.functional.max_pool2d(-d_rc.clamp_min(1e-3), 3, 1, 1)
+        valid = (d_rc > 0) & ((torch.nn.functional.max_pool2d(d_rc, 3, 1, 1) - d_max) < 0.05 * d_rc)
+        d_rc = d_rc / p.scale.float().reshape(-1, 1, 1, 1)
+        for pose, out in ((A.rectify_pose(T, K, p, (h, w)), good), (T, bad)):
+            warped = warp(src, d_rc, pose, K)
+            out.append((warped - tgt).abs().mean(1, keepdim=True)[valid].mean().item())
+    assert np.mean(good) < 0.035, good
+    assert np.mean(bad) > 1.5 * np.mean(good), (good, bad)
+
+
+def test_tiny_run_lowers_the_loss(tiny, tmp_path):
+    from depth.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=str(tiny),
+        out=str(tmp_path / "run"),
+        height=64,
+        width=96,
+        batch_size=2,
+        max_steps=24,
+        workers=0,
+        preload=True,
+        progress=False,
+        val_images=4,
+        lr=3e-4,
+        checkpoint_every=100,
+    )
+    result = train(cfg)
+    losses = result["losses"]
+    assert len(losses) == 24 and all(np.isfinite(losses))
+    assert np.mean(losses[-6:]) < np.mean(losses[:6]), losses
+    run = tmp_path / "run"
+    assert json.loads((run / "config.json").read_text())["max_steps"] == 24
+    assert (run / "last.pth").exists() and (run / "best.pth").exists()
+    log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    assert {"abs_rel", "rmse", "delta1"} <= set(log[-1])
+    assert list((run / "tb").glob("events.*"))
+    # the checkpoint is a normal inference checkpoint
+    from depth import DepthEstimator
+
+    est = DepthEstimator.from_checkpoint(run / "last.pth")
+    rgb = SimDataset(tiny).rgb(SimDataset(tiny).sequences[0], 0)
+    assert est.predict(rgb).shape == (1, 64, 96) and est.scale == "relative"
+
+
+def _weights(path: Path) -> dict:
+    from depth.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(path)
+    return {f"{k}.{n}": v for k, sd in ck.states.items() for n, v in sd.items()}
+
+
+def test_kill_and_resume_reaches_the_same_weights(tiny, tmp_path):
+    args = [
+        "train-depth",
+        "--data",
+        str(tiny),
+        *TINY_ARGS,
+        "--max-steps",
+        "8",
+        "--checkpoint-every",
+        "2",
+        "--mode",
+        "MS",
+        "--seed",
+        "3",
+    ]
+    clean, killed = tmp_path / "clean", tmp_path / "killed"
+    r = _cli(*args, "--out", str(clean))
+    assert r.returncode == 0, r.stderr
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "envs.cli", *args, "--out", str(killed)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and not (killed / "last.pth").exists():
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    from depth.checkpoint import load_checkpoint
+
+    step_at_kill = int(load_checkpoint(killed / "last.pth").extra["step"])
+    assert step_at_kill < 8, "the kill should land mid-run"
+    r = _cli(*args, "--out", str(killed))
+    assert r.returncode == 2 and "--resume" in r.stderr
+    r = _cli(*args, "--out", str(killed), "--resume")
+    assert r.returncode == 0, r.stderr
+    a, b = _weights(clean / "last.pth"), _weights(killed / "last.pth")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.allclose(a[k].float(), b[k].float(), rtol=1e-4, atol=1e-6), k
+    assert not list(killed.glob(".*.tmp"))
+
+
+def test_two_process_ddp(tiny, tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc_per_node",
+        "2",
+        "--master_port",
+        "29517",
+        "-m",
+        "depth.train",
+        "--data",
+        str(tiny),
+        *TINY_ARGS,
+        "--max-steps",
+        "2",
+        "--out",
+        str(tmp_path / "ddp"),
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    result = json.loads(r.stdout.strip().splitlines()[-1])
+    assert result["step"] == 2
+    assert (tmp_path / "ddp" / "last.pth").exists()
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tiny, tmp_path, monkeypatch):
+    from depth import objective
+    from depth.train import TrainConfig, train
+
+    real = objective.BDEdepthObjective.__call__
+    calls = {"n": 0}
+
+    def poisoned(self, batch, generator=None):
+        terms = real(self, batch, generator)
+        calls["n"] += 1
+        if calls["n"] == 3:
+            terms["loss"] = terms["loss"] * float("nan")
+        return terms
+
+    monkeypatch.setattr(objective.BDEdepthObjective, "__call__", poisoned)
+    cfg = TrainConfig(
+        data=str(tiny),
+        out=str(tmp_path / "run"),
+        height=64,
+        width=96,
+        batch_size=2,
+        max_steps=6,
+        workers=0,
+        preload=False,
+        progress=False,
+        checkpoint_every=1,
+        val_split="",
+    )
+    with pytest.raises(FloatingPointError, match="step 2"):
+        train(cfg)
+    from depth.checkpoint import load_checkpoint
+
+    assert int(load_checkpoint(tmp_path / "run" / "last.pth").extra["step"]) == 2
+
+
+def test_bad_inputs(tiny, tmp_path):
+    r = _cli("train-depth", "--data", str(tiny), "--out", str(tmp_path / "a"), "--height", "100")
+    assert r.returncode == 2 and "multiples of 32" in r.stderr
+    r = _cli("train-depth", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "b"))
+    assert r.returncode == 2 and "not a simdepth dataset" in r.stderr
+    r = _cli("train-depth", "--data", str(tiny), "--out", str(tmp_path / "c"), "--mode", "X")
+    assert r.returncode == 2 and "mode must be M or MS" in r.stderr
+    lines = (tiny / "splits" / "train_files.txt").read_text().splitlines()
+    bad = tmp_path / "bad_split"
+    import shutil
+
+    shutil.copytree(tiny, bad)
+    (bad / "splits" / "train_files.txt").write_text(
+        "\n".join(lines + ["street_021_0000 99 l"]) + "\n"
+    )
+    r = _cli("train-depth", "--data", str(bad), "--out", str(tmp_path / "d"), *TINY_ARGS)
+    assert r.returncode == 2 and "missing files" in r.stderr and "0000000100.png" in r.stderr
+
+
+def test_objective_ablations_run(tiny):
+    from depth.data import collate
+    from depth.networks import PoseNet, build_depth_net
+    from depth.objective import BDEdepthObjective, ObjectiveConfig
+
+    ds = SimTripletDataset(tiny, "train", 64, 96, frame_ids=(0, -1, 1, "s"))
+    batch = collate([ds[0], ds[1]])
+    for net, cfg in (
+        (build_depth_net(), ObjectiveConfig()),
+        (build_depth_net(), ObjectiveConfig(resize_crop=False, split_permute=False)),
+        (build_depth_net(decoder="unet", full_scale=False), ObjectiveConfig(distill=False)),
+    ):
+        terms = BDEdepthObjective(net, PoseNet(), cfg)(batch, torch.Generator().manual_seed(0))
+        assert torch.isfinite(terms["loss"])
+        assert ("sd_rc" in terms) == (cfg.resize_crop and cfg.distill)
+        terms["loss"].backward()
