@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
     "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
     "train-depth": ("depth.train", "train BDEdepth (or the Monodepth2 baseline) self-supervised, M or MS"),
+    "eval-depth": ("depth.eval_depth", "evaluate a depth checkpoint against exact (or real) ground truth"),
+    "compare": ("depth.compare", "put several eval-depth reports side by side"),
     "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),
     "export-kitti-gt": ("depth.export_kitti_gt", "export KITTI ground-truth depth of a split to .npz"),
 }
