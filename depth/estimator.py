@@ -21,7 +21,7 @@ import torch.nn.functional as F
 
 from depth.checkpoint import CheckpointMeta, load_checkpoint
 from depth.geometry import disp_to_depth
-from depth.networks.depth_net import DepthNet
+from depth.networks.depth_net import MIN_INPUT_SIZE, DepthNet
 
 
 class ImageInputError(ValueError):
@@ -112,6 +112,8 @@ class DepthEstimator:
         device: where the network runs.
         fast: ``True`` for ``FastPath.recommended()``, or a ``FastPath``; default plain float32.
         batch_size: images per forward pass (bounds memory for long batches).
+        input_size: ``(height, width)`` to run the network at instead of the checkpoint's
+            training size (resolution adaptation, paper Table VI); each side >= 32.
     """
 
     def __init__(
@@ -121,9 +123,16 @@ class DepthEstimator:
         device: str | torch.device = "cpu",
         fast: FastPath | bool | None = None,
         batch_size: int = 8,
+        input_size: tuple[int, int] | None = None,
     ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        size = (meta.height, meta.width) if input_size is None else tuple(input_size)
+        if len(size) != 2 or min(size) < MIN_INPUT_SIZE:
+            raise ValueError(
+                f"input_size must be (height, width), each >= {MIN_INPUT_SIZE}, got {input_size}"
+            )
+        self._input_size = (int(size[0]), int(size[1]))
         self.device = torch.device(device)
         self.meta = meta
         self.fast = _fast_path(fast)
@@ -146,11 +155,14 @@ class DepthEstimator:
         backbone: str | None = None,
         fast: FastPath | bool | None = None,
         batch_size: int = 8,
+        input_size: tuple[int, int] | None = None,
     ) -> DepthEstimator:
         """Load a checkpoint (ours or a released BDEdepth file). ``backbone``, when given
-        (``"resnet18"`` / ``"hrnet18"``), must be the checkpoint's."""
+        (``"resnet18"`` / ``"hrnet18"``), must be the checkpoint's; ``input_size`` overrides
+        the training size the network runs at."""
         ckpt = load_checkpoint(path, map_location="cpu")
-        return cls(ckpt.build_depth_net(backbone), ckpt.meta, device, fast, batch_size)
+        net = ckpt.build_depth_net(backbone)
+        return cls(net, ckpt.meta, device, fast, batch_size, input_size)
 
     @property
     def scale(self) -> str:
@@ -160,8 +172,8 @@ class DepthEstimator:
 
     @property
     def input_size(self) -> tuple[int, int]:
-        """``(height, width)`` the network runs at."""
-        return self.meta.height, self.meta.width
+        """``(height, width)`` the network runs at: the training size unless overridden."""
+        return self._input_size
 
     @torch.inference_mode()
     def predict(self, images: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
