@@ -268,32 +268,39 @@ def report_markdown(report: dict[str, Any]) -> str:
     caps = report["caps"]
     max_depth = "none" if caps["max_depth"] is None else f"{caps['max_depth']:g} m"
     clamp = f"[{_fmt(caps['clamp_min'], 3)}, {_fmt(caps['clamp_max'], 1)}] m"
-    in_h, in_w = ev["input_size"]
-    tr_h, tr_w = ck["train_size"]
     images = f"{report['n_images']}"
     if ev["skipped"]:
         images += f" ({len(ev['skipped'])} without valid ground truth skipped)"
-    lines = [
-        f"# Depth evaluation: `{ck['name']}` under `{proto['name']}`",
-        "",
-        *_table(
-            ["", "evaluated"],
+    setting: list[list[str]] = []
+    if ck:  # absent when a predictor other than a checkpoint was scored
+        net = ck["network"]
+        setting += [
+            ["checkpoint", f"`{ck['path']}`"],
             [
-                ["checkpoint", f"`{ck['path']}`"],
-                [
-                    "network",
-                    f"{ck['network']['backbone']} + {ck['network']['decoder']} decoder, "
-                    f"{ck['scale']} depth ({ck['model_type']})",
-                ],
-                ["input size", f"{in_w}x{in_h} (trained at {tr_w}x{tr_h})"],
-                ["protocol", f"`{proto['name']}`: {proto['description']}"],
-                ["data", f"`{ev['data']}`" + (f", split `{ev['split']}`" if ev["split"] else "")],
-                ["images", images],
-                ["scaling", scale_text],
-                ["true depth scored", f"{_fmt(caps['min_depth'])} m < gt < {max_depth}"],
-                ["prediction clamped to", clamp],
+                "network",
+                f"{net['backbone']} + {net['decoder']} decoder, "
+                f"{ck['scale']} depth ({ck['model_type']})",
             ],
-        ),
+        ]
+    if "input_size" in ev:
+        (in_h, in_w), trained = ev["input_size"], ""
+        if ck:
+            trained = f" (trained at {ck['train_size'][1]}x{ck['train_size'][0]})"
+        setting.append(["input size", f"{in_w}x{in_h}{trained}"])
+    setting.append(["protocol", f"`{proto['name']}`: {proto['description']}"])
+    if "data" in ev:
+        split = f", split `{ev['split']}`" if ev.get("split") else ""
+        setting.append(["data", f"`{ev['data']}`{split}"])
+    setting += [
+        ["images", images],
+        ["scaling", scale_text],
+        ["true depth scored", f"{_fmt(caps['min_depth'])} m < gt < {max_depth}"],
+        ["prediction clamped to", clamp],
+    ]
+    lines = [
+        f"# Depth evaluation: `{ck.get('name', 'predictions')}` under `{proto['name']}`",
+        "",
+        *_table(["", "evaluated"], setting),
         "",
         "## Metrics",
         "",
