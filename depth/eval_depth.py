@@ -357,7 +357,7 @@ def report_markdown(report: dict[str, Any]) -> str:
                 f"![RGB, true depth, predicted depth, error]({figures['examples']})",
                 "",
                 "RGB | true depth | predicted depth (scaled as scored) | abs rel error "
-                f"(0 to {ev['error_max']:g}; black: no ground truth). True and predicted depth "
+                f"(0 to {ev['error_max']:g}; grey: no ground truth). True and predicted depth "
                 "of a row share one colour scale.",
                 "",
             ]
@@ -570,7 +570,9 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--checkpoint", type=Path, required=True, metavar="CKPT")
+    parser.add_argument(
+        "--checkpoint", type=Path, required=True, metavar="CKPT", help="a depth checkpoint"
+    )
     parser.add_argument(
         "--data",
         type=Path,
@@ -601,7 +603,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1.0,
         help="known scale applied to every prediction first (1 for metric models)",
     )
-    parser.add_argument("--max-images", type=int, default=None, metavar="N")
+    parser.add_argument(
+        "--max-images", type=int, default=None, metavar="N", help="score only the first N images"
+    )
     parser.add_argument(
         "--split", default=None, help="sim: which split (default test); cityscapes: folder split"
     )

@@ -35,7 +35,9 @@ SPARSE_SPREAD_PX = 2
 """Radius by which sparse ground truth and its errors are spread for display."""
 
 ERROR_COLORMAP = cv2.COLORMAP_VIRIDIS
-"""Error maps: 0 dark blue-violet, ``error_max`` and above yellow; no ground truth is black."""
+"""Error maps: 0 dark blue-violet, ``error_max`` and above yellow."""
+NO_DATA = (110, 110, 110)
+"""Colour of pixels without ground truth (grey: magma's far end is black)."""
 DEPTH_COLORMAP = cv2.COLORMAP_MAGMA
 """Depth panels: :func:`depth.colormap.colorize_depth` (inverse depth, near bright)."""
 
@@ -86,7 +88,7 @@ def _text(
 ) -> None:
     """Text with its baseline at ``org``; ``outline`` draws a black border for text on images."""
     if outline:
-        cv2.putText(img, text, org, _FONT, scale, _BLACK, 3, cv2.LINE_AA)
+        cv2.putText(img, text, org, _FONT, scale, _BLACK, 2 if scale < 0.45 else 3, cv2.LINE_AA)
     cv2.putText(img, text, org, _FONT, scale, color, 1, cv2.LINE_AA)
 
 
@@ -101,15 +103,24 @@ def _fit_scale(text: str, width: int, scale: float) -> float:
     return scale
 
 
+def _fit_text(text: str, width: int, scale: float) -> tuple[str, float]:
+    """``text`` and a scale at which it fits in ``width`` px; long text keeps its end (where
+    image names differ), the start replaced by ``..``."""
+    scale = _fit_scale(text, width, scale)
+    while len(text) > 3 and _text_width(text, scale) > width:
+        text = ".." + text[3:]
+    return text, scale
+
+
 def error_image(
     error: np.ndarray, valid: np.ndarray, error_max: float, colormap: int = ERROR_COLORMAP
 ) -> np.ndarray:
     """RGB picture of a per-pixel error ``(h, w)`` on a fixed scale ``[0, error_max]``;
-    pixels outside ``valid`` are black."""
+    pixels outside ``valid`` are :data:`NO_DATA`."""
     t = np.clip(np.where(valid, error, 0.0) / error_max, 0.0, 1.0)
     levels = np.round(t * 255.0).astype(np.uint8)
     rgb = cv2.cvtColor(cv2.applyColorMap(levels, colormap), cv2.COLOR_BGR2RGB)
-    rgb[~valid] = 0
+    rgb[~valid] = NO_DATA
     return rgb
 
 
@@ -165,6 +176,7 @@ def _example_panels(
     lo, hi = float(gt[valid].min()), float(gt[valid].max())
     ph, pw = size
     gt_rgb = colorize_depth(np.where(shown_valid, shown_gt, 0.0), vmin=lo, vmax=hi)
+    gt_rgb[~shown_valid] = NO_DATA
     pred_rgb = colorize_depth(pred, vmin=lo, vmax=hi)
     err_rgb = error_image(error, shown_valid, error_max)
     panels = [cv2.resize(ex.rgb, (pw, ph), interpolation=cv2.INTER_AREA)]
@@ -186,7 +198,8 @@ def example_grid(examples: Sequence[Example], error_max: float = 0.5) -> np.ndar
 
     True and predicted depth of a row share one colour scale, the row's true depth range
     (printed on its true-depth panel); the error map is ``|gt - pred| / gt`` on the fixed scale
-    ``[0, error_max]`` for every row. Sparse ground truth is spread by
+    ``[0, error_max]`` for every row. Pixels without ground truth are grey in both the true
+    depth and the error panel. Sparse ground truth is spread by
     :data:`SPARSE_SPREAD_PX` px so that it can be seen. Panels keep the first example's size.
     """
     if not examples:
@@ -209,8 +222,8 @@ def example_grid(examples: Sequence[Example], error_max: float = 0.5) -> np.ndar
         for col, panel in enumerate(panels):
             x = col * (pw + GRID_GAP)
             canvas[y : y + ph, x : x + pw] = panel
-        s = _fit_scale(ex.name, pw - 4, scale * 0.8)
-        _text(canvas[y : y + ph, 0:pw], ex.name, (2, ph - 4), s, _WHITE, outline=True)
+        name, s = _fit_text(ex.name, pw - 4, scale * 0.8)
+        _text(canvas[y : y + ph, 0:pw], name, (2, ph - 4), s, _WHITE, outline=True)
         s = _fit_scale(depth_range, pw - 4, scale * 0.8)
         x = pw + GRID_GAP
         _text(canvas[y : y + ph, x : x + pw], depth_range, (2, ph - 4), s, _WHITE, outline=True)

@@ -304,6 +304,65 @@ def test_bad_input(setup, tmp_path, capsys):
     assert "not an eval-depth report" in capsys.readouterr().err
 
 
+def _hand_run_real(samples, protocol, est: DepthEstimator) -> dict:
+    acc = MetricAccumulator(protocol.metric_config("M"))
+    for s in samples:
+        pred = est.predict(protocol.prepare_image(s.rgb, est.input_size))[0]
+        acc.add_result(protocol.evaluate(s.depth, pred, acc.config))
+    return acc.summary()
+
+
+def test_real_protocols_through_the_cli(setup, tmp_path, capsys):
+    """kitti-eigen (velodyne projected on the fly, Garg crop, sparse figure) and nyuv2 (the
+    PNG layout, Eigen crop, nearest resize) on tiny trees in the datasets' on-disk formats."""
+    from test_readers import make_kitti_tree
+
+    from depth.readers.kitti import iter_kitti
+    from depth.readers.nyuv2 import iter_nyuv2
+
+    _, _, rel, _ = setup
+    est = DepthEstimator.from_checkpoint(rel)
+    kitti = tmp_path / "kitti"
+    make_kitti_tree(kitti)
+    out = tmp_path / "kitti_report"
+    argv = ["eval-depth", "--checkpoint", rel, "--data", kitti, "--protocol", "kitti-eigen"]
+    argv += ["--split-file", kitti / "test_files.txt", "--out", out, "--no-progress"]
+    assert main(list(map(str, argv))) == 0
+    report = json.loads((out / "metrics.json").read_text())
+    protocol = get_protocol("kitti-eigen")
+    expected = _hand_run_real(
+        iter_kitti(kitti, kitti / "test_files.txt", gt="velodyne"), protocol, est
+    )
+    assert report["n_images"] == 2 and report["n_pixels"] == 3 and "boundary" not in report
+    for k in METRIC_NAMES:
+        assert report["metrics"][k] == pytest.approx(float(expected["metrics"][k]), rel=1e-9)
+    assert cv2.imread(str(out / "examples.png")) is not None
+
+    nyu = tmp_path / "nyu"
+    (nyu / "rgb").mkdir(parents=True)
+    (nyu / "depth").mkdir()
+    rng = np.random.default_rng(2)
+    for k in range(2):
+        depth_mm = np.tile(np.linspace(1000, 6000, 640), (480, 1)).astype(np.uint16)
+        depth_mm[200:300, 250:400] = 1500 + 500 * k  # a box in front of a slanted wall
+        cv2.imwrite(str(nyu / "depth" / f"{k:04d}.png"), depth_mm)
+        cv2.imwrite(
+            str(nyu / "rgb" / f"{k:04d}.png"), rng.integers(0, 256, (480, 640, 3), np.uint8)
+        )
+    out = tmp_path / "nyu_report"
+    argv = ["eval-depth", "--checkpoint", rel, "--data", nyu, "--protocol", "nyuv2"]
+    assert main([*map(str, argv), "--out", str(out), "--no-progress"]) == 0
+    report = json.loads((out / "metrics.json").read_text())
+    protocol = get_protocol("nyuv2")
+    expected = _hand_run_real(iter_nyuv2(nyu), protocol, est)
+    assert report["n_images"] == 2 and report["n_pixels"] == 2 * 427 * 561
+    for k in METRIC_NAMES:
+        assert report["metrics"][k] == pytest.approx(float(expected["metrics"][k]), rel=1e-9)
+    assert report["boundary"]["dbe_acc"] == pytest.approx(float(expected["boundary"]["dbe_acc"]))
+    assert report["protocol"]["columns"] == ["abs_rel", "sq_rel", "rmse", "delta1"]
+    capsys.readouterr()
+
+
 # --------------------------------------------------------------------------------------------
 # The core on a real-data protocol, and the figure helpers
 
