@@ -4,8 +4,8 @@
 >>> depth = est.predict(rgb_uint8)          # (N, H, W) float32, metres; est.scale says
 ...                                         # "metric" (stereo-trained) or "relative"
 
-Images of any size are resized to the network's training size (bilinear, antialiased), the
-disparity is resized back (bilinear, as BDEdepth's evaluation does) and turned into depth with
+Images of any size are resized to the network's training size, or to ``input_size`` when one
+is given (resolution adaptation), bilinear and antialiased; the disparity is resized back (bilinear, as BDEdepth's evaluation does) and turned into depth with
 ``disp_to_depth`` and the checkpoint's ``depth_scale``.
 """
 
