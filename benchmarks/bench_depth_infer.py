@@ -5,17 +5,23 @@ Timings go through ``DepthEstimator.predict`` on uint8 images already at the net
 resizing), so they include the uint8 -> float conversion and ``disp_to_depth``. Modes are
 interleaved round by round, so that load from other processes affects them alike; the median
 of the rounds is reported. Peak memory is the growth of the process's peak resident set
-(``VmHWM``, reset before the measured call) during one call. Depth differences are relative
-to the eager float32 depth of the same images, with random weights scaled so that disparities
-span (0, 1) (the default initialisation gives a flat 0.5, which would hide rounding).
+(``VmHWM``, reset after ``malloc_trim`` before the measured call) during one call.
 
-    .venv/bin/python benchmarks/bench_depth_infer.py              # ~10 min on 2 cores
-    .venv/bin/python benchmarks/bench_depth_infer.py --no-compile  # ~2 min
+Depth differences are relative to the eager float32 depth of the same images. By default the
+weights are random, scaled so that disparities span (0, 1) (the default initialisation gives
+a flat 0.5, which would hide rounding); how much bf16 rounding moves the depth depends on the
+weights, so measure trained ones with ``--checkpoint`` (and a real ``--image``).
+
+    .venv/bin/python benchmarks/bench_depth_infer.py --threads 1        # ~20 min on 2 cores
+    .venv/bin/python benchmarks/bench_depth_infer.py --no-compile       # a few minutes
+    .venv/bin/python benchmarks/bench_depth_infer.py --checkpoint kitti_resnet18_640x192.pth \\
+        --image street.png --no-compile     # bf16 error of trained weights on a real image
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import platform
 import statistics
@@ -23,13 +29,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 from torch import nn
 
-from depth.checkpoint import CheckpointMeta
+from depth.checkpoint import CheckpointMeta, load_checkpoint
 from depth.estimator import DepthEstimator, FastPath
-from depth.networks import build_depth_net
+from depth.networks import build_depth_net, depth_net_from_config
 
 SIZES = ((192, 640), (96, 320))  # (H, W): KITTI training size and a quarter of it
 BATCHES = (1, 8)
@@ -53,6 +60,8 @@ def _status_kib(field: str) -> int:
 def _peak_growth_mib(fn) -> float:
     """Growth of the peak resident set during ``fn()`` (Linux; 0 where unsupported)."""
     try:
+        # Return freed heap pages first, or a call reusing them would show no growth.
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
         Path("/proc/self/clear_refs").write_text("5")  # resets VmHWM to the current RSS
     except OSError:
         return float("nan")
@@ -104,15 +113,22 @@ class Row:
 
 
 def bench_config(
-    backbone: str, hw: tuple[int, int], batch: int, modes: list[str], rounds: int
+    net: nn.Module,
+    hw: tuple[int, int],
+    batch: int,
+    modes: list[str],
+    rounds: int,
+    image: np.ndarray | None = None,
 ) -> list[Row]:
     h, w = hw
-    torch.manual_seed(0)
-    net = spread_weights_(build_depth_net(backbone))
     meta = CheckpointMeta(net.config, h, w, use_stereo=False)
-    rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, (batch, h // 8, w // 8, 3), dtype=np.uint8)
-    images = np.repeat(np.repeat(images, 8, axis=1), 8, axis=2)  # blocky, not pure noise
+    if image is not None:
+        resized = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+        images = np.repeat(resized[None], batch, axis=0)
+    else:
+        rng = np.random.default_rng(0)
+        images = rng.integers(0, 256, (batch, h // 8, w // 8, 3), dtype=np.uint8)
+        images = np.repeat(np.repeat(images, 8, axis=1), 8, axis=2)  # blocky, not pure noise
 
     estimators, first, peak, depth = {}, {}, {}, {}
     for mode in modes:
@@ -151,7 +167,7 @@ def bench_config(
 
 
 def _copy(net: nn.Module) -> nn.Module:
-    clone = build_depth_net(net.config.backbone, net.config.decoder, net.config.full_scale)
+    clone = depth_net_from_config(net.config)
     clone.load_state_dict(net.state_dict())
     return clone.eval()
 
@@ -188,6 +204,15 @@ def main() -> None:
         "--compile-all", action="store_true", help="compile at every size (default: 640x192 only)"
     )
     parser.add_argument("--backbones", nargs="+", default=["resnet18", "hrnet18"])
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="measure this checkpoint's (trained) network instead of random weights",
+    )
+    parser.add_argument(
+        "--image", type=Path, default=None, help="an RGB image to feed (default: random)"
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the markdown here")
     args = parser.parse_args()
     if args.threads:
@@ -200,15 +225,26 @@ def main() -> None:
     )
     print(header)
     text = [header]
-    for backbone in args.backbones:
+    image = None
+    if args.image is not None:
+        bgr = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
+        if bgr is None:
+            parser.error(f"cannot read {args.image}")
+        image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    if args.checkpoint is not None:
+        trained = load_checkpoint(args.checkpoint).build_depth_net()
+        nets = {f"{trained.config.backbone} ({args.checkpoint.name})": trained}
+    else:
+        torch.manual_seed(0)
+        nets = {b: spread_weights_(build_depth_net(b)) for b in args.backbones}
+    for name, net in nets.items():
         for hw in SIZES:
             for batch in BATCHES:
                 modes = [m for m in MODES if not MODES[m].compile]
                 if not args.no_compile and (args.compile_all or hw == SIZES[0]):
                     modes += [m for m in MODES if MODES[m].compile]
-                block = markdown(
-                    backbone, hw, batch, bench_config(backbone, hw, batch, modes, args.rounds)
-                )
+                rows = bench_config(net, hw, batch, modes, args.rounds, image)
+                block = markdown(name, hw, batch, rows)
                 print(block, flush=True)
                 text.append(block)
     text.append(f"load average at end {os.getloadavg()[0]:.2f}\n")

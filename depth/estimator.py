@@ -35,21 +35,23 @@ class FastPath:
     ``tests/test_estimator.py``."""
 
     channels_last: bool = False
-    """NHWC memory layout (oneDNN's preferred layout on CPU). Float32: same result to float
-    tolerance."""
+    """NHWC memory layout (oneDNN's preferred layout on CPU). Same result to float tolerance;
+    alone it gains 0-20 %, with bf16 it adds to bf16's gain."""
     bf16: bool = False
-    """bfloat16 autocast (AMX on recent Xeons). Relative depth error against float32, measured
-    on random weights scaled to spread the disparity (likely pessimistic; no trained weights
-    were at hand): mean about 1 %, 99th percentile about 5 %; the test bounds them at 2 % and
-    10 %."""
+    """bfloat16 autocast (AMX on recent Xeons): 1.3-2.3x. bf16 keeps 8 mantissa bits, and how
+    far that moves the depth depends on the weights: on the benchmark's random networks the
+    mean relative difference is 1 % (ResNet18) to 4 % (HRNet18 at 640x192), the 99th
+    percentile 6 % to 17 %. Check trained weights with ``bench_depth_infer.py --checkpoint``."""
     compile: bool = False
-    """``torch.compile`` the network (first call per input shape compiles: slow start)."""
+    """``torch.compile`` with inductor freezing: 1.2-1.5x in float32 (same result to 1e-4),
+    2.4-4.5x with channels-last and bf16; the first call at each input shape compiles, which
+    took 10 s to 3 min here."""
 
     @classmethod
     def recommended(cls) -> FastPath:
-        """The fastest option set measured on this project's CPU (see docs/benchmarks.md):
-        channels-last with bf16 autocast. ``torch.compile`` is left off: it adds minutes of
-        compilation per shape for a small further gain."""
+        """What ``fast=True`` means: channels-last with bf16 autocast, the fastest option set
+        without a compile step (2.2-2.5x at 640x192 on this project's CPU, see
+        docs/benchmarks.md). For long runs at one input size, add ``compile=True``."""
         return cls(channels_last=True, bf16=True, compile=False)
 
 

@@ -129,7 +129,8 @@ def test_fast_path_against_plain_float32(nets, backbone):
     # Float32 options: the same computation in another memory layout.
     cl = _estimator(net, fast=FastPath(channels_last=True)).predict(img)
     assert _relative_error(cl, ref).max() < 1e-4
-    # bf16 autocast: the documented bound on depth error (FastPath.bf16).
+    # bf16 autocast: a bound on the depth error of these random networks at this size (it depends
+    # on the weights; FastPath.bf16 and docs/benchmarks.md give the measured figures).
     bf = _estimator(net, fast=True).predict(img)
     rel = _relative_error(bf, ref)
     assert rel.mean() < 0.02 and np.quantile(rel, 0.99) < 0.10, (rel.mean(), np.quantile(rel, 0.99))
