@@ -67,6 +67,8 @@ class TrainConfig:
     """epochs (paper: 20)"""
     max_steps: int = 0
     """stop after this many steps (0: epochs decide); the LR schedule follows it"""
+    time_budget_min: float = 0.0
+    """stop after this many minutes of training (0: no limit); the LR drop then follows time"""
     batch_size: int = 10
     """images per step and process (paper: 10)"""
     lr: float = 1e-4
@@ -173,8 +175,14 @@ class EpochSampler(torch.utils.data.Sampler):
         return len(self.indices)
 
 
-def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
-    return cfg.lr * (0.1 if step >= round(cfg.lr_drop * total_steps) else 1.0)
+def learning_rate(cfg: TrainConfig, step: int, total_steps: int, elapsed_s: float = 0.0) -> float:
+    """The paper's schedule: ``lr``, then ``lr / 10`` for the last quarter of the steps (or of
+    the time budget, when one is set)."""
+    if cfg.time_budget_min > 0:
+        late = elapsed_s >= cfg.lr_drop * cfg.time_budget_min * 60.0
+    else:
+        late = step >= round(cfg.lr_drop * total_steps)
+    return cfg.lr * (0.1 if late else 1.0)
 
 
 def step_generator(cfg: TrainConfig, step: int, rank: int) -> torch.Generator:
@@ -355,6 +363,8 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         disable=not cfg.progress or rank != 0,
     )
     t_data = t_step = 0.0
+    t_start = time.perf_counter()
+    out_of_time = False
     losses: list[float] = []
     depth_net.train()
     pose_net.train()
@@ -383,6 +393,12 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         for batch in loader:
             if step >= total:
                 break
+            if (
+                cfg.time_budget_min > 0
+                and time.perf_counter() - t_start >= cfg.time_budget_min * 60.0
+            ):
+                out_of_time = True
+                break
             t1 = time.perf_counter()
             batch = {
                 k: (
@@ -390,7 +406,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 )
                 for k, b in batch.items()
             }
-            lr = learning_rate(cfg, step, total)
+            lr = learning_rate(cfg, step, total, time.perf_counter() - t_start)
             for g in optimizer.param_groups:
                 g["lr"] = lr
             with autocast:
@@ -419,7 +435,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
             if writer is not None and step % cfg.log_every == 0:
                 for k, v in terms.items():
                     if v.dim() == 0:
-                        writer.add_scalar(f"loss/{k}", float(v), step)
+                        writer.add_scalar(f"loss/{k}", float(v.detach()), step)
                 writer.add_scalar("lr", lr, step)
                 writer.add_scalar("time/data_fraction", t_data / max(t_data + t_step, 1e-9), step)
                 writer.add_image("disp", (terms["disp"][0] / terms["disp"][0].max()).cpu(), step)
@@ -427,7 +443,11 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 checkpoint(epoch)
             t0 = time.perf_counter()
         # -- end of epoch: validation against the exact depth, best checkpoint
-        if val_ds is not None and rank == 0 and (step % per_epoch == 0 or step >= total):
+        if (
+            val_ds is not None
+            and rank == 0
+            and (step % per_epoch == 0 or step >= total or out_of_time)
+        ):
             net = depth_net.module if hasattr(depth_net, "module") else depth_net
             last_val = validate(cfg, net, val_ds, device, scene) | {"step": step, "epoch": epoch}
             if writer is not None:
@@ -448,7 +468,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                     best,
                     last_val,
                 )
-        if step >= total:
+        if step >= total or out_of_time:
             break
     checkpoint(epochs - 1)
     bar.close()

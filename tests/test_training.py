@@ -211,6 +211,19 @@ def test_two_process_ddp(tiny, tmp_path):
     assert (tmp_path / "ddp" / "last.pth").exists()
 
 
+def test_time_budget_stops_the_run(tiny, tmp_path):
+    from depth.train import TrainConfig, learning_rate, train
+
+    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
+                      max_steps=10_000, time_budget_min=0.03, workers=0, preload=False, progress=False,
+                      val_images=2)
+    result = train(cfg)
+    assert 0 < result["step"] < 10_000 and result["train_seconds"] < 60
+    assert result["val"] is not None  # validated at the stop
+    assert learning_rate(cfg, 0, 10, 0.0) == cfg.lr
+    assert learning_rate(cfg, 0, 10, 0.8 * 0.03 * 60) == pytest.approx(cfg.lr / 10)
+
+
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tiny, tmp_path, monkeypatch):
     from depth import objective
     from depth.train import TrainConfig, train
