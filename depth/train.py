@@ -481,6 +481,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         "val": last_val,
         "best_abs_rel": best,
         "losses": losses,
+        "train_seconds": time.perf_counter() - t_start,
         "data_fraction": t_data / max(t_data + t_step, 1e-9),
     }
 
