@@ -5,8 +5,9 @@
 ...                                         # "metric" (stereo-trained) or "relative"
 
 Images of any size are resized to the network's training size, or to ``input_size`` when one
-is given (resolution adaptation), bilinear and antialiased; the disparity is resized back (bilinear, as BDEdepth's evaluation does) and turned into depth with
-``disp_to_depth`` and the checkpoint's ``depth_scale``.
+is given (resolution adaptation), bilinear and antialiased; the disparity is resized back
+(bilinear, as BDEdepth's evaluation does) and turned into depth with ``disp_to_depth`` and the
+checkpoint's ``depth_scale``.
 """
 
 from __future__ import annotations
