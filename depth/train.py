@@ -41,6 +41,8 @@ class TrainConfig:
     """sim (generated layout) or kitti (raw layout + Monodepth2 split files)"""
     train_split: str = "train"
     """sim: split name; kitti: path of the training split file"""
+    image_ext: str = "png"
+    """kitti: image file extension (png, or jpg for Monodepth2's converted copies)"""
     val_split: str = "val"
     """sim: split name (empty: no validation); kitti: path of a split file (empty: none)"""
     mode: str = "M"
@@ -154,7 +156,9 @@ def build_datasets(cfg: TrainConfig):
             else None
         )
     else:
-        train = KittiTripletDataset(cfg.data, cfg.train_split, train=True, **common)
+        train = KittiTripletDataset(
+            cfg.data, cfg.train_split, ext=cfg.image_ext, train=True, **common
+        )
         val = None  # KITTI validation needs projected LiDAR: evaluate with `simdepth eval-depth`
     return train, val
 

@@ -125,3 +125,93 @@ def test_ms_needs_stereo(indoor_data, tmp_path):
     with pytest.raises(ValueError, match="--stereo"):
         SimTripletDataset(tmp_path / "mono", "train", 32, 32, frame_ids=(0, -1, 1, "s"))
     assert np.isfinite(SimTripletDataset(indoor_data, "train", 32, 32)[0]["K"].numpy()).all()
+
+
+def _kitti_tree(root, frames=3, h=80, w=120, fx=100.0, baseline=0.54):
+    import cv2
+
+    date, drive = "2011_09_26", "2011_09_26_drive_0001_sync"
+    (root / date).mkdir(parents=True)
+    P2 = np.array([[fx, 0, 59.5, 0], [0, fx, 39.5, 0], [0, 0, 1, 0]])
+    P3 = P2.copy()
+    P3[0, 3] = -fx * baseline
+    fmt = lambda a: " ".join(f"{v:.9e}" for v in np.ravel(a))  # noqa: E731
+    (root / date / "calib_cam_to_cam.txt").write_text(
+        f"S_rect_02: {w} {h}\nR_rect_00: {fmt(np.eye(3))}\nP_rect_02: {fmt(P2)}\n"
+        f"S_rect_03: {w} {h}\nP_rect_03: {fmt(P3)}\n"
+    )
+    (root / date / "calib_velo_to_cam.txt").write_text(
+        f"R: {fmt(np.eye(3))}\nT: {fmt([0, 0, 0])}\n"
+    )
+    rng = np.random.default_rng(0)
+    for cam in ("02", "03"):
+        d = root / date / drive / f"image_{cam}" / "data"
+        d.mkdir(parents=True)
+        for i in range(frames):
+            cv2.imwrite(str(d / f"{i:010d}.png"), rng.integers(0, 255, (h, w, 3), dtype=np.uint8))
+    split = root / "train_files.txt"
+    split.write_text(f"{date}/{drive} 1 l\n{date}/{drive} 1 r\n")
+    return split
+
+
+def test_kitti_raw_triplets(tmp_path):
+    from depth.data import KittiTripletDataset
+
+    split = _kitti_tree(tmp_path)
+    ds = KittiTripletDataset(tmp_path, split, 64, 96, frame_ids=(0, -1, 1, "s"), flip_p=0.0)
+    left, right = ds[0], ds[1]
+    assert left["color"][0].shape == (3, 64, 96)
+    assert left["K"][0, 0] == pytest.approx(100.0 * 96 / 120, rel=1e-6)
+    assert left["K"][1, 2] == pytest.approx((39.5 + 0.5) * 64 / 80 - 0.5, rel=1e-6)
+    assert left["stereo_T"][0, 3] == pytest.approx(-0.54, abs=1e-6)
+    assert right["stereo_T"][0, 3] == pytest.approx(0.54, abs=1e-6)
+    (tmp_path / "bad.txt").write_text("2011_09_26/2011_09_26_drive_0001_sync 7 l\n")
+    with pytest.raises(FileNotFoundError, match="0000000008.png"):
+        KittiTripletDataset(tmp_path, tmp_path / "bad.txt", 64, 96)
+    (tmp_path / "worse.txt").write_text("just one field\n")
+    with pytest.raises(ValueError, match="worse.txt:1"):
+        KittiTripletDataset(tmp_path, tmp_path / "worse.txt", 64, 96)
+
+
+def test_train_depth_on_kitti_layout(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    split = _kitti_tree(tmp_path / "kitti")
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "envs.cli",
+            "train-depth",
+            "--dataset",
+            "kitti",
+            "--data",
+            str(tmp_path / "kitti"),
+            "--train-split",
+            str(split),
+            "--val-split",
+            "",
+            "--mode",
+            "MS",
+            "--height",
+            "64",
+            "--width",
+            "96",
+            "--batch-size",
+            "2",
+            "--max-steps",
+            "1",
+            "--workers",
+            "0",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(r.stdout.strip().splitlines()[-1])["step"] == 1
