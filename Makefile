@@ -19,11 +19,14 @@ install: $(BIN)/simdepth
 demo: install
 	$(BIN)/simdepth demo --out demo_out
 
+# One OpenMP thread per process: tests run several torch processes at once (subprocess CLI
+# runs, DDP, data-loader workers), and on 2 cores OpenMP threads that wait on each other
+# make every step many times slower.
 test: install
-	$(BIN)/python -m pytest -q -m "not slow"
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -m "not slow" --durations=15
 
 test-slow: install
-	$(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q
 
 lint: install
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
