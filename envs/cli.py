@@ -24,6 +24,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("depth.compare", "put several eval-depth reports side by side"),
     "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),
     "export-kitti-gt": ("depth.export_kitti_gt", "export KITTI ground-truth depth of a split to .npz"),
+    "train-agent": ("agents.train_agent", "train a PPO navigation agent on true, noisy or predicted depth, or RGB"),
+    "eval-agent": ("agents.eval_agent", "score a trained agent on fixed episodes (JSON, Markdown, video)"),
+    "baseline": ("agents.baseline", "score the non-learned gap-following controller on fixed episodes"),
 }
 
 
