@@ -1,0 +1,108 @@
+"""``simdepth eval-agent``: score a trained agent on fixed episodes.
+
+    simdepth eval-agent --agent runs/agents/Indoor__true-depth__0__1700000000 --episodes 20
+
+Rebuilds the agent's environment and observation kind from the run's ``config.json``, drives
+the deterministic policy through episodes ``seed .. seed + N - 1`` (``agents.evaluation``:
+the same episodes the baseline meets) and writes ``results.json``, ``results.md`` and
+``episodes.mp4`` (RGB | the depth it sees | true depth, beside the top-down map) into
+``--out`` (default ``RUN/eval_seed{S}``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from agents.baseline import EvalConfig
+from agents.features import ObsConfig
+from envs.errors import UserError
+
+MODEL_FILES = {"final": "model.zip", "best": "best_model.zip", "last": "last.zip"}
+
+
+class SB3Policy:
+    """A stable-baselines3 model as an episode policy: its observation keys only,
+    deterministic actions."""
+
+    def __init__(self, model, keys: tuple[str, ...]) -> None:
+        self.model, self.keys = model, keys
+
+    def reset(self, env) -> None:
+        pass
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        action, _ = self.model.predict({k: obs[k] for k in self.keys}, deterministic=True)
+        return action
+
+
+def load_agent(run: str | Path, which: str = "final"):
+    """``(model, obs_config)`` of a ``train-agent`` run folder."""
+    from stable_baselines3 import PPO
+
+    run = Path(run)
+    config = run / "config.json"
+    if not config.is_file():
+        raise UserError(f"--agent {run}: no config.json (not a train-agent run folder?)")
+    path = run / MODEL_FILES[which]
+    if not path.is_file():
+        raise UserError(f"--agent {run}: no {path.name} (has the run finished?)")
+    obs = ObsConfig(**json.loads(config.read_text())["obs"])
+    return PPO.load(path, device="cpu"), obs
+
+
+def evaluate_agent(run: str | Path, cfg: EvalConfig, which: str = "final") -> dict:
+    """Score the agent of ``run`` on ``cfg``'s episodes; writes the results to ``cfg.out``
+    (default ``RUN/eval_seed{seed}``)."""
+    import torch
+
+    from agents.evaluation import run_episodes, write_results
+
+    torch.set_num_threads(1)  # rendering and torch threads fight otherwise
+    model, obs = load_agent(run, which)
+    out = Path(cfg.out) if cfg.out else Path(run) / f"eval_seed{cfg.seed}"
+    result = run_episodes(
+        obs,
+        SB3Policy(model, obs.policy_keys),
+        cfg.episodes,
+        cfg.seed,
+        scene_seeds=cfg.eval_scene_seeds,
+        out=out,
+        video_episodes=cfg.video_episodes,
+        progress=cfg.progress,
+    )
+    about = {
+        "policy": f"PPO {run} ({MODEL_FILES[which]}, {model.num_timesteps} steps)",
+        "obs": asdict(obs),
+        "eval": {**asdict(cfg), "out": str(out)},
+    }
+    write_results(out, f"PPO on {obs.obs}", result, about)
+    result["out"] = str(out)
+    return result
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from envs.clitools import add_dataclass_arguments
+
+    p.add_argument("--agent", required=True, metavar="RUN", help="a train-agent run folder")
+    p.add_argument(
+        "--which", default="final", choices=sorted(MODEL_FILES), help="which saved agent"
+    )
+    add_dataclass_arguments(p, EvalConfig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from envs.clitools import dataclass_from_args
+
+    cfg = dataclass_from_args(EvalConfig, args)
+    if cfg.episodes < 1:
+        raise UserError("--episodes must be at least 1")
+    result = evaluate_agent(args.agent, cfg, args.which)
+    print(json.dumps(result["summary"]))
+    print(f"results written to {Path(result['out']) / 'results.md'}", file=sys.stderr)
+    return 0

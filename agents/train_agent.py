@@ -1,0 +1,316 @@
+"""``simdepth train-agent``: PPO (stable-baselines3, ``MultiInputPolicy``) on PointNav with true,
+noisy or BDEdepth-predicted depth, or RGB, beside the goal vector.
+
+    simdepth train-agent --obs true-depth --steps 20000 --envs 4 --out runs/agents/true
+    simdepth train-agent --obs pred-depth --depth-checkpoint runs/indoor/best.pth --steps 20000
+
+Read top to bottom: the config, seeding, environments, the model (or the resumed one), the
+callbacks, the loop. The run folder (default ``runs/agents/{env}__{obs}__{seed}__{time}``):
+
+| file | what |
+|---|---|
+| ``config.json`` | the observation and training configs (what ``eval-agent`` rebuilds from) |
+| ``model.zip`` | the final agent (``PPO.load``) |
+| ``last.zip`` | the latest agent, every ``--checkpoint-every`` steps (``--resume`` continues it) |
+| ``best_model.zip``, ``eval/evaluations.npz`` | ``EvalCallback``: best mean reward, success rates |
+| ``tb/`` | TensorBoard: SB3's scalars, ``eval/success_rate``, the hyper-parameters |
+| ``summary.json`` | steps, wall time, steps/s, the last evaluation |
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from agents.features import DepthGoalExtractor, ObsConfig, make_train_env, parse_seeds
+from envs.errors import UserError
+
+
+@dataclass
+class AgentConfig:
+    """PPO and the training run."""
+
+    out: str = ""
+    """run folder (default runs/agents/{env}__{obs}__{seed}__{time})"""
+    steps: int = 20000
+    """environment steps to train for (all environments together)"""
+    envs: int = 4
+    """parallel environments"""
+    vec: str = "auto"
+    """dummy (one process), subproc (one process per environment) or auto (subproc from 2 envs when the machine has 2+ cores)"""
+    seed: int = 0
+    """seed of PPO, the environments and the noise"""
+    n_steps: int = 128
+    """rollout steps per environment between updates"""
+    batch_size: int = 64
+    """minibatch size"""
+    n_epochs: int = 4
+    """passes over each rollout"""
+    lr: float = 3e-4
+    """Adam learning rate"""
+    gamma: float = 0.99
+    """discount"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    clip_range: float = 0.2
+    """PPO clip range"""
+    ent_coef: float = 0.0
+    """entropy bonus"""
+    cnn_dim: int = 256
+    """features of the image CNN"""
+    eval_every: int = 5000
+    """steps between evaluations (0: none)"""
+    eval_episodes: int = 5
+    """episodes per evaluation"""
+    eval_scene_seeds: str = "100-107"
+    """scenes of the periodic evaluation (disjoint from training by default)"""
+    checkpoint_every: int = 5000
+    """steps between last.zip checkpoints"""
+    threads: int = 1
+    """torch threads of the learner process"""
+    progress: bool = True
+    """progress bar"""
+
+
+def run_name(obs: ObsConfig, cfg: AgentConfig) -> str:
+    env = obs.env_id.split("/")[-1].split("-v")[0]
+    return f"{env}__{obs.obs}__{cfg.seed}__{int(time.time())}"
+
+
+class ProgressBar(BaseCallback):
+    """A tqdm bar over environment steps (SB3's own needs ``rich``)."""
+
+    def __init__(self, total: int) -> None:
+        super().__init__()
+        self.total = total
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(
+            total=self.total, initial=self.num_timesteps, unit="step", desc="train-agent"
+        )
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        buf = self.model.ep_info_buffer
+        if buf:
+            self.bar.set_postfix(
+                ep_rew=f"{np.mean([e['r'] for e in buf]):.2f}",
+                success=f"{np.mean([e.get('is_success', 0) for e in buf]):.2f}",
+                refresh=False,
+            )
+        return True
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+class SaveLast(BaseCallback):
+    """Save the agent to ``path`` every ``every`` steps (atomically: a temporary file, then
+    ``os.replace``), so ``--resume`` finds a complete file after a kill."""
+
+    def __init__(self, path: Path, every: int) -> None:
+        super().__init__()
+        self.path, self.every, self._next = path, every, 0
+
+    def _on_training_start(self) -> None:
+        self._next = self.num_timesteps + self.every
+
+    def _on_step(self) -> bool:
+        if self.every and self.num_timesteps >= self._next:
+            self.save()
+            self._next += self.every
+        return True
+
+    def save(self) -> None:
+        tmp = self.path.with_name(".tmp_" + self.path.name)
+        self.model.save(tmp)
+        os.replace(tmp, self.path)
+
+
+class HParams(BaseCallback):
+    """Record the hyper-parameters in TensorBoard's HPARAMS tab once training starts, and the
+    episodes' success rate and SPL (from ``Monitor``) after every rollout."""
+
+    def __init__(self, hparams: dict) -> None:
+        super().__init__()
+        self.hparams = hparams
+
+    def _on_training_start(self) -> None:
+        from stable_baselines3.common.logger import HParam
+
+        metrics = {"rollout/ep_rew_mean": 0.0, "eval/success_rate": 0.0}
+        self.logger.record(
+            "hparams", HParam(self.hparams, metrics), exclude=("stdout", "log", "json", "csv")
+        )
+
+    def _on_rollout_end(self) -> None:
+        buf = self.model.ep_info_buffer
+        if buf:
+            self.logger.record("rollout/success_rate", np.mean([e["is_success"] for e in buf]))
+            self.logger.record("rollout/spl", np.mean([e["spl"] for e in buf]))
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def _flat_hparams(obs: ObsConfig, cfg: AgentConfig) -> dict:
+    out = {}
+    for prefix, d in (("obs", asdict(obs)), ("ppo", asdict(cfg))):
+        for k, v in d.items():
+            out[f"{prefix}/{k}"] = v if isinstance(v, int | float | str | bool) else str(v)
+    return out
+
+
+def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
+    """Train (or resume) a PPO agent; returns the run's summary."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
+
+    from agents.features import _EnvFactory
+    from envs.io import atomic_write_json
+
+    # -- seeding first
+    set_random_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    out = Path(cfg.out or Path("runs/agents") / run_name(obs, cfg))
+    if out.exists() and any(out.iterdir()) and not resume:
+        raise UserError(f"run folder {out} is not empty: pass --resume or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "config.json", {"obs": asdict(obs), "agent": asdict(cfg)})
+
+    # -- environments
+    subprocess = cfg.vec == "subproc" or (
+        cfg.vec == "auto" and cfg.envs > 1 and (os.cpu_count() or 1) > 1
+    )
+    venv = make_train_env(obs, cfg.envs, cfg.seed, subprocess)
+    eval_env = None
+    if cfg.eval_every:
+        from dataclasses import replace
+
+        eval_obs = replace(obs, scene_seeds=cfg.eval_scene_seeds)
+        parse_seeds(cfg.eval_scene_seeds)
+        if obs.obs == "pred-depth":
+            eval_env = make_train_env(eval_obs, 1, cfg.seed + 10_000, subprocess=False)
+        else:
+            eval_env = DummyVecEnv([_EnvFactory(eval_obs, cfg.seed + 10_000)])
+        eval_env = VecTransposeImage(eval_env)  # as PPO wraps the training environments
+
+    # -- the model, or the one to resume
+    last = out / "last.zip"
+    if resume and last.exists():
+        model = PPO.load(last, env=venv, device="cpu")
+        print(f"resumed {last} at step {model.num_timesteps}", file=sys.stderr)
+    else:
+        model = PPO(
+            "MultiInputPolicy",
+            venv,
+            n_steps=cfg.n_steps,
+            batch_size=cfg.batch_size,
+            n_epochs=cfg.n_epochs,
+            learning_rate=cfg.lr,
+            gamma=cfg.gamma,
+            gae_lambda=cfg.gae_lambda,
+            clip_range=cfg.clip_range,
+            ent_coef=cfg.ent_coef,
+            policy_kwargs=dict(
+                features_extractor_class=DepthGoalExtractor,
+                features_extractor_kwargs=dict(cnn_dim=cfg.cnn_dim),
+            ),
+            tensorboard_log=str(out / "tb"),
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
+        )
+
+    # -- callbacks
+    saver = SaveLast(last, cfg.checkpoint_every)
+    callbacks: list[BaseCallback] = [saver, HParams(_flat_hparams(obs, cfg))]
+    if cfg.progress:
+        callbacks.append(ProgressBar(cfg.steps))
+    if eval_env is not None:
+        callbacks.append(
+            EvalCallback(
+                eval_env,
+                n_eval_episodes=cfg.eval_episodes,
+                eval_freq=max(1, cfg.eval_every // cfg.envs),
+                best_model_save_path=str(out),
+                log_path=str(out / "eval"),
+                deterministic=True,
+                verbose=0,
+            )
+        )
+
+    # -- the loop
+    start_steps = model.num_timesteps
+    t0 = time.perf_counter()
+    remaining = max(0, cfg.steps - start_steps)
+    try:
+        if remaining:
+            model.learn(
+                total_timesteps=remaining,
+                callback=callbacks,
+                reset_num_timesteps=not (resume and start_steps > 0),
+                tb_log_name="ppo",
+            )
+    finally:
+        seconds = time.perf_counter() - t0
+        if model.num_timesteps > start_steps:
+            saver.save()
+        venv.close()
+        if eval_env is not None:
+            eval_env.close()
+    model.save(out / "model.zip")
+    summary = {
+        "run": str(out),
+        "steps": int(model.num_timesteps),
+        "seconds": seconds,
+        "steps_per_s": (model.num_timesteps - start_steps) / max(seconds, 1e-9),
+        "subprocess": subprocess,
+    }
+    evals = out / "eval" / "evaluations.npz"
+    if evals.exists():
+        with np.load(evals) as ev:
+            summary["last_eval"] = {
+                "step": int(ev["timesteps"][-1]),
+                "mean_reward": float(ev["results"][-1].mean()),
+                "success_rate": float(ev["successes"][-1].mean()) if "successes" in ev else None,
+            }
+    atomic_write_json(out / "summary.json", summary)
+    return summary
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from envs.clitools import add_dataclass_arguments
+
+    add_dataclass_arguments(p, ObsConfig)
+    add_dataclass_arguments(p, AgentConfig)
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from last.zip")
+
+
+def run(args: argparse.Namespace) -> int:
+    from envs.clitools import dataclass_from_args
+
+    obs = dataclass_from_args(ObsConfig, args)
+    cfg = dataclass_from_args(AgentConfig, args)
+    if cfg.steps < 1 or cfg.envs < 1 or cfg.n_steps < 2 or cfg.batch_size < 2:
+        raise UserError("--steps and --envs must be >= 1, --n-steps and --batch-size >= 2")
+    if cfg.vec not in ("auto", "dummy", "subproc"):
+        raise UserError(f"--vec must be auto, dummy or subproc, got {cfg.vec!r}")
+    if args.resume and not cfg.out:
+        raise UserError("--resume needs the --out of the run to continue")
+    summary = train_agent(obs, cfg, resume=args.resume)
+    print(json.dumps(summary))
+    return 0
