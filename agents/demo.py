@@ -1,13 +1,28 @@
 """``simdepth demo``: the main job on built-in defaults, stage by stage, into one report.
 
-Stages: generate a small dataset of each scene and write its contact sheet. Every stage is
-also a command of its own (``simdepth generate``, ``simdepth show``)."""
+| stage | what | its own command |
+|---|---|---|
+| generate | a small indoor stereo dataset, and its contact sheet | ``simdepth generate``, ``simdepth show`` |
+| train depth | BDEdepth (MS: stereo pairs give metres) for a few minutes on the CPU | ``simdepth train-depth`` |
+| eval depth | the trained model against the exact depth of the test split | ``simdepth eval-depth`` |
+| navigate | the gap-following baseline on true and on predicted depth, same episodes | ``simdepth baseline`` |
+| PPO | a short PPO run on predicted depth, scored on the same episodes | ``simdepth train-agent``, ``simdepth eval-agent`` |
+
+Everything lands in ``--out`` (default ``demo_out/``): ``report.md`` with the metrics, the
+figures, the plot and the video, and ``timings.json`` (wall time by stage). The full run fits
+in 20 minutes on two CPU cores; ``--quick`` is a ~2-minute version (tiny budgets everywhere:
+it shows the pipeline working, not meaningful numbers). A second run reuses the rendered data
+and the trained depth model of the first.
+"""
 
 from __future__ import annotations
 
+import argparse
+import json
+import shutil
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 
@@ -18,64 +33,334 @@ class DemoConfig:
     out: str = "demo_out"
     """report folder"""
     quick: bool = False
-    """a ~2-minute version: fewer and smaller frames"""
+    """a ~2-minute version: tiny dataset, seconds of depth training, few and short episodes"""
     workers: int = 2
     """generator worker processes"""
     seed: int = 0
     """run seed"""
+    depth_minutes: float = 5.0
+    """depth-training budget of the full run, minutes (quick: 0.3)"""
+    ppo: bool = True
+    """include the short PPO stage"""
 
 
-def _stage(name: str):
+@dataclass(frozen=True)
+class Budget:
+    """The sizes of one demo flavour."""
+
+    sequences: int
+    frames: int
+    depth_minutes: float
+    episodes: int
+    max_episode_steps: int
+    ppo_steps: int
+    ppo_episodes: int
+
+
+FULL = Budget(8, 40, 5.0, 10, 300, 3072, 10)
+QUICK = Budget(3, 12, 0.3, 3, 60, 128, 2)
+SIZE = (96, 320)  # the nav camera and the network share the datasets' 10:3 aspect
+
+
+def _stage(name: str) -> float:
     print(f"\n== {name}", file=sys.stderr, flush=True)
     return time.perf_counter()
 
 
+def _rel(path: Path, root: Path) -> str:
+    return str(path.relative_to(root))
+
+
+def _nav_row(name: str, summary: dict) -> str:
+    return (
+        f"| {name} | {summary['episodes']} | {summary['success_rate']:.2f} | "
+        f"{summary['spl']:.3f} | {summary['collisions']:.1f} | {summary['path_length']:.2f} |"
+    )
+
+
 def run_demo(cfg: DemoConfig) -> Path:
-    from envs.generate import GenerateConfig, generate
+    import torch
+
+    from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
+    from agents.features import ObsConfig, load_estimator
+    from depth.estimator import DepthEstimator
+    from depth.eval_depth import EvalSample, checkpoint_info, evaluate, write_report
+    from depth.protocols import get_protocol
+    from depth.train import TrainConfig, train
     from envs.dataset import SimDataset
-    from envs.io import atomic_write_png, atomic_write_text
+    from envs.generate import GenerateConfig, generate
+    from envs.io import atomic_write_json, atomic_write_png, atomic_write_text
     from envs.show import contact_sheet
 
+    b = QUICK if cfg.quick else FULL
+    minutes = b.depth_minutes if cfg.quick else cfg.depth_minutes
+    flavour = "quick" if cfg.quick else "full"
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
-    lines = ["# simdepth demo report", ""]
-    for scene in ("street", "indoor"):
-        t0 = _stage(f"generate {scene}")
-        size = (96, 320) if cfg.quick else (192, 640)
-        if scene == "indoor":
-            size = (120, 160) if cfg.quick else (240, 320)
-        gcfg = GenerateConfig(scene=scene, sequences=3 if cfg.quick else 8,
-                              frames=10 if cfg.quick else 30, height=size[0], width=size[1],
-                              stereo=True, seed=cfg.seed)
-        data = out / "data" / scene
-        try:  # a second demo run reuses what the first rendered
-            generate(gcfg, data, workers=cfg.workers, resume=(data / "manifest.json").exists())
-        except ValueError:  # rendered with another config (e.g. --quick): start afresh
-            generate(gcfg, data, workers=cfg.workers, overwrite=True)
-        sheet = contact_sheet(SimDataset(data), frames=3)
-        atomic_write_png(out / f"{scene}_contact_sheet.png", sheet, compression=6)
-        timings[f"generate {scene}"] = time.perf_counter() - t0
-        lines += [f"## {scene} dataset", "",
-                  f"{gcfg.sequences} stereo sequences x {gcfg.frames} frames at "
-                  f"{gcfg.width}x{gcfg.height}, in `data/{scene}`.", "",
-                  f"![{scene}]({scene}_contact_sheet.png)", ""]
+    lines = [
+        "# simdepth demo report",
+        "",
+        f"{'Quick' if cfg.quick else 'Full'} run (`simdepth demo{' --quick' if cfg.quick else ''}`"
+        f", seed {cfg.seed}): an indoor dataset rendered with exact depth, BDEdepth trained "
+        f"on it for {minutes:g} min on this CPU, scored against the exact depth, then the "
+        "navigation environment driven on the predicted depth.",
+        "",
+    ]
+    if cfg.quick:
+        lines += [
+            "> `--quick` uses tiny budgets to show every stage working; its numbers mean "
+            "little. Run `simdepth demo` for the full version.",
+            "",
+        ]
+
+    # -- 1. data
+    t0 = _stage("generate indoor dataset")
+    data = out / "data" / f"indoor_{flavour}"
+    gcfg = GenerateConfig(
+        scene="indoor",
+        sequences=b.sequences,
+        frames=b.frames,
+        height=SIZE[0],
+        width=SIZE[1],
+        stereo=True,
+        seed=cfg.seed,
+        texture_size=128,
+    )
+    try:  # a second demo run reuses what the first rendered
+        generate(gcfg, data, workers=cfg.workers, resume=(data / "manifest.json").exists())
+    except ValueError:  # rendered with another config: start afresh
+        generate(gcfg, data, workers=cfg.workers, overwrite=True)
+    ds = SimDataset(data)
+    sheet = contact_sheet(ds, frames=3)
+    atomic_write_png(out / "contact_sheet.png", sheet, compression=6)
+    timings["generate"] = time.perf_counter() - t0
+    lines += [
+        "## Dataset",
+        "",
+        f"{gcfg.sequences} stereo sequences x {gcfg.frames} frames at {gcfg.width}x"
+        f"{gcfg.height} (`{_rel(data, out)}`; splits: {len(ds.split('train'))} train, "
+        f"{len(ds.split('val'))} val, {len(ds.split('test'))} test images). RGB | exact depth:",
+        "",
+        "![contact sheet](contact_sheet.png)",
+        "",
+    ]
+
+    # -- 2. depth training
+    t0 = _stage(f"train BDEdepth (MS) for {minutes:g} min")
+    run_dir = out / f"depth_{flavour}"
+    tcfg = TrainConfig(
+        data=str(data),
+        out=str(run_dir),
+        mode="MS",
+        preset="bdedepth",
+        height=SIZE[0],
+        width=SIZE[1],
+        max_steps=100_000,
+        time_budget_min=minutes,
+        batch_size=4,
+        precision="bf16",
+        workers=0,
+        val_images=20,
+        checkpoint_every=100,
+        seed=cfg.seed,
+        threads=2,
+    )
+    torch.set_num_threads(2)
+    if (run_dir / "last.pth").exists() and (run_dir / "best.pth").exists():
+        print(f"reusing the trained model in {run_dir}", file=sys.stderr)
+        log = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x]
+        trained = {"step": log[-1]["step"], "val": log[-1]}
+    else:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        trained = train(tcfg)
+    ckpt = run_dir / "best.pth"
+    timings["train depth"] = time.perf_counter() - t0
+    val = trained["val"] or {}
+    lines += [
+        "## Depth training",
+        "",
+        f"BDEdepth (ResNet18, grid decoder, full-scale branch, RC + SP + self-distillation), "
+        f"MS mode (video + stereo pairs: metric scale), {SIZE[1]}x{SIZE[0]}, batch 4, bf16 on "
+        f"the CPU, {trained['step']} steps in {timings['train depth']:.0f} s "
+        f"(`simdepth train-depth --data {data} --mode MS --height 96 --width 320 "
+        f"--time-budget-min {minutes:g} ...`). Last validation on the val split: abs_rel "
+        f"{val.get('abs_rel', float('nan')):.3f}, δ<1.25 {val.get('delta1', float('nan')):.3f}.",
+        "",
+    ]
+
+    # -- 3. depth evaluation against the exact depth
+    t0 = _stage("evaluate depth against the exact depth")
+    torch.set_num_threads(2)
+    est = DepthEstimator.from_checkpoint(ckpt)
+    protocol = get_protocol("sim", "indoor")
+    config = protocol.metric_config("MS")
+    entries = ds.split("test")
+    samples = (
+        EvalSample(f"{s} {i} {side}", ds.rgb(s, i, side), ds.depth(s, i, side))
+        for s, i, side in entries
+    )
+    evaluation = evaluate(
+        samples,
+        lambda image: est.predict(image)[0],
+        protocol,
+        config,
+        input_size=est.input_size,
+        n_examples=3,
+        total=len(entries),
+    )
+    eval_dir = out / "eval_depth"
+    report = write_report(
+        eval_dir,
+        evaluation,
+        {
+            "checkpoint": checkpoint_info(ckpt, est),
+            "eval": {"data": str(data), "split": "test", "input_size": list(est.input_size)},
+        },
+    )
+    m = report["metrics"]
+    timings["eval depth"] = time.perf_counter() - t0
+    cols = list(report["protocol"]["columns"])
+    lines += [
+        "## Depth against the exact depth",
+        "",
+        f"{report['n_images']} test images (unseen scenes), metric scale (no median scaling), "
+        f"protocol `{protocol.name}` (`simdepth eval-depth --checkpoint {ckpt} --data {data} "
+        f"--protocol sim --out {eval_dir}`; full report: "
+        f"[{_rel(eval_dir, out)}/report.md]({_rel(eval_dir, out)}/report.md)).",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "---|" * len(cols),
+        "| " + " | ".join(f"{m[c]:.3f}" for c in cols) + " |",
+        "",
+        "RGB | true depth | predicted depth | error:",
+        "",
+        f"![examples]({_rel(eval_dir, out)}/examples.png)",
+        "",
+        f"![abs_rel against distance]({_rel(eval_dir, out)}/abs_rel_vs_distance.png)",
+        "",
+    ]
+
+    # -- 4. navigation: the baseline on true and on predicted depth
+    torch.set_num_threads(1)  # rendering and torch threads fight otherwise
+    nav = dict(
+        env_id="SimDepth/PointNav-Indoor-v0",
+        height=SIZE[0],
+        width=SIZE[1],
+        max_episode_steps=b.max_episode_steps,
+    )
+    episodes = dict(episodes=b.episodes, seed=1000 + cfg.seed, eval_scene_seeds="100-107")
+    rows = []
+    results: dict[str, dict] = {}
+    for kind in ("true-depth", "pred-depth"):
+        t0 = _stage(f"navigate: baseline on {kind}")
+        ocfg = ObsConfig(
+            obs=kind, depth_checkpoint=str(ckpt) if kind == "pred-depth" else "", **nav
+        )
+        folder = out / f"nav_baseline_{kind}"
+        ecfg = EvalConfig(
+            out=str(folder), video_episodes=2 if kind == "pred-depth" else 0, **episodes
+        )
+        estimator = load_estimator(ocfg) if kind == "pred-depth" else None
+        res = evaluate_baseline(ocfg, ecfg, GapFollowerConfig(), estimator=estimator)
+        results[f"baseline {kind}"] = res["summary"]
+        rows.append(_nav_row(f"gap-following baseline, {kind}", res["summary"]))
+        timings[f"baseline {kind}"] = time.perf_counter() - t0
+    video = out / "nav_baseline_pred-depth" / "episodes.mp4"
+
+    # -- 5. a short PPO run on predicted depth, the same episodes
+    ppo_note = []
+    if cfg.ppo:
+        from agents.eval_agent import evaluate_agent
+        from agents.train_agent import AgentConfig, train_agent
+
+        t0 = _stage(f"PPO on predicted depth, {b.ppo_steps} steps")
+        agent_dir = out / f"ppo_pred-depth_{flavour}"
+        shutil.rmtree(agent_dir, ignore_errors=True)
+        ocfg = ObsConfig(obs="pred-depth", depth_checkpoint=str(ckpt), **nav)
+        acfg = AgentConfig(
+            out=str(agent_dir),
+            steps=b.ppo_steps,
+            envs=2,
+            seed=cfg.seed,
+            n_steps=64,
+            batch_size=64,
+            eval_every=0,
+            checkpoint_every=1024,
+        )
+        summary = train_agent(ocfg, acfg)
+        timings["ppo train"] = time.perf_counter() - t0
+        t0 = _stage("PPO: evaluate on the fixed episodes")
+        ppo_episodes = {**episodes, "episodes": b.ppo_episodes}
+        res = evaluate_agent(
+            agent_dir, EvalConfig(out=str(agent_dir / "eval"), video_episodes=0, **ppo_episodes)
+        )
+        results["ppo pred-depth"] = res["summary"]
+        rows.append(_nav_row(f"PPO, pred-depth, {summary['steps']} steps", res["summary"]))
+        timings["ppo eval"] = time.perf_counter() - t0
+        ppo_note = [
+            f"PPO trained for {summary['steps']} steps ({summary['seconds']:.0f} s, "
+            f"{summary['steps_per_s']:.1f} steps/s, 2 envs): far too little to learn to "
+            "navigate; it is here to show the training path working end to end "
+            f"(`simdepth train-agent --obs pred-depth --depth-checkpoint {ckpt} --steps "
+            f"{b.ppo_steps} --envs 2`). Its first {b.ppo_episodes} episodes are the baseline's first.",
+            "",
+        ]
+
+    lines += [
+        "## Navigation on predicted depth",
+        "",
+        f"PointNav indoors (unseen scenes 100-107, {SIZE[1]}x{SIZE[0]} camera, "
+        f"{b.max_episode_steps}-step limit), episodes `reset(seed={1000 + cfg.seed} + i)`, the "
+        "same for every row (`simdepth baseline --obs true-depth|pred-depth --episodes "
+        f"{b.episodes} --seed {1000 + cfg.seed} --max-episode-steps {b.max_episode_steps}`).",
+        "",
+        "| policy | episodes | success rate | SPL | collisions / episode | path length [m] |",
+        "|---|---|---|---|---|---|",
+        *rows,
+        "",
+        *ppo_note,
+        f"Video ([{_rel(video, out)}]({_rel(video, out)})): the baseline on predicted depth, "
+        "RGB | predicted depth | true depth beside the top-down map (path driven red, "
+        "shortest path blue, goal green). First frame:",
+        "",
+    ]
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    ok, frame = cap.read()
+    cap.release()
+    if ok:
+        atomic_write_png(out / "video_frame.png", cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+        lines += ["![video frame](video_frame.png)", ""]
+
+    total = sum(timings.values())
     lines += ["## Wall time by stage", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
-    report = out / "report.md"
-    atomic_write_text(report, "\n".join(lines) + "\n")
-    return report
+    lines += [f"| total | {total:.1f} |", ""]
+    atomic_write_json(
+        out / "timings.json",
+        {"flavour": flavour, "stages": timings, "total": total, "config": asdict(cfg)},
+    )
+    atomic_write_json(out / "results.json", {"depth": m, "navigation": results})
+    path = out / "report.md"
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
 
 
-def add_arguments(p) -> None:
-    d = DemoConfig()
-    p.add_argument("--out", default=d.out, help="report folder")
-    p.add_argument("--quick", action="store_true", help="a ~2-minute version")
-    p.add_argument("--workers", type=int, default=d.workers, help="generator worker processes")
-    p.add_argument("--seed", type=int, default=d.seed, help="run seed")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    from envs.clitools import add_dataclass_arguments
+
+    add_dataclass_arguments(p, DemoConfig)
 
 
-def run(args) -> int:
-    report = run_demo(DemoConfig(out=args.out, quick=args.quick, workers=args.workers, seed=args.seed))
+def run(args: argparse.Namespace) -> int:
+    from envs.clitools import dataclass_from_args
+    from envs.errors import UserError
+
+    cfg = dataclass_from_args(DemoConfig, args)
+    if cfg.workers < 1 or not cfg.depth_minutes > 0:
+        raise UserError("--workers must be >= 1 and --depth-minutes positive")
+    report = run_demo(cfg)
     print(report.resolve())
     return 0
