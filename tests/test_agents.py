@@ -1,0 +1,247 @@
+"""Agents: train-agent on every observation kind (tiny camera, a few hundred steps), save/load,
+resume through the CLI, eval-agent against a hand-run of the same episodes, the baseline's
+geometry against known depth and its success in an open room, bad input, and the demo."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from agents.baseline import EvalConfig, GapFollower, GapFollowerConfig, evaluate_baseline
+from agents.eval_agent import evaluate_agent, load_agent
+from agents.features import OBS_KINDS, ObsConfig, make_eval_env
+from agents.train_agent import AgentConfig, train_agent
+from depth.checkpoint import save_checkpoint
+from depth.networks import build_depth_net
+
+ROOT = Path(__file__).resolve().parents[1]
+H, W = 48, 64  # camera; the tiny depth network runs at 96 x 128 (same aspect)
+TINY_ENV = dict(height=H, width=W, texture_size=16, rooms="1x1", max_episode_steps=40)
+TINY_PPO = dict(envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def depth_ckpt(tmp_path_factory) -> Path:
+    """An untrained, stereo-flagged (metric) tiny depth checkpoint."""
+    torch.manual_seed(0)
+    net = build_depth_net("resnet18", decoder="unet", full_scale=False)
+    path = tmp_path_factory.mktemp("depth") / "tiny.pth"
+    return save_checkpoint(path, net, height=96, width=128, use_stereo=True, max_depth=10.0)
+
+
+def _obs(kind: str, ckpt: Path | None = None, **kw) -> ObsConfig:
+    extra = {"depth_checkpoint": str(ckpt)} if kind == "pred-depth" else {}
+    return ObsConfig(obs=kind, **{**TINY_ENV, **extra, **kw})
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory, depth_ckpt) -> dict[str, Path]:
+    """One 256-step PPO run per observation kind."""
+    root = tmp_path_factory.mktemp("agents")
+    out = {}
+    for kind in OBS_KINDS:
+        cfg = AgentConfig(
+            out=str(root / kind),
+            steps=256,
+            eval_every=128,
+            eval_episodes=1,
+            progress=False,
+            **TINY_PPO,
+        )
+        summary = train_agent(_obs(kind, depth_ckpt), cfg)
+        assert summary["steps"] >= 256
+        out[kind] = root / kind
+    return out
+
+
+@pytest.mark.parametrize("kind", OBS_KINDS)
+def test_train_agent_writes_a_complete_run(runs, kind):
+    run = runs[kind]
+    for name in ("config.json", "model.zip", "last.zip", "best_model.zip", "summary.json"):
+        assert (run / name).is_file(), name
+    assert list((run / "tb").rglob("events.out.tfevents*"))
+    with np.load(run / "eval" / "evaluations.npz") as ev:
+        assert "successes" in ev  # EvalCallback saw info["is_success"]
+    model, obs = load_agent(run)
+    expected = {"rgb": (3, H, W)}.get(kind, (1, H, W))
+    image_key = "rgb" if kind == "rgb" else "depth"
+    assert model.observation_space[image_key].shape == expected
+    assert set(model.observation_space.spaces) == {image_key, "pointgoal"}
+    assert obs.obs == kind
+
+
+def test_save_load_round_trip_gives_the_same_actions(runs, depth_ckpt):
+    from stable_baselines3 import PPO
+
+    run = runs["true-depth"]
+    model = PPO.load(run / "model.zip", device="cpu")
+    copy_path = run.parent / "copy.zip"
+    model.save(copy_path)
+    again = PPO.load(copy_path, device="cpu")
+    env = make_eval_env(_obs("true-depth"))
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        o = {k: obs[k] for k in ("depth", "pointgoal")}
+        a1, _ = model.predict(o, deterministic=True)
+        a2, _ = again.predict(o, deterministic=True)
+        np.testing.assert_array_equal(a1, a2)
+        obs, *_ = env.step(a1)
+    env.close()
+    for k, v in model.policy.state_dict().items():
+        torch.testing.assert_close(v, again.policy.state_dict()[k])
+
+
+def test_eval_agent_matches_a_hand_run(runs, tmp_path):
+    run = runs["true-depth"]
+    cfg = EvalConfig(
+        episodes=2,
+        seed=7,
+        eval_scene_seeds="100",
+        out=str(tmp_path),
+        video_episodes=1,
+        progress=False,
+    )
+    result = evaluate_agent(run, cfg)
+    model, obs_cfg = load_agent(run)
+    env = gym.make(
+        "SimDepth/PointNav-Indoor-v0",
+        height=H, width=W, texture_size=16, rooms=(1, 1), scene_seeds=(100,),
+        obs_keys=("depth", "pointgoal"), max_episode_steps=obs_cfg.max_episode_steps,
+    )  # fmt: skip
+    for i, row in enumerate(result["episodes"]):
+        obs, info = env.reset(seed=7 + i)
+        steps, done = 0, False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            steps += 1
+            done = terminated or truncated
+        assert row["steps"] == steps
+        assert row["success"] == info["is_success"]
+        assert row["collisions"] == info["collisions"]
+        assert row["spl"] == pytest.approx(info["spl"])
+        assert row["path_length"] == pytest.approx(info["path_length"])
+    env.close()
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["summary"]["episodes"] == 2
+    assert "| episodes | success rate |" in (tmp_path / "results.md").read_text()
+    cap = cv2.VideoCapture(str(tmp_path / "episodes.mp4"))
+    ok, frame = cap.read()
+    assert ok and frame.shape[0] == 3 * H  # RGB | seen depth | true depth, stacked
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == result["video"]["frames"]
+    cap.release()
+
+
+def test_baseline_geometry_against_known_depth():
+    env = make_eval_env(_obs("true-depth", height=48, width=160))
+    env.reset(seed=0)
+    ctl = GapFollower()
+    ctl.reset(env)
+    base = env.unwrapped
+    rig = base.world.scene.rig
+    K, p = ctl.K, math.radians(rig.pitch_deg)
+    v, u = np.mgrid[0:48, 0:160].astype(float)
+    # A flat floor: the ray through each pixel meets z = 0 (rows below the horizon only).
+    ray_down = (v - K[1, 2]) / K[1, 1]  # y (down) per unit of camera z
+    drop = math.sin(p) + ray_down * math.cos(p)  # metres down per unit of z
+    floor = np.where(drop > 1e-3, rig.height / np.maximum(drop, 1e-3), 0.0)
+    floor[floor > 9.0] = 0.0  # beyond the 10 m range: no surface
+    assert len(ctl.obstacles(floor.astype(np.float32))) == 0
+    # A vertical wall 2 m ahead of the camera: the planar depth that puts every pixel's point
+    # 2 m forward, i.e. 2 m + the mount's 0.155 m from the base centre.
+    forward = math.cos(p) - ray_down * math.sin(p)  # metres forward per unit of z
+    wall = (2.0 / forward).astype(np.float32)
+    pts = ctl.obstacles(wall)
+    assert len(pts) > 0
+    np.testing.assert_allclose(pts[:, 0], 2.0 + 0.155, atol=1e-6)
+    env.close()
+
+
+def test_baseline_reaches_goals_in_an_open_room(tmp_path):
+    obs = _obs("true-depth", height=48, width=160, max_episode_steps=200)
+    cfg = EvalConfig(
+        episodes=4,
+        seed=1000,
+        eval_scene_seeds="100-103",
+        out=str(tmp_path),
+        video_episodes=1,
+        progress=False,
+    )
+    result = evaluate_baseline(obs, cfg, GapFollowerConfig())
+    assert result["summary"]["success_rate"] >= 0.75
+    assert result["summary"]["spl"] >= 0.6
+    assert (tmp_path / "episodes.mp4").is_file()
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    return subprocess.run(
+        [sys.executable, "-m", "envs.cli", *args],
+        cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+
+
+def test_train_agent_cli_subprocess_envs_and_resume(tmp_path):
+    run = tmp_path / "run"
+    common = [
+        "train-agent", "--obs", "noisy-depth", "--height", str(H), "--width", str(W),
+        "--texture-size", "16", "--rooms", "1x1", "--max-episode-steps", "40", "--envs", "2",
+        "--vec", "subproc", "--n-steps", "32", "--batch-size", "32", "--n-epochs", "1",
+        "--cnn-dim", "32", "--eval-every", "0", "--no-progress", "--out", str(run),
+    ]  # fmt: skip
+    first = _cli(*common, "--steps", "64", cwd=ROOT)
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert json.loads(first.stdout.strip().splitlines()[-1])["subprocess"] is True
+    again = _cli(*common, "--steps", "64", cwd=ROOT)
+    assert again.returncode == 2 and "--resume" in again.stderr
+    resumed = _cli(*common, "--steps", "128", "--resume", cwd=ROOT)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "resumed" in resumed.stderr
+    assert json.loads(resumed.stdout.strip().splitlines()[-1])["steps"] == 128
+
+
+def test_bad_input_is_a_clear_error(tmp_path):
+    r = _cli("train-agent", "--obs", "pred-depth", "--out", str(tmp_path / "x"), cwd=ROOT)
+    assert r.returncode == 2 and "--depth-checkpoint" in r.stderr
+    r = _cli("baseline", "--obs", "rgb", "--episodes", "1", cwd=ROOT)
+    assert r.returncode == 2 and "reads depth" in r.stderr
+    r = _cli("eval-agent", "--agent", str(tmp_path), cwd=ROOT)
+    assert r.returncode == 2 and "config.json" in r.stderr
+    with pytest.raises(Exception, match="rooms"):
+        ObsConfig(rooms="one")
+
+
+@pytest.mark.slow  # about 2-3 minutes on two shared cores
+def test_demo_quick_end_to_end(tmp_path):
+    r = _cli("demo", "--quick", "--out", str(tmp_path / "demo"), cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = Path(r.stdout.strip().splitlines()[-1])
+    assert report.is_file()
+    text = report.read_text()
+    for heading in ("## Dataset", "## Depth against the exact depth", "## Navigation"):
+        assert heading in text
+    folder = report.parent
+    for name in ("contact_sheet.png", "eval_depth/examples.png", "eval_depth/abs_rel_vs_distance.png",
+                 "nav_baseline_pred-depth/episodes.mp4", "video_frame.png", "timings.json"):  # fmt: skip
+        assert (folder / name).is_file(), name
+    cap = cv2.VideoCapture(str(folder / "nav_baseline_pred-depth" / "episodes.mp4"))
+    assert cap.isOpened() and cap.read()[0]
+    cap.release()
