@@ -70,6 +70,8 @@ class ObsConfig:
     """time limit of an episode, steps"""
     device: str = "cpu"
     """torch device of the depth network"""
+    depth_fast: bool = True
+    """run the depth network channels-last with bf16 autocast (depth.estimator.FastPath; about 1 % depth difference)"""
 
     def __post_init__(self) -> None:
         problems = []
@@ -161,7 +163,7 @@ def load_estimator(cfg: ObsConfig):
     if not os.path.isfile(path):
         raise UserError(f"--depth-checkpoint {path}: not found")
     try:
-        est = DepthEstimator.from_checkpoint(path, cfg.device)
+        est = DepthEstimator.from_checkpoint(path, cfg.device, fast=cfg.depth_fast)
     except CheckpointError as err:
         raise UserError(str(err)) from None
     if cfg.depth_scale_factor != 1.0:

@@ -1,0 +1,129 @@
+"""Agent training speed: PPO environment steps per second (rollouts and updates together) for
+each observation kind at 1 and 4 environments, and the demo's wall time by stage.
+
+    python benchmarks/bench_agent.py                       # 96x320 camera, 512 steps per cell
+    python benchmarks/bench_agent.py --demo demo_out/timings.json   # add a demo's stage times
+
+Each cell trains a fresh agent for ``--warmup`` steps (process start, scene building, first
+update), then times ``--steps`` more. ``pred-depth`` runs the default BDEdepth network
+(ResNet18, grid decoder, full-scale branch) with untrained weights: speed does not depend on
+them. Prints a Markdown table (for ``docs/benchmarks.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+@dataclass
+class BenchConfig:
+    """What the benchmark measures."""
+
+    steps: int = 512
+    """timed steps per cell"""
+    warmup: int = 128
+    """untimed steps first"""
+    height: int = 96
+    """camera height"""
+    width: int = 320
+    """camera width"""
+    kinds: str = "true-depth,noisy-depth,pred-depth,rgb"
+    """observation kinds, comma-separated"""
+    envs: str = "1,4"
+    """environment counts, comma-separated"""
+    demo: str = ""
+    """a demo's timings.json to add to the report"""
+
+
+def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, root: Path) -> dict:
+    import torch
+    from stable_baselines3 import PPO
+
+    from agents.features import DepthGoalExtractor, ObsConfig, make_train_env
+
+    torch.set_num_threads(1)
+    obs = ObsConfig(
+        obs=kind,
+        height=cfg.height,
+        width=cfg.width,
+        depth_checkpoint=str(ckpt) if kind == "pred-depth" else "",
+    )
+    subprocess = n_envs > 1 and (os.cpu_count() or 1) > 1
+    venv = make_train_env(obs, n_envs, 0, subprocess)
+    n_steps = max(16, 128 // n_envs)
+    model = PPO(
+        "MultiInputPolicy",
+        venv,
+        n_steps=n_steps,
+        batch_size=64,
+        n_epochs=4,
+        policy_kwargs=dict(features_extractor_class=DepthGoalExtractor),
+        seed=0,
+        device="cpu",
+    )
+    model.learn(cfg.warmup)
+    t0 = time.perf_counter()
+    model.learn(cfg.steps, reset_num_timesteps=False)
+    seconds = time.perf_counter() - t0
+    venv.close()
+    return {
+        "kind": kind,
+        "envs": n_envs,
+        "vec": "subproc" if subprocess else "dummy",
+        "steps_per_s": cfg.steps / seconds,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    from depth.checkpoint import save_checkpoint
+    from depth.networks import build_depth_net
+    from envs.clitools import add_dataclass_arguments, dataclass_from_args
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    add_dataclass_arguments(p, BenchConfig)
+    cfg = dataclass_from_args(BenchConfig, p.parse_args(argv))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        ckpt = save_checkpoint(
+            root / "bdedepth.pth",
+            build_depth_net(),
+            height=cfg.height,
+            width=cfg.width,
+            use_stereo=True,
+            max_depth=10.0,
+        )
+        for kind in cfg.kinds.split(","):
+            for n in (int(x) for x in cfg.envs.split(",")):
+                row = bench_cell(kind, n, cfg, ckpt, root)
+                print(json.dumps(row), file=sys.stderr, flush=True)
+                rows.append(row)
+    print(
+        f"PPO training steps/s ({cfg.height}x{cfg.width} camera, n_steps 128 per update across "
+        f"envs, batch 64, 4 epochs, {cfg.steps} timed steps, {os.cpu_count()} CPU cores):\n"
+    )
+    print("| observation | envs | vec env | steps/s |\n|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['kind']} | {r['envs']} | {r['vec']} | {r['steps_per_s']:.1f} |")
+    if cfg.demo:
+        t = json.loads(Path(cfg.demo).read_text())
+        print(f"\nDemo wall time by stage ({t['flavour']} run):\n")
+        print("| stage | seconds |\n|---|---|")
+        for k, v in t["stages"].items():
+            print(f"| {k} | {v:.1f} |")
+        print(f"| total | {t['total']:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
