@@ -22,8 +22,9 @@ from agents.features import ObsConfig, make_eval_env, max_depth_of, mean_or_nan
 from envs.io import atomic_write_text
 
 VIDEO_FILE = "episodes.mp4"
-PANEL_NEAR_M = 0.3
-"""Near end of the depth colour scale in the video, m (the far end is ``max_depth``)."""
+NEAR_FRACTION = 0.04
+"""Near end of the video's depth colour scale as a fraction of ``max_depth`` (0.4 m indoors,
+3.2 m on the street; the far end is ``max_depth``)."""
 
 
 class EpisodePolicy(Protocol):
@@ -49,14 +50,15 @@ def video_frame(
     from envs.pointnav import decode_depth
 
     far = max_depth_of(cfg)
+    near = NEAR_FRACTION * far
     seen = decode_depth(obs["depth"], "uint8", far)
     name = {"pred-depth": "predicted depth", "noisy-depth": "noisy depth"}.get(cfg.obs, "depth")
     if cfg.obs == "rgb":
         name = "depth (not seen by the agent)"
     panels = [
         _label(obs["rgb"].copy(), f"RGB  {caption}"),
-        _label(colorize_depth(seen, PANEL_NEAR_M, far), name),
-        _label(colorize_depth(info["depth_true"], PANEL_NEAR_M, far), "true depth"),
+        _label(colorize_depth(seen, near, far), name),
+        _label(colorize_depth(info["depth_true"], near, far), "true depth"),
     ]
     column = np.concatenate(panels, 0)
     h = column.shape[0]
