@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import mujoco
 import numpy as np
 
@@ -137,9 +138,12 @@ def indoor_walk(
     grid = occupancy_from_model(
         model, data, (x0 - 0.5, y0 - 0.5, x1 + 0.5, y1 + 0.5), res=0.1, exclude_bodies=("rig",)
     ).inflate(clearance)
-    free = np.argwhere(~grid.occupied)
-    if len(free) == 0:
+    # Walk inside the largest connected piece of free space, so every goal is reachable.
+    n, labels = cv2.connectedComponents((~grid.occupied).astype(np.uint8), connectivity=8)
+    if n < 2:
         raise RuntimeError("indoor scene has no free space for a walk")
+    sizes = np.bincount(labels[~grid.occupied].ravel(), minlength=n)  # label 0: obstacles
+    free = np.argwhere((labels == int(np.argmax(sizes))) & ~grid.occupied)
     speed = rng.uniform(0.4, 1.0)
     need = speed * frames / fps + 2.0
     start = grid.to_world(*free[int(rng.integers(len(free)))])
