@@ -214,9 +214,19 @@ def test_two_process_ddp(tiny, tmp_path):
 def test_time_budget_stops_the_run(tiny, tmp_path):
     from depth.train import TrainConfig, learning_rate, train
 
-    cfg = TrainConfig(data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
-                      max_steps=10_000, time_budget_min=0.03, workers=0, preload=False, progress=False,
-                      val_images=2)
+    cfg = TrainConfig(
+        data=str(tiny),
+        out=str(tmp_path / "run"),
+        height=64,
+        width=96,
+        batch_size=2,
+        max_steps=10_000,
+        time_budget_min=0.03,
+        workers=0,
+        preload=False,
+        progress=False,
+        val_images=2,
+    )
     result = train(cfg)
     assert 0 < result["step"] < 10_000 and result["train_seconds"] < 60
     assert result["val"] is not None  # validated at the stop
@@ -294,3 +304,84 @@ def test_objective_ablations_run(tiny):
         assert torch.isfinite(terms["loss"])
         assert ("sd_rc" in terms) == (cfg.resize_crop and cfg.distill)
         terms["loss"].backward()
+
+
+def test_objective_with_exact_depth_and_pose_is_low(street_data):
+    """Feed the objective the simulator's exact depth (as disparity, for all three views) and
+    the true poses: every view's photometric loss is low; a constant depth is clearly worse.
+    This checks the whole wiring of eq. (18): crops, rectified poses, restore, warps."""
+    from depth.data import collate
+    from depth.geometry import disp_to_depth
+    from depth.objective import BDEdepthObjective, ObjectiveConfig
+
+    ds = SimTripletDataset(
+        street_data,
+        "train",
+        96,
+        320,
+        frame_ids=(0, -1, 1),
+        flip_p=0.0,
+        jitter=None,
+        with_depth=True,
+    )
+    sim = ds.ds
+    idx = [i for i, e in enumerate(ds.entries) if e.side == "l"][:2]
+    batch = collate([ds[i] for i in idx])
+    entries = [ds.entries[i] for i in idx]
+    true_T = {
+        f: torch.stack(
+            [
+                torch.tensor(
+                    relative_pose(sim.pose(e.sequence, e.frame), sim.pose(e.sequence, e.frame + f)),
+                    dtype=torch.float32,
+                )
+                for e in entries
+            ]
+        )
+        for f in (-1, 1)
+    }
+    depth = batch["depth_gt"][:, None].float()
+    depth = torch.where(depth > 0, depth, torch.full_like(depth, 100.0)).clamp(0.1, 100.0)
+    min_disp, max_disp = 1 / 100.0, 1 / 0.1
+
+    def as_disp(d):
+        return ((1.0 / d) - min_disp) / (max_disp - min_disp)
+
+    class Oracle(torch.nn.Module):
+        """Returns disparities of the exact depth for whatever views it is given."""
+
+        def __init__(self, constant: bool = False):
+            super().__init__()
+            self.constant = constant
+            self.views = None
+
+        def forward(self, x):
+            return {
+                0: torch.full_like(x[:, :1], float(as_disp(torch.tensor(20.0))))
+                if self.constant
+                else self.views
+            }
+
+    for constant in (False, True):
+        oracle = Oracle(constant)
+        obj = BDEdepthObjective(oracle, None, ObjectiveConfig(automask=False))
+        obj.poses = lambda batch: true_T  # noqa: B023
+        g = torch.Generator().manual_seed(0)
+        # the objective draws rc then sp from its generator: draw the same to build the views
+        g2 = torch.Generator().manual_seed(0)
+        rc = A.sample_resize_crop(2, (96, 320), generator=g2)
+        sp = A.sample_split_permute(2, (96, 320), generator=g2)
+        d_rc = A.apply_resize_crop(depth, rc) / rc.scale.float().reshape(-1, 1, 1, 1)
+        d_sp = A.apply_split_permute(depth, sp)
+        oracle.views = torch.cat([as_disp(depth), as_disp(d_rc.clamp(0.1, 100)), as_disp(d_sp)], 0)
+        terms = obj(batch, g)
+        _, back = disp_to_depth(oracle.views[:2], 0.1, 100.0)
+        assert torch.allclose(back, depth, rtol=1e-4)
+        if not constant:
+            exact = {k: float(terms[k]) for k in ("pe", "ss_rc", "ss_sp")}
+            assert all(v < 0.06 for v in exact.values()), exact
+            # the distillation terms vanish for consistent depths (up to edge resampling)
+            assert float(terms["sd_sp"]) < 1e-6 and float(terms["sd_rc"]) < 0.02
+        else:
+            flat = {k: float(terms[k]) for k in ("pe", "ss_rc", "ss_sp")}
+    assert all(flat[k] > 1.5 * exact[k] for k in exact), (exact, flat)
