@@ -13,15 +13,15 @@ as ``(B, 1, H, W)`` and losses as scalars (means over the batch).
 
 Stop-gradient in the distillation terms. The paper calls the depths of the augmented views
 "pseudo labels" for the original view (§III-B, Self-distillation) and does not say whether they
-are detached; the released code detaches neither side. The default here, ``detach="teacher"``,
-follows the paper's wording: the augmented-view depths ``D_t^rc`` and ``D_t^sp`` are targets and
-only ``D_t`` is pulled towards them. Without it the same term also pulls the teacher towards the
-student, i.e. the crop view (which sees its region at ``f_s`` times the resolution, and is
-supervised photometrically at that resolution by ``L_ss^rc``) towards the coarser prediction of
-the original view, the opposite of the stated distillation. Both views come from one network
-and both keep their own photometric supervision, so the choice only decides which side the SI
-gradient reaches; ``detach="none"`` reproduces the released code and ``"student"`` the reverse
-distillation, for ablations.
+are detached; the released code detaches neither side, and so does the training default
+(``depth.objective.ObjectiveConfig.detach = "none"``). The functions here keep the choice as an
+argument (``"teacher"``: only ``D_t`` learns from the augmented views; ``"student"``: the
+reverse). Measured in this project: with ``"teacher"`` in monocular (M) training the
+original view chases ``f_s`` times the crop view's depth while nothing anchors the global scale
+(the photometric loss is scale-free in M), so the depth scale ran away to ``max_depth`` and the
+sigmoid saturated (disparity exactly 0 everywhere after ~120 steps on the street data). With
+gradients on both sides the pair can agree by the crop view predicting ``1 / f_s`` of the depth,
+which is the cue the augmentation teaches.
 """
 
 from __future__ import annotations

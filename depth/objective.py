@@ -28,8 +28,11 @@ class ObjectiveConfig:
     """the Splitting-Permuting view and its losses (L_ss^sp, L_sd^sp)"""
     distill: bool = True
     """the self-distillation terms L_sd^rc and L_sd^sp"""
-    detach: str = "teacher"
-    """stop-gradient in distillation: teacher (augmented-view depths are labels), none, student"""
+    detach: str = "none"
+    """stop-gradient in distillation: none (default, as the released code), teacher, student.
+    With ``teacher`` in monocular training the original view chases f_s times the crop view's
+    depth, which nothing anchors (M is scale-free): the depth scale runs away to max_depth and
+    the sigmoid saturates (measured: disparity 0 everywhere after ~120 steps)."""
     lam: float = L.LAMBDA
     """lambda of eq. (18)"""
     gamma: float = L.GAMMA

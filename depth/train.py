@@ -61,8 +61,8 @@ class TrainConfig:
     """Splitting-Permuting view (bdedepth preset)"""
     distill: bool = True
     """self-distillation terms (bdedepth preset)"""
-    detach: str = "teacher"
-    """stop-gradient of the distillation: teacher, none or student"""
+    detach: str = "none"
+    """stop-gradient of the distillation: none (released code; default), teacher or student"""
     full_scale: bool = True
     """full-scale encoder branch (bdedepth preset)"""
     epochs: int = 20
