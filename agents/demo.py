@@ -57,9 +57,9 @@ class Budget:
     ppo_episodes: int
 
 
-FULL = Budget(8, 40, 5.0, 10, 300, 3072, 10)
+FULL = Budget(8, 40, 5.0, 10, 200, 1024, 3)
 QUICK = Budget(3, 12, 0.3, 3, 60, 128, 2)
-SIZE = (96, 320)  # the nav camera and the network share the datasets' 10:3 aspect
+SIZE = (64, 192)  # camera and network alike; small, so that minutes of CPU training do something
 
 
 def _stage(name: str) -> float:
@@ -164,9 +164,10 @@ def run_demo(cfg: DemoConfig) -> Path:
         val_images=20,
         checkpoint_every=100,
         seed=cfg.seed,
-        threads=2,
+        # One thread: on two shared cores, OpenMP workers waiting on each other made steps
+        # ten times slower (docs/benchmarks.md, depth inference).
+        threads=1,
     )
-    torch.set_num_threads(2)
     if (run_dir / "last.pth").exists() and (run_dir / "best.pth").exists():
         print(f"reusing the trained model in {run_dir}", file=sys.stderr)
         log = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x]
@@ -183,15 +184,17 @@ def run_demo(cfg: DemoConfig) -> Path:
         f"BDEdepth (ResNet18, grid decoder, full-scale branch, RC + SP + self-distillation), "
         f"MS mode (video + stereo pairs: metric scale), {SIZE[1]}x{SIZE[0]}, batch 4, bf16 on "
         f"the CPU, {trained['step']} steps in {timings['train depth']:.0f} s "
-        f"(`simdepth train-depth --data {data} --mode MS --height 96 --width 320 "
+        f"(`simdepth train-depth --data {data} --mode MS --height {SIZE[0]} --width {SIZE[1]} "
         f"--time-budget-min {minutes:g} ...`). Last validation on the val split: abs_rel "
-        f"{val.get('abs_rel', float('nan')):.3f}, δ<1.25 {val.get('delta1', float('nan')):.3f}.",
+        f"{val.get('abs_rel', float('nan')):.3f}, δ<1.25 {val.get('delta1', float('nan')):.3f}. "
+        "Minutes of a 2-core CPU are far too little for useful depth (the paper trains 20 "
+        "epochs on a GPU, from ImageNet weights); the demo shows the pipeline, and the "
+        "navigation rows below show what depth this poor costs a robot.",
         "",
     ]
 
     # -- 3. depth evaluation against the exact depth
     t0 = _stage("evaluate depth against the exact depth")
-    torch.set_num_threads(2)
     est = DepthEstimator.from_checkpoint(ckpt)
     protocol = get_protocol("sim", "indoor")
     config = protocol.metric_config("MS")
