@@ -59,6 +59,8 @@ class GapFollowerConfig:
     """full speed only with at least this much free space ahead, m"""
     memory: int = 40
     """steps an obstacle point is remembered"""
+    memory_radius: float = 6.0
+    """obstacle points farther than this from the robot are not remembered, m"""
 
 
 @dataclass
@@ -192,7 +194,9 @@ class GapFollower:
         depth[obs["depth"][..., 0] == 0] = 0.0  # level 0: a dropped reading, not an obstacle
         seen = self.obstacles(depth)
         # One point per 5 cm cell, within reach: keeps memory and the clearance test cheap.
-        seen = seen[np.abs(seen).max(1) < c.lookahead + self.half_width + 0.5]
+        # (Points are kept well beyond the lookahead: a low obstacle seen at a distance drops
+        # below the camera's view as the robot comes close, and must stay remembered.)
+        seen = seen[np.abs(seen).max(1) < c.memory_radius]
         self._memory.append([np.unique(np.round(seen / 0.05), axis=0) * 0.05, 0])
         points = np.concatenate([e[0] for e in self._memory])
         headings = np.linspace(-math.pi, math.pi, 4 * c.headings, endpoint=False)
@@ -264,7 +268,11 @@ def evaluate_baseline(
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
     from envs.clitools import dataclass_from_args
+
+    torch.set_num_threads(1)  # rendering and torch threads fight otherwise (docs/environment.md)
 
     obs_cfg = dataclass_from_args(ObsConfig, args)
     eval_cfg = dataclass_from_args(EvalConfig, args)
