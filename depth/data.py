@@ -15,6 +15,7 @@ memory (shared with data-loader workers by fork), so the training loop only inde
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,7 +129,7 @@ def stereo_transform(side: str, baseline: float, flipped: bool) -> np.ndarray:
 # Datasets
 
 
-class TripletDataset(Dataset):
+class TripletDataset(Dataset, ABC):
     """Base: ``entries`` of target frames, frames read by :meth:`load_rgb`.
 
     Subclasses provide ``load_rgb(seq, frame, side) -> uint8 (H, W, 3)``, ``raw_K(seq)``
@@ -158,11 +159,30 @@ class TripletDataset(Dataset):
         self._cache: dict[tuple[str, int, str], np.ndarray] = {}
 
     # -- subclass interface
-    def load_rgb(self, seq: str, frame: int, side: str) -> np.ndarray:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def load_rgb(self, seq: str, frame: int, side: str) -> np.ndarray:
+        """uint8 ``(H, W, 3)`` at the stored size."""
 
-    def load_depth(self, seq: str, frame: int, side: str) -> np.ndarray:  # pragma: no cover
-        raise NotImplementedError(f"{type(self).__name__} has no ground-truth depth")
+    @abstractmethod
+    def raw_K(self, seq: str) -> np.ndarray:
+        """``K`` at the stored image size."""
+
+    @abstractmethod
+    def raw_size(self, seq: str) -> tuple[int, int]:
+        """Stored image size ``(H, W)``."""
+
+    @abstractmethod
+    def baseline(self, seq: str) -> float:
+        """Stereo baseline in metres."""
+
+    @abstractmethod
+    def paths(self, key: tuple[str, int, str]) -> list:
+        """Files an item of ``key`` reads (checked at start-up)."""
+
+    def load_depth(self, seq: str, frame: int, side: str) -> np.ndarray:
+        raise TypeError(
+            f"{type(self).__name__} has no ground-truth depth (with_depth=True needs one)"
+        )
 
     # -- frames
     def _sources(self, e: Entry) -> list[tuple[FrameId, tuple[str, int, str]]]:
