@@ -34,7 +34,7 @@ class SB3Policy:
         self.model, self.keys = model, keys
 
     def reset(self, env) -> None:
-        pass
+        """A PPO policy keeps no state between episodes."""
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         action, _ = self.model.predict({k: obs[k] for k in self.keys}, deterministic=True)

@@ -88,9 +88,7 @@ def as_image_batch(images: Any) -> tuple[torch.Tensor, bool]:
     if 0 in shape:
         raise ImageInputError(f"empty image batch, shape {shape}")
     t = torch.from_numpy(np.ascontiguousarray(images)) if is_numpy else images
-    if t.dtype == torch.uint8:
-        pass
-    elif t.is_floating_point():
+    if t.is_floating_point():
         if not bool(torch.isfinite(t).all()):
             raise ImageInputError("images contain NaN or infinite values")
         lo, hi = float(t.min()), float(t.max())
@@ -99,7 +97,7 @@ def as_image_batch(images: Any) -> tuple[torch.Tensor, bool]:
                 f"floating-point images must lie in [0, 1], got values in [{lo:.3g}, {hi:.3g}]; "
                 "pass uint8 for 0..255"
             )
-    else:
+    elif t.dtype != torch.uint8:
         raise ImageInputError(
             f"images must be uint8 (0..255) or floating point in [0, 1], got {t.dtype}"
         )

@@ -7,6 +7,7 @@ pixels (OpenCV pixel centres), ``T_world_cam`` camera-to-world in the OpenCV cam
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -184,10 +185,9 @@ class CameraRenderer:
         self.close()
 
     def __del__(self) -> None:
-        try:
+        # At interpreter shutdown the GL library may already be gone: nothing to report then.
+        with contextlib.suppress(Exception):
             self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown; nothing to report
-            pass
 
 
 def fovy_for_fx(fx: float, height: int) -> float:

@@ -19,19 +19,37 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("agents.demo", "the main job on built-in defaults, written as demo_out/report.md"),
     "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
     "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
-    "train-depth": ("depth.train", "train BDEdepth (or the Monodepth2 baseline) self-supervised, M or MS"),
-    "eval-depth": ("depth.eval_depth", "evaluate a depth checkpoint against exact (or real) ground truth"),
+    "train-depth": (
+        "depth.train",
+        "train BDEdepth (or the Monodepth2 baseline) self-supervised, M or MS",
+    ),
+    "eval-depth": (
+        "depth.eval_depth",
+        "evaluate a depth checkpoint against exact (or real) ground truth",
+    ),
     "compare": ("depth.compare", "put several eval-depth reports side by side"),
     "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),
-    "export-kitti-gt": ("depth.export_kitti_gt", "export KITTI ground-truth depth of a split to .npz"),
-    "train-agent": ("agents.train_agent", "train a PPO navigation agent on true, noisy or predicted depth, or RGB"),
-    "eval-agent": ("agents.eval_agent", "score a trained agent on fixed episodes (JSON, Markdown, video)"),
-    "baseline": ("agents.baseline", "score the non-learned gap-following controller on fixed episodes"),
+    "export-kitti-gt": (
+        "depth.export_kitti_gt",
+        "export KITTI ground-truth depth of a split to .npz",
+    ),
+    "train-agent": (
+        "agents.train_agent",
+        "train a PPO navigation agent on true, noisy or predicted depth, or RGB",
+    ),
+    "eval-agent": (
+        "agents.eval_agent",
+        "score a trained agent on fixed episodes (JSON, Markdown, video)",
+    ),
+    "baseline": (
+        "agents.baseline",
+        "score the non-learned gap-following controller on fixed episodes",
+    ),
 }
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    pass
+    """Show defaults and keep the descriptions' line breaks."""
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
