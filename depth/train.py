@@ -55,16 +55,18 @@ class TrainConfig:
     """training image height"""
     width: int = 640
     """training image width"""
-    resize_crop: bool = True
-    """Resizing-Cropping view (bdedepth preset)"""
-    split_permute: bool = True
-    """Splitting-Permuting view (bdedepth preset)"""
-    distill: bool = True
-    """self-distillation terms (bdedepth preset)"""
+    resize_crop: bool | None = None
+    """Resizing-Cropping view (default: on for bdedepth, off for monodepth2)"""
+    split_permute: bool | None = None
+    """Splitting-Permuting view (default: on for bdedepth, off for monodepth2)"""
+    distill: bool | None = None
+    """self-distillation terms; need RC or SP (default: on for bdedepth, off for monodepth2)"""
     detach: str = "none"
     """stop-gradient of the distillation: none (released code; default), teacher or student"""
-    full_scale: bool = True
-    """full-scale encoder branch (bdedepth preset)"""
+    full_scale: bool | None = None
+    """full-scale encoder branch (default: on for bdedepth, off for monodepth2)"""
+    decoder: str = ""
+    """grid or unet (default: grid for bdedepth, unet for monodepth2)"""
     epochs: int = 20
     """epochs (paper: 20)"""
     max_steps: int = 0
@@ -123,14 +125,27 @@ class TrainConfig:
             problems.append(
                 f"height and width must be multiples of 32, got {self.height}x{self.width}"
             )
+        if self.decoder not in ("", "grid", "unet"):
+            problems.append(f"decoder must be grid or unet, got {self.decoder!r}")
         if problems:
             raise ValueError("; ".join(problems))
-        if self.preset == "monodepth2":
-            self.resize_crop = self.split_permute = self.distill = self.full_scale = False
-
-    @property
-    def decoder(self) -> str:
-        return "grid" if self.preset == "bdedepth" else "unet"
+        # A preset gives the defaults; each component can be switched on or off over it
+        # (the ablations of Table V: "baseline + X", "ours w/o X").
+        full = self.preset == "bdedepth"
+        distill_asked = self.distill
+        for name in ("resize_crop", "split_permute", "distill", "full_scale"):
+            if getattr(self, name) is None:
+                setattr(self, name, full)
+        if not self.decoder:
+            self.decoder = "grid" if full else "unet"
+        if self.distill and not (self.resize_crop or self.split_permute):
+            if distill_asked is None:
+                self.distill = False  # both views off: nothing left to distil
+            else:
+                raise ValueError(
+                    "--distill needs an augmented view to distil into: add --resize-crop "
+                    "and/or --split-permute"
+                )
 
 
 # ------------------------------------------------------------------------------------------

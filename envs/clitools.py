@@ -8,7 +8,7 @@ import inspect
 import textwrap
 from dataclasses import MISSING, fields
 
-_TYPES = {"int": int, "float": float, "str": str}
+_TYPES = {"int": int, "float": float, "str": str, "int | None": int, "float | None": float}
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -34,7 +34,7 @@ def add_dataclass_arguments(
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not MISSING else None
         kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "str")
-        if kind == "bool":
+        if kind in ("bool", "bool | None"):
             parser.add_argument(
                 flag,
                 action=argparse.BooleanOptionalAction,

@@ -63,6 +63,10 @@ class GenerateConfig:
     """cast shadows (about half the render speed)"""
     texture_size: int = 256
     """side of each procedural texture, pixels"""
+    color_jitter: float = 0.25
+    """relative jitter of material base colours (raise it for an unseen-appearance test set)"""
+    light_jitter: float = 0.3
+    """relative jitter of light intensities and the sun's direction"""
 
     def validate(self) -> None:
         from envs.scenes import SCENES
@@ -81,6 +85,11 @@ class GenerateConfig:
             problems.append(f"image size {self.height}x{self.width} exceeds 4096 pixels a side")
         if self.fps <= 0:
             problems.append(f"--fps must be positive, got {self.fps}")
+        for name in ("color_jitter", "light_jitter"):
+            if not 0 <= getattr(self, name) <= 1:
+                problems.append(
+                    f"--{name.replace('_', '-')} must be in [0, 1], got {getattr(self, name)}"
+                )
         if self.baseline is not None and self.baseline <= 0:
             problems.append(f"--baseline must be positive, got {self.baseline}")
         if problems:
@@ -141,6 +150,8 @@ def plan_sequence(cfg: GenerateConfig, k: int) -> SequencePlan:
         baseline=cfg.baseline,
         shadows=cfg.shadows,
         texture_size=cfg.texture_size,
+        color_jitter=cfg.color_jitter,
+        light_jitter=cfg.light_jitter,
     )
     if cfg.scene == "street":
         s = street_speed_profile(traj_rng, cfg.frames, cfg.fps)
@@ -417,11 +428,11 @@ def generate(
             import json
 
             old = json.loads(manifest_path.read_text())
-            if old.get("config") != asdict(cfg):
+            # Options added after a dataset was made had their default value then.
+            old_cfg = {**asdict(GenerateConfig()), **old.get("config", {})}
+            if old_cfg != asdict(cfg):
                 diff = {
-                    k: (old.get("config", {}).get(k), v)
-                    for k, v in asdict(cfg).items()
-                    if old.get("config", {}).get(k) != v
+                    k: (old_cfg.get(k), v) for k, v in asdict(cfg).items() if old_cfg.get(k) != v
                 }
                 raise ValueError(
                     f"--resume with a different config than {manifest_path}: "
@@ -563,6 +574,12 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--texture-size", type=int, default=d.texture_size, help="procedural texture size, pixels"
     )
+    p.add_argument(
+        "--color-jitter", type=float, default=d.color_jitter, help="material colour jitter"
+    )
+    p.add_argument(
+        "--light-jitter", type=float, default=d.light_jitter, help="light intensity jitter"
+    )
     p.add_argument("--workers", type=int, default=1, help="worker processes")
     p.add_argument("--shard", default=None, help="generate only part i of N of the run, as i/N")
     p.add_argument("--out", required=True, help="output folder")
@@ -589,6 +606,8 @@ def run(args) -> int:
         baseline=args.baseline,
         shadows=args.shadows,
         texture_size=args.texture_size,
+        color_jitter=args.color_jitter,
+        light_jitter=args.light_jitter,
     )
     from envs.gl import GLBackendError
 

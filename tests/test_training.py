@@ -385,3 +385,42 @@ def test_objective_with_exact_depth_and_pose_is_low(street_data):
         else:
             flat = {k: float(terms[k]) for k in ("pe", "ss_rc", "ss_sp")}
     assert all(flat[k] > 1.5 * exact[k] for k in exact), (exact, flat)
+
+
+def test_presets_give_defaults_and_components_switch_over_them():
+    from depth.train import TrainConfig
+
+    full = TrainConfig(data="d", out="o")
+    assert (full.resize_crop, full.split_permute, full.distill, full.full_scale) == (True,) * 4
+    assert full.decoder == "grid"
+    md2 = TrainConfig(data="d", out="o", preset="monodepth2")
+    assert (md2.resize_crop, md2.split_permute, md2.distill, md2.full_scale) == (False,) * 4
+    assert md2.decoder == "unet"
+    # Table V, "baseline + X" and "ours w/o X".
+    plus_rc = TrainConfig(data="d", out="o", preset="monodepth2", resize_crop=True)
+    assert plus_rc.resize_crop and not plus_rc.distill and plus_rc.decoder == "unet"
+    plus_grid = TrainConfig(data="d", out="o", preset="monodepth2", decoder="grid")
+    assert plus_grid.decoder == "grid" and not plus_grid.full_scale
+    no_dednet = TrainConfig(data="d", out="o", decoder="unet", full_scale=False)
+    assert no_dednet.distill and no_dednet.resize_crop and no_dednet.decoder == "unet"
+    # Both views off leaves nothing to distil: off by default, an error when asked for.
+    assert not TrainConfig(data="d", out="o", resize_crop=False, split_permute=False).distill
+    with pytest.raises(ValueError, match="needs an augmented view"):
+        TrainConfig(data="d", out="o", preset="monodepth2", distill=True)
+    with pytest.raises(ValueError, match="decoder must be grid or unet"):
+        TrainConfig(data="d", out="o", decoder="fpn")
+
+
+def test_cli_switches_a_component_over_the_preset():
+    import argparse
+
+    from depth.train import add_arguments, config_from_args
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    args = p.parse_args(["--data", "d", "--out", "o", "--preset", "monodepth2", "--full-scale"])
+    cfg = config_from_args(args)
+    assert cfg.full_scale and not cfg.resize_crop and cfg.decoder == "unet"
+    args = p.parse_args(["--data", "d", "--out", "o", "--no-split-permute"])
+    cfg = config_from_args(args)
+    assert not cfg.split_permute and cfg.resize_crop and cfg.distill

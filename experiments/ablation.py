@@ -1,0 +1,122 @@
+"""The ablation of the paper's Table V on simulated street data.
+
+Each component of BDEdepth is added alone to the Monodepth2 baseline, and removed alone from
+the full method; every row trains with the same budget and seed (M, ResNet18, from random
+weights unless ``--train-extra "--pretrained PATH"``) and is scored on the street test split
+against the exact depth (``sim`` protocol, median scaling).
+
+On this project's 2-core CPU (the numbers in docs/results.md)::
+
+    python experiments/ablation.py --jobs 2
+
+On a GPU, the same script with a larger budget::
+
+    python experiments/ablation.py --device cuda --threads 0 --steps 20000 --height 192 \\
+        --width 640 --batch-size 10 --jobs 1
+
+Rows already trained to ``--steps`` and reports already written are kept, so a killed run
+continues where it stopped; the table goes to ``OUT/ablation.md`` and ``OUT/ablation.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments.common import (  # noqa: E402
+    add_budget_arguments,
+    budget_from_args,
+    eval_job,
+    generate_if_missing,
+    load_metrics,
+    markdown_table,
+    run_jobs,
+    train_job,
+    train_minutes,
+)
+
+MD2 = ["--preset", "monodepth2"]
+# (run name, row title, train-depth options, the paper's Table V AbsRel on KITTI)
+ROWS = [
+    ("baseline", "Baseline (Monodepth2)", MD2, 0.115),
+    ("baseline_rc", "Baseline + resizing-cropping", [*MD2, "--resize-crop"], 0.108),
+    ("baseline_sp", "Baseline + splitting-permuting", [*MD2, "--split-permute"], 0.109),
+    ("baseline_fs", "Baseline + full-scale branch", [*MD2, "--full-scale"], 0.112),
+    ("baseline_grid", "Baseline + grid decoder", [*MD2, "--decoder", "grid"], 0.111),
+    ("ours_no_rc", "Ours w/o resizing-cropping", ["--no-resize-crop"], 0.107),
+    ("ours_no_sp", "Ours w/o splitting-permuting", ["--no-split-permute"], 0.106),
+    ("ours_no_sd", "Ours w/o self-distillation loss", ["--no-distill"], 0.110),
+    (
+        "ours_no_dednet",
+        "Ours w/o detail-enhanced DepthNet",
+        ["--decoder", "unet", "--no-full-scale"],
+        0.106,
+    ),
+    ("ours", "Ours", [], 0.102),
+]
+
+STREET = [
+    "--scene", "street", "--sequences", "8", "--frames", "100", "--height", "192",
+    "--width", "640", "--stereo", "--seed", "0", "--workers", "2",
+]  # fmt: skip
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", type=Path, default=Path("data/street"), help="street dataset")
+    p.add_argument("--out", type=Path, default=Path("runs/ablation"), help="runs and table")
+    p.add_argument("--rows", nargs="+", default=None, help="only these run names")
+    add_budget_arguments(p)
+    args = p.parse_args(argv)
+    budget = budget_from_args(args)
+    rows = [r for r in ROWS if args.rows is None or r[0] in args.rows]
+    if args.rows and len(rows) != len(args.rows):
+        known = ", ".join(r[0] for r in ROWS)
+        p.error(f"unknown row in {args.rows}; rows are: {known}")
+
+    generate_if_missing(args.data, STREET)
+    runs = {name: args.out / name for name, *_ in rows}
+    jobs = [train_job(title, args.data, runs[name], opts, budget) for name, title, opts, _ in rows]
+    run_jobs([j for j in jobs if j], args.jobs)
+    reports = {name: args.out / name / "report_street" for name, *_ in rows}
+    jobs = [
+        eval_job(title, runs[name], args.data, "sim", reports[name], args.device)
+        for name, title, *_ in rows
+    ]
+    run_jobs([j for j in jobs if j], args.jobs)
+
+    results = []
+    for name, title, opts, paper in rows:
+        m = load_metrics(reports[name])
+        results.append(
+            {"name": name, "title": title, "options": opts, "paper_abs_rel": paper,
+             "train_minutes": train_minutes(runs[name]), **m}
+        )  # fmt: skip
+    header = [
+        "method", "AbsRel ↓", "SqRel ↓", "RMSE ↓", "δ<1.25 ↑", "DBE acc ↓", "train min",
+        "paper AbsRel (KITTI)",
+    ]  # fmt: skip
+    table = [
+        [r["title"], f"{r['abs_rel']:.3f}", f"{r['sq_rel']:.3f}", f"{r['rmse']:.3f}",
+         f"{r['delta1']:.3f}", f"{r.get('dbe_acc', float('nan')):.2f}",
+         f"{r['train_minutes']:.1f}", f"{r['paper_abs_rel']:.3f}"]
+        for r in results
+    ]  # fmt: skip
+    text = f"Budget: {budget.describe()}; data {args.data}; `sim` protocol.\n\n"
+    text += markdown_table(header, table)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "ablation.md").write_text(text, encoding="utf-8")
+    (args.out / "ablation.json").write_text(
+        json.dumps({"budget": budget.__dict__, "rows": results}, indent=1), encoding="utf-8"
+    )
+    print(text)
+    print(f"wrote {args.out / 'ablation.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

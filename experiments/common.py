@@ -1,0 +1,201 @@
+"""What the experiment scripts share: train a row, evaluate it, and tabulate the reports.
+
+Every step is a ``simdepth`` command run as a subprocess, so an experiment is exactly the
+commands it prints; each is skipped when its output is already complete, and a killed
+experiment continues where it stopped (``train-depth --resume``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+SIMDEPTH = [sys.executable, "-m", "envs.cli"]
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class Budget:
+    """The training budget every row of an experiment gets (same for all rows)."""
+
+    steps: int = 400
+    height: int = 64
+    width: int = 192
+    batch_size: int = 4
+    precision: str = "bf16"
+    threads: int = 1
+    device: str = "cpu"
+    seed: int = 0
+    extra: list[str] = field(default_factory=list)
+
+    def train_args(self) -> list[str]:
+        return [
+            "--max-steps", str(self.steps), "--height", str(self.height),
+            "--width", str(self.width), "--batch-size", str(self.batch_size),
+            "--precision", self.precision, "--threads", str(self.threads),
+            "--device", self.device, "--seed", str(self.seed), "--workers", "1",
+            "--val-images", "40", "--checkpoint-every", "50", "--no-progress", *self.extra,
+        ]  # fmt: skip
+
+    def describe(self) -> str:
+        return (
+            f"{self.steps} steps, {self.width}x{self.height}, batch {self.batch_size}, "
+            f"{self.precision}, seed {self.seed}, {self.device}"
+        )
+
+
+def add_budget_arguments(p) -> None:
+    d = Budget()
+    p.add_argument("--steps", type=int, default=d.steps, help="training steps of every row")
+    p.add_argument("--height", type=int, default=d.height, help="training height")
+    p.add_argument("--width", type=int, default=d.width, help="training width")
+    p.add_argument("--batch-size", type=int, default=d.batch_size, help="images per step")
+    p.add_argument("--precision", default=d.precision, help="fp32 or bf16")
+    p.add_argument("--threads", type=int, default=d.threads, help="torch threads per run")
+    p.add_argument("--device", default=d.device, help="cpu or cuda")
+    p.add_argument("--seed", type=int, default=d.seed, help="seed of every row")
+    p.add_argument("--jobs", type=int, default=1, help="rows trained at the same time")
+    p.add_argument(
+        "--train-extra", default="", help="more train-depth options for every row, one string"
+    )
+
+
+def budget_from_args(args) -> Budget:
+    return Budget(
+        args.steps, args.height, args.width, args.batch_size, args.precision,
+        args.threads, args.device, args.seed, args.train_extra.split(),
+    )  # fmt: skip
+
+
+def checkpoint_step(run: Path) -> int:
+    """The step ``run/last.pth`` was saved at (0 when there is none)."""
+    path = run / "last.pth"
+    if not path.is_file():
+        return 0
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    return int(state.get("meta", {}).get("step", state.get("step", 0)))
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env.setdefault("MUJOCO_GL", "egl")
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    return env
+
+
+@dataclass
+class Job:
+    name: str
+    argv: list[str]
+    log: Path
+    proc: subprocess.Popen | None = None
+    started: float = 0.0
+
+
+def run_jobs(jobs: Sequence[Job], parallel: int) -> None:
+    """Run the commands, ``parallel`` at a time, each logging to its file; fail loudly."""
+    pending = list(jobs)
+    running: list[Job] = []
+    failed: list[Job] = []
+    total = len(pending)
+    done = 0
+    while pending or running:
+        while pending and len(running) < max(1, parallel):
+            job = pending.pop(0)
+            job.log.parent.mkdir(parents=True, exist_ok=True)
+            print(f"[start] {job.name}: {' '.join(job.argv[2:])}", flush=True)
+            with open(job.log, "a", encoding="utf-8") as log:
+                job.proc = subprocess.Popen(
+                    job.argv, stdout=log, stderr=subprocess.STDOUT, env=_env(), cwd=REPO
+                )
+            job.started = time.time()
+            running.append(job)
+        time.sleep(2.0)
+        for job in list(running):
+            if job.proc is not None and job.proc.poll() is not None:
+                running.remove(job)
+                done += 1
+                minutes = (time.time() - job.started) / 60
+                status = "done" if job.proc.returncode == 0 else f"FAILED ({job.proc.returncode})"
+                print(f"[{done}/{total}] {job.name}: {status} in {minutes:.1f} min", flush=True)
+                if job.proc.returncode != 0:
+                    failed.append(job)
+    if failed:
+        names = ", ".join(f"{j.name} (log {j.log})" for j in failed)
+        raise SystemExit(f"failed: {names}")
+
+
+def train_job(
+    name: str, data: Path, run: Path, row_args: Sequence[str], budget: Budget
+) -> Job | None:
+    """The ``train-depth`` command of one row, or None when ``run`` already has its steps."""
+    if checkpoint_step(run) >= budget.steps:
+        return None
+    argv = [*SIMDEPTH, "train-depth", "--data", str(data), "--out", str(run), "--mode", "M"]
+    argv += [*row_args, *budget.train_args()]
+    if (run / "last.pth").exists():
+        argv.append("--resume")
+    elif run.exists():
+        # A run killed before its first checkpoint: nothing to keep.
+        for p in sorted(run.rglob("*"), reverse=True):
+            p.unlink() if p.is_file() else p.rmdir()
+    return Job(name, argv, run.parent / f"{run.name}.log")
+
+
+def eval_job(
+    name: str, run: Path, data: Path, protocol: str, report: Path, device: str = "cpu"
+) -> Job | None:
+    """The ``eval-depth`` command of one (model, test set), or None when the report exists."""
+    if (report / "metrics.json").is_file():
+        return None
+    argv = [
+        *SIMDEPTH, "eval-depth", "--checkpoint", str(run / "last.pth"), "--data", str(data),
+        "--protocol", protocol, "--out", str(report), "--device", device, "--no-progress",
+    ]  # fmt: skip
+    return Job(name, argv, report.parent / f"{report.name}.log")
+
+
+def generate_if_missing(out: Path, args: Sequence[str]) -> None:
+    """``simdepth generate`` into ``out`` unless a complete dataset is there (resumes one)."""
+    manifest = out / "manifest.json"
+    if manifest.is_file():
+        seqs = json.loads(manifest.read_text())["sequences"].values()
+        if all(s["complete"] for s in seqs):
+            return
+        args = [*args, "--resume"]
+    argv = [*SIMDEPTH, "generate", *args, "--out", str(out)]
+    print(f"[generate] {' '.join(argv[2:])}", flush=True)
+    subprocess.run(argv, check=True, env=_env(), cwd=REPO)
+
+
+def load_metrics(report: Path) -> dict:
+    data = json.loads((report / "metrics.json").read_text())
+    row = dict(data["metrics"])
+    row.update({k: data["boundary"][k] for k in ("dbe_acc", "dbe_comp") if data.get("boundary")})
+    return row
+
+
+def train_minutes(run: Path) -> float:
+    """Training wall time of a run, from its log (the last entry's train_seconds)."""
+    log = run / "log.jsonl"
+    seconds = 0.0
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            entry = json.loads(line)
+            seconds = entry.get("train_seconds", seconds)
+    return seconds / 60
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    align = ["---"] + ["---:"] * (len(header) - 1)
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(align) + " |"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"

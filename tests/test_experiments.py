@@ -1,0 +1,68 @@
+"""The experiment scripts run end to end at a tiny budget and tabulate what they measured."""
+
+from __future__ import annotations
+
+import json
+
+from experiments import ablation, generalisation
+from experiments.common import checkpoint_step
+
+TINY_BUDGET = ["--steps", "2", "--height", "64", "--width", "96", "--batch-size", "2"]
+
+
+def test_ablation_rows_train_evaluate_and_tabulate(street_data, tmp_path, capsys):
+    out = tmp_path / "ablation"
+    rows = ["baseline", "baseline_fs", "ours_no_sd"]
+    assert ablation.main(["--data", str(street_data), "--out", str(out), "--rows", *rows,
+                          *TINY_BUDGET, "--jobs", "2"]) == 0  # fmt: skip
+    for name in rows:
+        assert checkpoint_step(out / name) == 2
+        cfg = json.loads((out / name / "config.json").read_text())
+        assert cfg["max_steps"] == 2 and cfg["seed"] == 0
+    # Each row trained what its title says.
+    base = json.loads((out / "baseline" / "config.json").read_text())
+    fs = json.loads((out / "baseline_fs" / "config.json").read_text())
+    no_sd = json.loads((out / "ours_no_sd" / "config.json").read_text())
+    assert (base["decoder"], base["full_scale"], base["resize_crop"]) == ("unet", False, False)
+    assert (fs["decoder"], fs["full_scale"], fs["resize_crop"]) == ("unet", True, False)
+    assert (no_sd["decoder"], no_sd["distill"], no_sd["split_permute"]) == ("grid", False, True)
+    # The table holds the reports' numbers.
+    table = json.loads((out / "ablation.json").read_text())
+    for row in table["rows"]:
+        report = json.loads((out / row["name"] / "report_street" / "metrics.json").read_text())
+        assert row["abs_rel"] == report["metrics"]["abs_rel"]
+        assert f"{row['abs_rel']:.3f}" in (out / "ablation.md").read_text()
+    # A second call finds everything done and trains nothing.
+    capsys.readouterr()
+    assert ablation.main(["--data", str(street_data), "--out", str(out), "--rows", *rows,
+                          *TINY_BUDGET]) == 0  # fmt: skip
+    assert "[start]" not in capsys.readouterr().out
+
+
+def test_unknown_ablation_row_is_refused(street_data, tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        ablation.main(["--data", str(street_data), "--out", str(tmp_path), "--rows", "nope"])
+    assert "unknown row" in capsys.readouterr().err
+
+
+def test_generalisation_table_crosses_worlds(street_data, indoor_data, tmp_path, monkeypatch):
+    root = tmp_path / "data"
+    root.mkdir()
+    (root / "street").symlink_to(street_data)
+    (root / "street_variant").symlink_to(street_data)
+    (root / "indoor").symlink_to(indoor_data)
+    out = tmp_path / "gen"
+    assert generalisation.main(["--data-root", str(root), "--street-runs", str(tmp_path / "s"),
+                                "--out", str(out), *TINY_BUDGET, "--jobs", "2"]) == 0  # fmt: skip
+    results = json.loads((out / "generalisation.json").read_text())["results"]
+    assert len(results) == 2 * 2 * 3  # 2 models x 2 training worlds x 3 test sets
+    indoor_on_street = next(
+        r
+        for r in results
+        if (r["model"], r["trained_on"], r["test"]) == ("ours", "indoor", "street")
+    )
+    report = out / "indoor" / "ours" / "report_street" / "metrics.json"
+    assert indoor_on_street["abs_rel"] == json.loads(report.read_text())["metrics"]["abs_rel"]
+    assert json.loads(report.read_text())["caps"]["max_depth"] == 80.0
