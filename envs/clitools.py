@@ -27,7 +27,8 @@ def add_dataclass_arguments(
     parser: argparse.ArgumentParser, cls, skip: tuple[str, ...] = ()
 ) -> None:
     """One ``--field-name`` option per field of ``cls`` (bools as ``--x/--no-x``)."""
-    docs = field_docs(cls)
+    # argparse expands "%" in help texts; a docstring's "5 %" must stay literal.
+    docs = {k: v.replace("%", "%%") for k, v in field_docs(cls).items()}
     for f in fields(cls):
         if f.name in skip:
             continue

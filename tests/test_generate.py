@@ -253,6 +253,18 @@ def test_cli_help_lists_commands():
     assert r.returncode == 0 and "generate" in r.stdout and "show" in r.stdout
 
 
+def test_every_command_prints_its_help(capsys):
+    """In-process (a subprocess per command is slow); a literal '%' in an option's docstring
+    once broke `simdepth baseline --help`."""
+    from envs.cli import COMMANDS, main
+
+    for name in COMMANDS:
+        with pytest.raises(SystemExit) as exit_:
+            main([name, "--help"])
+        assert exit_.value.code == 0, name
+        assert "usage: simdepth " + name in capsys.readouterr().out
+
+
 def test_robot_drives_and_turns():
     from envs.robot import add_robot, wheel_speeds
     from envs.scenes.builder import RigConfig
