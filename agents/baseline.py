@@ -245,6 +245,10 @@ def evaluate_baseline(
             "the baseline reads depth: choose --obs true-depth, noisy-depth or pred-depth"
         )
     out = Path(eval_cfg.out) if eval_cfg.out else None
+    if obs_cfg.obs == "pred-depth" and estimator is None:
+        from agents.features import load_estimator
+
+        estimator = load_estimator(obs_cfg)  # once, so that a --calibrate runs once
     result = run_episodes(
         obs_cfg,
         GapFollower(ctl),
@@ -263,6 +267,9 @@ def evaluate_baseline(
             "eval": asdict(eval_cfg),
             "controller": asdict(ctl),
         }
+        if estimator is not None:
+            about["depth_scale"] = estimator[0].meta.depth_scale  # metres per network unit
+            about["pred_scale"] = estimator[1]
         write_results(out, f"Baseline on {obs_cfg.obs}", result, about)
     return result
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -52,6 +53,8 @@ class ObsConfig:
     """scale of predicted depth: auto (metric for stereo-trained checkpoints, else none), metric, none (the network's scale times --depth-scale-factor) or median-true (privileged: rescaled by the exact depth)"""
     depth_scale_factor: float = 1.0
     """metres per network depth unit for a relative-scale checkpoint (a calibration, e.g. from its val split); 1 leaves it"""
+    calibrate: str = ""
+    """a generated dataset: set --depth-scale-factor from its val split (median of true / predicted depth over 40 images), for a relative-scale checkpoint"""
     noise_std: float = 0.02
     """noisy-depth: constant part of the Gaussian noise, m"""
     noise_std_per_m: float = 0.02
@@ -85,6 +88,10 @@ class ObsConfig:
             problems.append(f"unknown --env-id {self.env_id!r}")
         if not self.depth_scale_factor > 0:
             problems.append("--depth-scale-factor must be positive")
+        if self.calibrate and self.depth_scale_factor != 1.0:
+            problems.append("give either --calibrate or --depth-scale-factor, not both")
+        if self.calibrate and self.obs != "pred-depth":
+            problems.append("--calibrate is for --obs pred-depth")
         if self.max_episode_steps < 1 or self.height < 8 or self.width < 8:
             problems.append("--max-episode-steps must be >= 1 and the camera at least 8x8")
         if problems:
@@ -166,8 +173,17 @@ def load_estimator(cfg: ObsConfig):
         est = DepthEstimator.from_checkpoint(path, cfg.device, fast=cfg.depth_fast)
     except CheckpointError as err:
         raise UserError(str(err)) from None
-    if cfg.depth_scale_factor != 1.0:
-        meta = replace(est.meta, depth_scale=est.meta.depth_scale * cfg.depth_scale_factor)
+    factor = cfg.depth_scale_factor
+    if cfg.calibrate:
+        if est.scale == "metric":
+            raise UserError(f"{path} is metric (stereo-trained): it needs no --calibrate")
+        factor = calibrate_scale(est, cfg.calibrate)
+        print(
+            f"calibrated on {cfg.calibrate} (val split): --depth-scale-factor {factor:.4f}",
+            file=sys.stderr,
+        )
+    if factor != 1.0:
+        meta = replace(est.meta, depth_scale=est.meta.depth_scale * factor)
         est = DepthEstimator(est.net, meta, est.device, est.fast, est.batch_size, est.input_size)
     scale = cfg.pred_scale
     if scale == "auto":

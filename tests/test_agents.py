@@ -229,6 +229,44 @@ def test_bad_input_is_a_clear_error(tmp_path):
         ObsConfig(rooms="one")
 
 
+def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ckpt):
+    """The calibration is the median over val images of median(true) / median(predicted);
+    applied, it makes a relative-scale estimator's depth match the truth in median."""
+    from agents.features import calibrate_scale, load_estimator
+    from depth.estimator import DepthEstimator
+    from envs.dataset import SimDataset
+    from envs.errors import UserError
+
+    torch.manual_seed(1)
+    net = build_depth_net("resnet18", decoder="unet", full_scale=False)
+    ckpt = save_checkpoint(tmp_path / "rel.pth", net, height=96, width=320, use_stereo=False)
+    est = DepthEstimator.from_checkpoint(ckpt)
+    factor = calibrate_scale(est, street_data)
+    ds = SimDataset(street_data)
+    by_hand = []
+    for seq, i, side in ds.split("val"):
+        gt, pred = ds.depth(seq, i, side), est.predict(ds.rgb(seq, i, side))[0]
+        valid = (gt > 1e-3) & (gt < 80.0)
+        by_hand.append(np.median(gt[valid]) / np.median(pred[valid]))
+    assert factor == pytest.approx(float(np.median(by_hand)), rel=1e-5)
+
+    cfg = ObsConfig(
+        env_id="SimDepth/PointNav-Street-v0", obs="pred-depth", depth_checkpoint=str(ckpt),
+        pred_scale="none", calibrate=str(street_data), depth_fast=False,
+    )  # fmt: skip
+    calibrated, scale = load_estimator(cfg)
+    assert scale == "none"
+    assert calibrated.meta.depth_scale == pytest.approx(est.meta.depth_scale * factor)
+    assert calibrate_scale(calibrated, street_data) == pytest.approx(1.0, rel=1e-4)
+
+    with pytest.raises(UserError, match="not both"):
+        ObsConfig(obs="pred-depth", depth_checkpoint=str(ckpt), calibrate="d",
+                  depth_scale_factor=2.0)  # fmt: skip
+    metric = ObsConfig(obs="pred-depth", depth_checkpoint=str(depth_ckpt), calibrate="d")
+    with pytest.raises(UserError, match="needs no --calibrate"):
+        load_estimator(metric)
+
+
 @pytest.mark.slow  # about 2-3 minutes on two shared cores
 def test_demo_quick_end_to_end(tmp_path):
     r = _cli("demo", "--quick", "--out", str(tmp_path / "demo"), cwd=ROOT)
