@@ -26,6 +26,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Idle OpenMP threads sleep instead of spinning, so that torch threads in a process that also
+# renders (software EGL) do not steal the renderer's cores between forward passes.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import gymnasium as gym  # noqa: E402
 import torch  # noqa: E402
@@ -76,13 +79,18 @@ def _vector_rate(venv: gym.vector.VectorEnv, steps: int) -> float:
 class _PerEnvFactory:
     """Picklable env factory for the worker processes: each loads the checkpoint itself."""
 
-    def __init__(self, env_id: str, kwargs: dict, ckpt: str | None, threads: int) -> None:
-        self.env_id, self.kwargs, self.ckpt, self.threads = env_id, kwargs, ckpt, threads
+    def __init__(
+        self, env_id: str, kwargs: dict, ckpt: str | None, threads: int, fast: bool
+    ) -> None:
+        self.env_id, self.kwargs, self.ckpt = env_id, kwargs, ckpt
+        self.threads, self.fast = threads, fast
 
     def __call__(self) -> gym.Env:
         torch.set_num_threads(self.threads)
         env = gym.make(self.env_id, **self.kwargs)
-        return env if self.ckpt is None else PredictedDepth(env, self.ckpt)
+        if self.ckpt is None:
+            return env
+        return PredictedDepth(env, DepthEstimator.from_checkpoint(self.ckpt, fast=self.fast))
 
 
 def main() -> None:
@@ -99,15 +107,28 @@ def main() -> None:
         "--threads",
         type=int,
         default=1,
-        help="torch threads per process (more fight the software GL renderer, see docs)",
+        help="torch threads of each per-env estimator (and of everything in (a)-(c))",
+    )
+    p.add_argument(
+        "--batched-threads",
+        type=int,
+        default=None,
+        help="torch threads of the batched wrapper's forward pass (default: --threads)",
+    )
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="every estimator (per-env and batched) on the fast path: channels-last + bf16",
     )
     a = p.parse_args()
     env_id, kw = _env_id(a), _env_kwargs(a)
     threads = a.threads
+    batched_threads = a.batched_threads or threads
     torch.set_num_threads(threads)
     print(
-        f"{env_id} at {a.height}x{a.width}, {os.cpu_count()} CPUs, torch threads {threads}, "
-        f"MUJOCO_GL={os.environ['MUJOCO_GL']}"
+        f"{env_id} at {a.height}x{a.width}, {os.cpu_count()} CPUs, torch threads {threads} "
+        f"(batched: {batched_threads}), estimator {'bf16 + channels-last' if a.fast else 'fp32'}, "
+        f"MUJOCO_GL={os.environ['MUJOCO_GL']}, OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}"
     )
     with tempfile.TemporaryDirectory() as tmp:
         torch.manual_seed(0)
@@ -120,7 +141,7 @@ def main() -> None:
                 use_stereo=True,
             )
         )
-        est = DepthEstimator.from_checkpoint(ckpt)
+        est = DepthEstimator.from_checkpoint(ckpt, fast=a.fast)
         raw = _single_rate(gym.make(env_id, **kw), a.steps)
         print(f"(a) raw env                        : {raw:7.1f} steps/s")
         wrapped = _single_rate(PredictedDepth(gym.make(env_id, **kw), est), a.steps)
@@ -135,17 +156,13 @@ def main() -> None:
             )
         for n in a.envs:
             for name, cls in kinds:
-                per_threads = threads
-                per = _vector_rate(
-                    cls([_PerEnvFactory(env_id, kw, ckpt, per_threads) for _ in range(n)]),
-                    max(6, a.steps // n),
-                )
-                batched = _vector_rate(
-                    PredictedDepthVector(
-                        cls([_PerEnvFactory(env_id, kw, None, per_threads) for _ in range(n)]), est
-                    ),
-                    max(6, a.steps // n),
-                )
+                steps = max(6, a.steps // n)
+                factories = [_PerEnvFactory(env_id, kw, ckpt, threads, a.fast) for _ in range(n)]
+                per = _vector_rate(cls(factories), steps)
+                bare = [_PerEnvFactory(env_id, kw, None, threads, a.fast) for _ in range(n)]
+                torch.set_num_threads(batched_threads)
+                batched = _vector_rate(PredictedDepthVector(cls(bare), est), steps)
+                torch.set_num_threads(threads)
                 print(
                     f"n={n} {name:10s} per-env {per:7.1f} steps/s | batched {batched:7.1f} "
                     f"steps/s | batched/per-env {batched / per:5.2f}"

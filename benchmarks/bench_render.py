@@ -55,17 +55,28 @@ def generator_fps(cfg: GenerateConfig, workers: int) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--scene", default="street", choices=["street", "indoor"])
     p.add_argument("--frames", type=int, default=100)
     p.add_argument("--sequences", type=int, default=2)
     p.add_argument("--height", type=int, default=192)
     p.add_argument("--width", type=int, default=640)
     a = p.parse_args()
-    cfg = GenerateConfig(scene=a.scene, sequences=a.sequences, frames=a.frames, height=a.height,
-                         width=a.width, val_sequences=0, test_sequences=0)
-    print(f"scene={a.scene} {a.sequences} sequences x {a.frames} frames at {a.width}x{a.height}, "
-          f"mono, {os.cpu_count()} CPUs, MUJOCO_GL={os.environ['MUJOCO_GL']}")
+    cfg = GenerateConfig(
+        scene=a.scene,
+        sequences=a.sequences,
+        frames=a.frames,
+        height=a.height,
+        width=a.width,
+        val_sequences=0,
+        test_sequences=0,
+    )
+    print(
+        f"scene={a.scene} {a.sequences} sequences x {a.frames} frames at {a.width}x{a.height}, "
+        f"mono, {os.cpu_count()} CPUs, MUJOCO_GL={os.environ['MUJOCO_GL']}"
+    )
     fa = plain_renderer_fps(cfg)
     print(f"(a) mujoco.Renderer RGB+depth loop : {fa:7.2f} frames/s")
     fb = generator_fps(cfg, 1)

@@ -27,6 +27,14 @@ import torch
 import torch.distributed as dist
 
 PRESETS = ("bdedepth", "monodepth2")
+SATURATED_DISP = 1e-4
+"""A sigmoid disparity whose maximum over a batch is below this has collapsed to max depth."""
+COLLAPSE_STEPS = 20
+"""Consecutive saturated steps after which training stops (it cannot recover)."""
+
+
+class TrainingCollapsed(RuntimeError):
+    """The disparity saturated at 0 everywhere; the run cannot recover."""
 
 
 @dataclass
@@ -81,6 +89,8 @@ class TrainConfig:
     """fraction of training after which the LR drops 10x (paper: 15 of 20 epochs)"""
     weight_decay: float = 1e-2
     """AdamW weight decay (PyTorch's default)"""
+    clip_grad: float = 0.0
+    """clip the gradient norm to this (0: off, as the released code's default --clip_grad -1)"""
     min_depth: float = 0.1
     max_depth: float = 100.0
     pretrained: str = ""
@@ -385,6 +395,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     t_start = time.perf_counter()
     out_of_time = False
     losses: list[float] = []
+    dead_steps = 0  # consecutive steps with a saturated (collapsed) disparity
     depth_net.train()
     pose_net.train()
     for epoch in range(step // per_epoch, epochs):
@@ -441,8 +452,25 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 raise FloatingPointError(f"non-finite loss at step {step}")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(
+                params, cfg.clip_grad if cfg.clip_grad > 0 else math.inf
+            )
             optimizer.step()
             step += 1
+            # A disparity saturated at 0 everywhere (depth = max_depth) has no gradient left:
+            # such a run never recovers, so stop it instead of burning the budget.
+            saturated = float(terms["disp"].max()) < SATURATED_DISP
+            dead_steps = dead_steps + 1 if saturated else 0
+            if dead_steps >= COLLAPSE_STEPS:
+                if rank == 0:
+                    print(
+                        f"\ntraining collapsed: the disparity has been saturated at 0 (depth = "
+                        f"--max-depth everywhere) for {dead_steps} steps, since step "
+                        f"{step - dead_steps + 1}; it cannot recover. Start again with another "
+                        "--seed, a lower --lr, --clip-grad 1, or --pretrained ImageNet weights.",
+                        file=sys.stderr,
+                    )
+                raise TrainingCollapsed(f"disparity saturated since step {step - dead_steps + 1}")
             losses.append(float(loss.detach()))
             t2 = time.perf_counter()
             t_data, t_step = t_data + (t1 - t0), t_step + (t2 - t1)
@@ -456,6 +484,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                     if v.dim() == 0:
                         writer.add_scalar(f"loss/{k}", float(v.detach()), step)
                 writer.add_scalar("lr", lr, step)
+                writer.add_scalar("grad_norm", float(grad_norm), step)
                 writer.add_scalar("time/data_fraction", t_data / max(t_data + t_step, 1e-9), step)
                 writer.add_image("disp", (terms["disp"][0] / terms["disp"][0].max()).cpu(), step)
             if step % cfg.checkpoint_every == 0:
@@ -532,7 +561,7 @@ def run(args) -> int:
         result = train(cfg, resume=args.resume)
     except (ValueError, FileExistsError, FileNotFoundError) as err:
         raise UserError(str(err)) from None
-    except FloatingPointError as err:
+    except (FloatingPointError, TrainingCollapsed) as err:
         raise UserError(str(err)) from None
     if int(os.environ.get("RANK", "0")) == 0:
         result.pop("losses")

@@ -269,6 +269,53 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tiny, tmp_path, monkeypat
     assert int(load_checkpoint(tmp_path / "run" / "last.pth").extra["step"]) == 2
 
 
+def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
+    """A disparity saturated at 0 everywhere (depth = max depth) has no gradient: training
+    stops after COLLAPSE_STEPS such steps with a message naming the remedies."""
+    from depth import objective, train as train_mod
+    from depth.train import TrainConfig, TrainingCollapsed, train
+
+    real = objective.BDEdepthObjective.__call__
+    calls = {"n": 0}
+
+    def collapsing(self, batch, generator=None):
+        terms = real(self, batch, generator)
+        calls["n"] += 1
+        if calls["n"] >= 2:  # from the second step on, as a collapsed network would give
+            terms["disp"] = torch.zeros_like(terms["disp"])
+        return terms
+
+    monkeypatch.setattr(objective.BDEdepthObjective, "__call__", collapsing)
+    monkeypatch.setattr(train_mod, "COLLAPSE_STEPS", 3)
+    cfg = TrainConfig(
+        data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
+        max_steps=10, workers=0, preload=False, progress=False, val_split="",
+    )  # fmt: skip
+    with pytest.raises(TrainingCollapsed, match="since step 2"):
+        train(cfg)
+    err = capsys.readouterr().err
+    assert "training collapsed" in err and "--clip-grad" in err and calls["n"] == 4
+
+
+def test_grad_norm_is_logged_with_clip_grad(tiny, tmp_path):
+    from depth.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
+        max_steps=2, workers=0, preload=False, progress=False, val_split="", log_every=1,
+        clip_grad=1e-3,
+    )  # fmt: skip
+    train(cfg)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(tmp_path / "run" / "tb"))
+    ea.Reload()
+    norms = [e.value for e in ea.Scalars("grad_norm")]
+    # clip_grad_norm_ reports the norm before clipping; an untrained net's is far above 1e-3,
+    # so the clip was active, and the run finished.
+    assert len(norms) == 2 and min(norms) > 1e-3
+
+
 def test_bad_inputs(tiny, tmp_path):
     r = _cli("train-depth", "--data", str(tiny), "--out", str(tmp_path / "a"), "--height", "100")
     assert r.returncode == 2 and "multiples of 32" in r.stderr
