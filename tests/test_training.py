@@ -272,7 +272,8 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tiny, tmp_path, monkeypat
 def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
     """A disparity saturated at 0 everywhere (depth = max depth) has no gradient: training
     stops after COLLAPSE_STEPS such steps with a message naming the remedies."""
-    from depth import objective, train as train_mod
+    from depth import objective
+    from depth import train as train_mod
     from depth.train import TrainConfig, TrainingCollapsed, train
 
     real = objective.BDEdepthObjective.__call__
