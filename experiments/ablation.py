@@ -34,6 +34,7 @@ from experiments.common import (  # noqa: E402
     generate_if_missing,
     load_metrics,
     markdown_table,
+    row_note,
     run_jobs,
     train_job,
     train_minutes,
@@ -94,16 +95,17 @@ def main(argv=None) -> int:
         m = load_metrics(reports[name])
         results.append(
             {"name": name, "title": title, "options": opts, "paper_abs_rel": paper,
-             "train_minutes": train_minutes(runs[name]), **m}
+             "train_minutes": train_minutes(runs[name]),
+             "note": row_note(runs[name], budget.steps), **m}
         )  # fmt: skip
     header = [
         "method", "AbsRel ↓", "SqRel ↓", "RMSE ↓", "δ<1.25 ↑", "DBE acc ↓", "train min",
-        "paper AbsRel (KITTI)",
+        "paper AbsRel (KITTI)", "note",
     ]  # fmt: skip
     table = [
         [r["title"], f"{r['abs_rel']:.3f}", f"{r['sq_rel']:.3f}", f"{r['rmse']:.3f}",
          f"{r['delta1']:.3f}", f"{r.get('dbe_acc', float('nan')):.2f}",
-         f"{r['train_minutes']:.1f}", f"{r['paper_abs_rel']:.3f}"]
+         f"{r['train_minutes']:.1f}", f"{r['paper_abs_rel']:.3f}", r["note"]]
         for r in results
     ]  # fmt: skip
     text = f"Budget: {budget.describe()}; data {args.data}; `sim` protocol.\n\n"

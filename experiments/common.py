@@ -98,6 +98,19 @@ class Job:
     log: Path
     proc: subprocess.Popen | None = None
     started: float = 0.0
+    run: Path | None = None
+    """a train-depth run folder: a collapse (exit with "training collapsed") is recorded in
+    ``run/collapsed.json`` and is a result of the row, not a failure of the experiment"""
+
+    def handle_exit(self, returncode: int) -> str | None:
+        """The status to print, or None when the job failed."""
+        if returncode == 0:
+            return "done"
+        if self.run is not None and "training collapsed" in self.log.read_text(errors="replace"):
+            step = checkpoint_step(self.run)
+            (self.run / "collapsed.json").write_text(json.dumps({"checkpoint_step": step}))
+            return f"collapsed (disparity saturated; last checkpoint at step {step})"
+        return None
 
 
 def run_jobs(jobs: Sequence[Job], parallel: int) -> None:
@@ -124,10 +137,11 @@ def run_jobs(jobs: Sequence[Job], parallel: int) -> None:
                 running.remove(job)
                 done += 1
                 minutes = (time.time() - job.started) / 60
-                status = "done" if job.proc.returncode == 0 else f"FAILED ({job.proc.returncode})"
-                print(f"[{done}/{total}] {job.name}: {status} in {minutes:.1f} min", flush=True)
-                if job.proc.returncode != 0:
+                status = job.handle_exit(job.proc.returncode)
+                if status is None:
+                    status = f"FAILED ({job.proc.returncode})"
                     failed.append(job)
+                print(f"[{done}/{total}] {job.name}: {status} in {minutes:.1f} min", flush=True)
     if failed:
         names = ", ".join(f"{j.name} (log {j.log})" for j in failed)
         raise SystemExit(f"failed: {names}")
@@ -137,7 +151,7 @@ def train_job(
     name: str, data: Path, run: Path, row_args: Sequence[str], budget: Budget
 ) -> Job | None:
     """The ``train-depth`` command of one row, or None when ``run`` already has its steps."""
-    if checkpoint_step(run) >= budget.steps:
+    if checkpoint_step(run) >= budget.steps or collapsed_at(run) is not None:
         return None
     argv = [*SIMDEPTH, "train-depth", "--data", str(data), "--out", str(run), "--mode", "M"]
     argv += [*row_args, *budget.train_args()]
@@ -147,7 +161,22 @@ def train_job(
         # A run killed before its first checkpoint: nothing to keep.
         for p in sorted(run.rglob("*"), reverse=True):
             p.unlink() if p.is_file() else p.rmdir()
-    return Job(name, argv, run.parent / f"{run.name}.log")
+    return Job(name, argv, run.parent / f"{run.name}.log", run=run)
+
+
+def collapsed_at(run: Path) -> int | None:
+    """The checkpoint step of a run that collapsed, None for a healthy one."""
+    path = run / "collapsed.json"
+    return json.loads(path.read_text())["checkpoint_step"] if path.is_file() else None
+
+
+def row_note(run: Path, steps: int) -> str:
+    """What the table says of a run besides its metrics."""
+    at = collapsed_at(run)
+    if at is not None:
+        return f"collapsed (scored at step {at})"
+    done = checkpoint_step(run)
+    return "" if done >= steps else f"{done} of {steps} steps"
 
 
 def eval_job(

@@ -29,6 +29,7 @@ from experiments.common import (  # noqa: E402
     generate_if_missing,
     load_metrics,
     markdown_table,
+    row_note,
     run_jobs,
     train_job,
 )
@@ -87,6 +88,7 @@ def main(argv=None) -> int:
 
     titles = dict((n, t) for n, t, _ in MODELS)
     header = ["model", "trained on"] + [f"{t}: AbsRel ↓ / δ<1.25 ↑" for _, t in TESTS]
+    header.append("note")
     rows, results = [], []
     for train_on, name in runs:
         cells = [titles[name], train_on]
@@ -95,7 +97,7 @@ def main(argv=None) -> int:
             cell = f"{m['abs_rel']:.3f} / {m['delta1']:.3f}"
             cells.append(f"**{cell}**" if test == train_on else cell)
             results.append({"model": name, "trained_on": train_on, "test": test, **m})
-        rows.append(cells)
+        rows.append([*cells, row_note(runs[train_on, name], budget.steps)])
     text = (
         f"Budget: {budget.describe()}; `sim` protocol (median scaling; cap 80 m street, "
         f"10 m indoor). Bold: the test split of the training world.\n\n"

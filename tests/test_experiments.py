@@ -66,3 +66,23 @@ def test_generalisation_table_crosses_worlds(street_data, indoor_data, tmp_path,
     report = out / "indoor" / "ours" / "report_street" / "metrics.json"
     assert indoor_on_street["abs_rel"] == json.loads(report.read_text())["metrics"]["abs_rel"]
     assert json.loads(report.read_text())["caps"]["max_depth"] == 80.0
+
+
+def test_a_collapsed_row_is_recorded_scored_and_not_retrained(street_data, tmp_path):
+    """A run that stops with "training collapsed" is a result of its row: marked, evaluated
+    from its last checkpoint, noted in the table, and skipped on the next call."""
+    from experiments.common import Budget, Job, collapsed_at, row_note, train_job
+
+    budget = Budget(steps=2, height=64, width=96, batch_size=2)
+    run = tmp_path / "row"
+    job = train_job("row", street_data, run, ["--preset", "monodepth2"], budget)
+    assert job is not None and job.run == run
+    run.mkdir()
+    job.log.write_text("...\ntraining collapsed: the disparity has been saturated ...\n")
+    assert job.handle_exit(2).startswith("collapsed")
+    assert collapsed_at(run) == 0
+    assert train_job("row", street_data, run, ["--preset", "monodepth2"], budget) is None
+    assert row_note(run, 2) == "collapsed (scored at step 0)"
+    other = Job("x", ["true"], tmp_path / "x.log", run=tmp_path / "other")
+    other.log.write_text("Traceback: something else\n")
+    assert other.handle_exit(1) is None  # any other failure is a failure
