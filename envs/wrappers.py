@@ -35,6 +35,7 @@ from typing import Any, Literal
 import cv2
 import gymnasium as gym
 import numpy as np
+import torch
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
@@ -81,6 +82,9 @@ class DepthPrediction:
         check_aspect: refuse a camera whose aspect ratio differs from the network's by more
             than ``ASPECT_TOLERANCE`` (the resize would distort the geometry it learnt).
         device: where a checkpoint given by path runs.
+        threads: torch CPU threads of the forward pass (None: the process's setting). A
+            batched wrapper over subprocess environments can give the network every core
+            while the workers, which only render, wait for the next action.
     """
 
     def __init__(
@@ -94,6 +98,7 @@ class DepthPrediction:
         depth_error: bool = False,
         check_aspect: bool = True,
         device: str = "cpu",
+        threads: int | None = None,
     ) -> None:
         if not isinstance(estimator, DepthEstimator):
             estimator = DepthEstimator.from_checkpoint(estimator, device=device)
@@ -133,7 +138,10 @@ class DepthPrediction:
             encoding = "float" if depth is not None and depth.dtype == np.float32 else "uint8"
         if max_depth is None:
             raise ValueError("max_depth is needed (the environment does not say it)")
+        if threads is not None and threads < 1:
+            raise ValueError(f"threads must be >= 1 (or None), got {threads}")
         self.estimator = estimator
+        self.threads = threads
         self.scale: DepthScale = scale
         self.mode = mode
         self.key = "depth" if mode == "replace" else "depth_pred"
@@ -152,7 +160,15 @@ class DepthPrediction:
 
     def metres(self, rgb: np.ndarray, truth: np.ndarray | None) -> np.ndarray:
         """Predicted depth ``(N, H, W)`` float32 metres of ``rgb`` ``(N, H, W, 3)``, scaled."""
-        pred = self.estimator.predict(rgb)
+        if self.threads is None:
+            pred = self.estimator.predict(rgb)
+        else:
+            before = torch.get_num_threads()
+            torch.set_num_threads(self.threads)
+            try:
+                pred = self.estimator.predict(rgb)
+            finally:
+                torch.set_num_threads(before)
         if self.scale == "median-true":
             for k in range(len(pred)):
                 valid = valid_mask(truth[k], MIN_DEPTH, self.max_depth)
@@ -217,6 +233,7 @@ class PredictedDepth(gym.Wrapper):
         max_depth: float | None = None,
         depth_error: bool = False,
         check_aspect: bool = True,
+        threads: int | None = None,
     ) -> None:
         super().__init__(env)
         self.prediction = DepthPrediction(
@@ -228,6 +245,7 @@ class PredictedDepth(gym.Wrapper):
             _max_depth(max_depth, lambda: env.get_wrapper_attr("max_depth")),
             depth_error,
             check_aspect,
+            threads=threads,
         )
         self.observation_space = self.prediction.observation_space
 
@@ -262,6 +280,7 @@ class PredictedDepthVector(gym.vector.VectorWrapper):
         max_depth: float | None = None,
         depth_error: bool = False,
         check_aspect: bool = True,
+        threads: int | None = None,
     ) -> None:
         super().__init__(env)
         self.prediction = DepthPrediction(
@@ -273,6 +292,7 @@ class PredictedDepthVector(gym.vector.VectorWrapper):
             _max_depth(max_depth, lambda: env.get_attr("max_depth")[0]),
             depth_error,
             check_aspect,
+            threads=threads,
         )
         self.single_observation_space = self.prediction.observation_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -312,6 +332,7 @@ class VecPredictedDepth(VecEnvWrapper):
         max_depth: float | None = None,
         depth_error: bool = False,
         check_aspect: bool = True,
+        threads: int | None = None,
     ) -> None:
         self.prediction = DepthPrediction(
             estimator,
@@ -322,6 +343,7 @@ class VecPredictedDepth(VecEnvWrapper):
             _max_depth(max_depth, lambda: venv.get_attr("max_depth")[0]),
             depth_error,
             check_aspect,
+            threads=threads,
         )
         super().__init__(venv, observation_space=self.prediction.observation_space)
 

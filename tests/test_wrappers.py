@@ -148,6 +148,34 @@ def test_batched_wrappers_equal_per_env_wrapper(estimator):
     venv.close()
 
 
+def test_batched_wrapper_threads_apply_to_the_forward_pass_only(estimator, monkeypatch):
+    """``threads`` sets torch's thread count around the forward pass and restores it; the
+    observations are those of the process-setting run."""
+    import torch
+
+    seen = []
+    real = type(estimator).predict
+
+    def recording(self, images):
+        seen.append(torch.get_num_threads())
+        return real(self, images)
+
+    monkeypatch.setattr(type(estimator), "predict", recording)
+    before = torch.get_num_threads()
+    plain = PredictedDepthVector(gym.vector.SyncVectorEnv([lambda: _make()] * 2), estimator)
+    two = PredictedDepthVector(
+        gym.vector.SyncVectorEnv([lambda: _make()] * 2), estimator, threads=2
+    )
+    o1, _ = plain.reset(seed=[3, 4])
+    o2, _ = two.reset(seed=[3, 4])
+    assert seen == [before, 2] and torch.get_num_threads() == before
+    assert np.abs(o1["depth"].astype(int) - o2["depth"].astype(int)).max() <= 1
+    plain.close()
+    two.close()
+    with pytest.raises(ValueError, match="threads must be >= 1"):
+        PredictedDepthVector(gym.vector.SyncVectorEnv([lambda: _make()]), estimator, threads=0)
+
+
 def test_noise_statistics_match_parameters():
     rng = np.random.default_rng(0)
     d = np.full((200, 300), 4.0, np.float32)
