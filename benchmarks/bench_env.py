@@ -160,9 +160,9 @@ def main() -> None:
                 factories = [_PerEnvFactory(env_id, kw, ckpt, threads, a.fast) for _ in range(n)]
                 per = _vector_rate(cls(factories), steps)
                 bare = [_PerEnvFactory(env_id, kw, None, threads, a.fast) for _ in range(n)]
-                torch.set_num_threads(batched_threads)
-                batched = _vector_rate(PredictedDepthVector(cls(bare), est), steps)
-                torch.set_num_threads(threads)
+                batched = _vector_rate(
+                    PredictedDepthVector(cls(bare), est, threads=batched_threads), steps
+                )
                 print(
                     f"n={n} {name:10s} per-env {per:7.1f} steps/s | batched {batched:7.1f} "
                     f"steps/s | batched/per-env {batched / per:5.2f}"
