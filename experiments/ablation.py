@@ -21,7 +21,6 @@ continues where it stopped; the table goes to ``OUT/ablation.md`` and ``OUT/abla
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -38,6 +37,7 @@ from experiments.common import (  # noqa: E402
     run_jobs,
     train_job,
     train_minutes,
+    write_result,
 )
 
 MD2 = ["--preset", "monodepth2"]
@@ -110,13 +110,7 @@ def main(argv=None) -> int:
     ]  # fmt: skip
     text = f"Budget: {budget.describe()}; data {args.data}; `sim` protocol.\n\n"
     text += markdown_table(header, table)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "ablation.md").write_text(text, encoding="utf-8")
-    (args.out / "ablation.json").write_text(
-        json.dumps({"budget": budget.__dict__, "rows": results}, indent=1), encoding="utf-8"
-    )
-    print(text)
-    print(f"wrote {args.out / 'ablation.md'}")
+    write_result(args.out, "ablation", text, {"budget": budget.__dict__, "rows": results})
     return 0
 
 

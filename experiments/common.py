@@ -228,3 +228,12 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(align) + " |"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
+
+
+def write_result(out: Path, name: str, text: str, data: dict) -> None:
+    """``out/name.md`` (the table) and ``out/name.json`` (every number), then print the table."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.md").write_text(text, encoding="utf-8")
+    (out / f"{name}.json").write_text(json.dumps(data, indent=1), encoding="utf-8")
+    print(text)
+    print(f"wrote {out / f'{name}.md'}")

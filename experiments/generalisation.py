@@ -16,7 +16,6 @@ Writes ``OUT/generalisation.md`` and ``.json``; completed runs and reports are k
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -32,6 +31,7 @@ from experiments.common import (  # noqa: E402
     row_note,
     run_jobs,
     train_job,
+    write_result,
 )
 
 MODELS = [("baseline", "Monodepth2", ["--preset", "monodepth2"]), ("ours", "BDEdepth", [])]
@@ -102,13 +102,8 @@ def main(argv=None) -> int:
         f"Budget: {budget.describe()}; `sim` protocol (median scaling; cap 80 m street, "
         f"10 m indoor). Bold: the test split of the training world.\n\n"
     ) + markdown_table(header, rows)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "generalisation.md").write_text(text, encoding="utf-8")
-    (args.out / "generalisation.json").write_text(
-        json.dumps({"budget": budget.__dict__, "results": results}, indent=1), encoding="utf-8"
-    )
-    print(text)
-    print(f"wrote {args.out / 'generalisation.md'}")
+    data = {"budget": budget.__dict__, "results": results}
+    write_result(args.out, "generalisation", text, data)
     return 0
 
 
