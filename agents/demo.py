@@ -164,6 +164,12 @@ def run_demo(cfg: DemoConfig) -> Path:
         val_images=20,
         checkpoint_every=100,
         seed=cfg.seed,
+        # Indoor range (the released NYUv2 setting caps at 10 m). A min depth of 0.5 m, not
+        # 0.1, puts the untrained network's output (sigmoid 0.5 -> about 1 m instead of
+        # 0.2 m) near the rooms' depths, so that minutes of training start from the right
+        # scale: after 35 steps abs_rel 0.49 against 0.88 (docs/results.md).
+        min_depth=0.5,
+        max_depth=10.0,
         # One thread: on two shared cores, OpenMP workers waiting on each other made steps
         # ten times slower (docs/benchmarks.md, depth inference).
         threads=1,
@@ -183,7 +189,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         "",
         f"BDEdepth (ResNet18, grid decoder, full-scale branch, RC + SP + self-distillation), "
         f"MS mode (video + stereo pairs: metric scale), {SIZE[1]}x{SIZE[0]}, batch 4, bf16 on "
-        f"the CPU, {trained['step']} steps in {timings['train depth']:.0f} s "
+        f"the CPU, depth range {tcfg.min_depth:g}-{tcfg.max_depth:g} m, {trained['step']} steps in {timings['train depth']:.0f} s "
         f"(`simdepth train-depth --data {data} --mode MS --height {SIZE[0]} --width {SIZE[1]} "
         f"--time-budget-min {minutes:g} ...`). Last validation on the val split: abs_rel "
         f"{val.get('abs_rel', float('nan')):.3f}, δ<1.25 {val.get('delta1', float('nan')):.3f}. "
