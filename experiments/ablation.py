@@ -32,6 +32,7 @@ from experiments.common import (  # noqa: E402
     eval_job,
     generate_if_missing,
     load_metrics,
+    mark_if_collapsed,
     markdown_table,
     row_note,
     run_jobs,
@@ -90,6 +91,8 @@ def main(argv=None) -> int:
     ]
     run_jobs([j for j in jobs if j], args.jobs)
 
+    for name, *_ in rows:
+        mark_if_collapsed(runs[name], args.data)
     results = []
     for name, title, opts, paper in rows:
         m = load_metrics(reports[name])

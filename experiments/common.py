@@ -8,6 +8,7 @@ experiment continues where it stopped (``train-depth --resume``).
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 SIMDEPTH = [sys.executable, "-m", "envs.cli"]
@@ -213,14 +215,43 @@ def load_metrics(report: Path) -> dict:
 
 
 def train_minutes(run: Path) -> float:
-    """Training wall time of a run, from its log (the last entry's train_seconds)."""
-    log = run / "log.jsonl"
-    seconds = 0.0
+    """Training wall time of a run: ``train_seconds`` of the last summary ``train-depth``
+    printed to the row's log (NaN when it never finished)."""
+    log = run.parent / f"{run.name}.log"
+    seconds = math.nan
     if log.is_file():
-        for line in log.read_text().splitlines():
-            entry = json.loads(line)
-            seconds = entry.get("train_seconds", seconds)
+        for line in log.read_text(errors="replace").splitlines():
+            if line.startswith("{") and '"train_seconds"' in line:
+                seconds = json.loads(line)["train_seconds"]
     return seconds / 60
+
+
+def mark_if_collapsed(run: Path, data: Path, n: int = 4) -> bool:
+    """Whether ``run/last.pth`` predicts a saturated disparity (depth = max depth everywhere)
+    on ``n`` val images of ``data``; a collapse found so is recorded as ``train-depth``'s
+    own stop would (for runs trained before it checked, or that collapsed in their last
+    steps)."""
+    if collapsed_at(run) is not None:
+        return True
+    import cv2
+
+    from depth.checkpoint import load_checkpoint
+    from depth.train import SATURATED_DISP
+    from envs.dataset import SimDataset
+
+    ck = load_checkpoint(run / "last.pth")
+    net = ck.build_depth_net().eval()
+    ds = SimDataset(data)
+    entries = ds.split("val") or ds.split("train")
+    picks = [entries[int(k)] for k in np.linspace(0, len(entries) - 1, n).round()]
+    size = (ck.meta.width, ck.meta.height)
+    images = [cv2.resize(ds.rgb(*e), size, interpolation=cv2.INTER_AREA) for e in picks]
+    x = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).float() / 255
+    with torch.inference_mode():
+        saturated = float(net(x)[0].max()) < SATURATED_DISP
+    if saturated:
+        (run / "collapsed.json").write_text(json.dumps({"checkpoint_step": checkpoint_step(run)}))
+    return saturated
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:

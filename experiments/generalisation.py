@@ -27,6 +27,7 @@ from experiments.common import (  # noqa: E402
     eval_job,
     generate_if_missing,
     load_metrics,
+    mark_if_collapsed,
     markdown_table,
     row_note,
     run_jobs,
@@ -86,6 +87,8 @@ def main(argv=None) -> int:
     ]
     run_jobs([j for j in jobs if j], args.jobs)
 
+    for (w, _), run in runs.items():
+        mark_if_collapsed(run, data[w])
     titles = dict((n, t) for n, t, _ in MODELS)
     header = ["model", "trained on"] + [f"{t}: AbsRel ↓ / δ<1.25 ↑" for _, t in TESTS]
     header.append("note")

@@ -86,3 +86,23 @@ def test_a_collapsed_row_is_recorded_scored_and_not_retrained(street_data, tmp_p
     other = Job("x", ["true"], tmp_path / "x.log", run=tmp_path / "other")
     other.log.write_text("Traceback: something else\n")
     assert other.handle_exit(1) is None  # any other failure is a failure
+
+
+def test_a_saturated_checkpoint_is_found_collapsed(street_data, tmp_path):
+    import torch
+
+    from depth.checkpoint import save_checkpoint
+    from depth.networks import build_depth_net
+    from experiments.common import collapsed_at, mark_if_collapsed
+
+    for name, bias in (("healthy", 0.0), ("dead", -60.0)):
+        torch.manual_seed(0)
+        net = build_depth_net("resnet18", "unet", full_scale=False)
+        with torch.no_grad():
+            for conv in net.decoder.dispconv.values():
+                conv.bias.fill_(bias)
+        run = tmp_path / name
+        run.mkdir()
+        save_checkpoint(run / "last.pth", net, height=64, width=96, use_stereo=False)
+        assert mark_if_collapsed(run, street_data) == (name == "dead")
+        assert (collapsed_at(run) is not None) == (name == "dead")
