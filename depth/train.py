@@ -383,13 +383,21 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 last_path, cfg, depth_net, pose_net, optimizer, step, epoch, best, last_val
             )
 
+    # A time budget is what ends such a run: the bar then counts its seconds (with a true ETA)
+    # and shows the step beside, instead of a step total that is only an upper bound.
+    timed = cfg.time_budget_min > 0
     bar = tqdm(
-        total=total,
-        initial=step,
-        unit="step",
-        desc="train-depth",
+        total=round(cfg.time_budget_min * 60) if timed else total,
+        initial=0 if timed else step,
+        unit="s" if timed else "step",
+        desc="train-depth (time budget)" if timed else "train-depth",
         dynamic_ncols=True,
         disable=not cfg.progress or rank != 0,
+        bar_format=(
+            "{l_bar}{bar}| {n:.0f}/{total_fmt} s [{elapsed}<{remaining}{postfix}]"
+            if timed
+            else None
+        ),
     )
     t_data = t_step = 0.0
     t_start = time.perf_counter()
@@ -474,8 +482,12 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
             losses.append(float(loss.detach()))
             t2 = time.perf_counter()
             t_data, t_step = t_data + (t1 - t0), t_step + (t2 - t1)
-            bar.update(1)
+            if timed:
+                bar.n = min(time.perf_counter() - t_start, bar.total)
+            else:
+                bar.update(1)
             bar.set_postfix(
+                step=step,
                 loss=f"{loss.item():.4f}",
                 samples_s=f"{cfg.batch_size * world / max(t2 - t0, 1e-9):.1f}",
             )

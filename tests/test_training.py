@@ -211,7 +211,7 @@ def test_two_process_ddp(tiny, tmp_path):
     assert (tmp_path / "ddp" / "last.pth").exists()
 
 
-def test_time_budget_stops_the_run(tiny, tmp_path):
+def test_time_budget_stops_the_run(tiny, tmp_path, capsys):
     from depth.train import TrainConfig, learning_rate, train
 
     cfg = TrainConfig(
@@ -224,11 +224,15 @@ def test_time_budget_stops_the_run(tiny, tmp_path):
         time_budget_min=0.03,
         workers=0,
         preload=False,
-        progress=False,
+        progress=True,
         val_images=2,
     )
     result = train(cfg)
     assert 0 < result["step"] < 10_000 and result["train_seconds"] < 60
+    # The bar counts the budget's seconds (not the 10000-step upper bound) and shows the step.
+    err = capsys.readouterr().err
+    assert "train-depth (time budget)" in err and "/2 s [" in err and "step=" in err
+    assert "/10000" not in err
     assert result["val"] is not None  # validated at the stop
     assert learning_rate(cfg, 0, 10, 0.0) == cfg.lr
     assert learning_rate(cfg, 0, 10, 0.8 * 0.03 * 60) == pytest.approx(cfg.lr / 10)
