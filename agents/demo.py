@@ -167,7 +167,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         # Indoor range (the released NYUv2 setting caps at 10 m). A min depth of 0.5 m, not
         # 0.1, puts the untrained network's output (sigmoid 0.5 -> about 1 m instead of
         # 0.2 m) near the rooms' depths, so that minutes of training start from the right
-        # scale: after 35 steps abs_rel 0.49 against 0.88 (docs/results.md).
+        # scale (measured: val abs_rel 0.49 against 0.88 after 35 steps).
         min_depth=0.5,
         max_depth=10.0,
         # One thread: on two shared cores, OpenMP workers waiting on each other made steps
