@@ -460,9 +460,15 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 raise FloatingPointError(f"non-finite loss at step {step}")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
-            grad_norm = torch.nn.utils.clip_grad_norm_(
-                params, cfg.clip_grad if cfg.clip_grad > 0 else math.inf
-            )
+            # The norm is only worked out when it is clipped or logged (pre-clip in both).
+            logging_now = writer is not None and (step + 1) % cfg.log_every == 0
+            grad_norm = None
+            if cfg.clip_grad > 0:
+                grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.clip_grad)
+            elif logging_now:
+                grad_norm = torch.nn.utils.get_total_norm(
+                    [p.grad for p in params if p.grad is not None]
+                )
             optimizer.step()
             step += 1
             # A disparity saturated at 0 everywhere (depth = max_depth) has no gradient left:
@@ -491,7 +497,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 loss=f"{loss.item():.4f}",
                 samples_s=f"{cfg.batch_size * world / max(t2 - t0, 1e-9):.1f}",
             )
-            if writer is not None and step % cfg.log_every == 0:
+            if logging_now:
                 for k, v in terms.items():
                     if v.dim() == 0:
                         writer.add_scalar(f"loss/{k}", float(v.detach()), step)

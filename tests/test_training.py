@@ -302,23 +302,33 @@ def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
     assert "training collapsed" in err and "--clip-grad" in err and calls["n"] == 4
 
 
-def test_grad_norm_is_logged_with_clip_grad(tiny, tmp_path):
+def test_clip_grad_bounds_the_gradient_the_optimizer_sees(tiny, tmp_path, monkeypatch):
+    """With --clip-grad the optimizer steps on gradients of at most that norm; the norm before
+    clipping (far larger for an untrained net) goes to TensorBoard."""
     from depth.train import TrainConfig, train
 
+    seen = []
+    real_step = torch.optim.AdamW.step
+
+    def recording_step(self, *args, **kwargs):
+        grads = [p.grad for g in self.param_groups for p in g["params"] if p.grad is not None]
+        seen.append(float(torch.nn.utils.get_total_norm(grads)))
+        return real_step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.AdamW, "step", recording_step)
     cfg = TrainConfig(
         data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
         max_steps=2, workers=0, preload=False, progress=False, val_split="", log_every=1,
         clip_grad=1e-3,
     )  # fmt: skip
     train(cfg)
+    assert len(seen) == 2 and max(seen) <= 1e-3 * (1 + 1e-4), seen
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     ea = EventAccumulator(str(tmp_path / "run" / "tb"))
     ea.Reload()
     norms = [e.value for e in ea.Scalars("grad_norm")]
-    # clip_grad_norm_ reports the norm before clipping; an untrained net's is far above 1e-3,
-    # so the clip was active, and the run finished.
-    assert len(norms) == 2 and min(norms) > 1e-3
+    assert len(norms) == 2 and min(norms) > 1e-2
 
 
 def test_bad_inputs(tiny, tmp_path):
