@@ -71,20 +71,37 @@ def _rel(path: Path, root: Path) -> str:
     return str(path.relative_to(root))
 
 
-def _nav_row(name: str, summary: dict) -> str:
-    return (
-        f"| {name} | {summary['episodes']} | {summary['success_rate']:.2f} | "
-        f"{summary['spl']:.3f} | {summary['collisions']:.1f} | {summary['path_length']:.2f} |"
-    )
+NAV_HEADER = [
+    "policy",
+    "episodes",
+    "success rate",
+    "SPL",
+    "collisions / episode",
+    "path length [m]",
+]
+
+
+def _nav_row(name: str, summary: dict) -> list[str]:
+    s = summary
+    return [
+        name, str(s["episodes"]), f"{s['success_rate']:.2f}", f"{s['spl']:.3f}",
+        f"{s['collisions']:.1f}", f"{s['path_length']:.2f}",
+    ]  # fmt: skip
 
 
 def run_demo(cfg: DemoConfig) -> Path:
     import torch
 
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
-    from agents.features import ObsConfig, load_estimator
+    from agents.features import ObsConfig
     from depth.estimator import DepthEstimator
-    from depth.eval_depth import EvalSample, checkpoint_info, evaluate, write_report
+    from depth.eval_depth import (
+        EvalSample,
+        checkpoint_info,
+        evaluate,
+        markdown_table,
+        write_report,
+    )
     from depth.protocols import get_protocol
     from depth.train import TrainConfig, train
     from envs.dataset import SimDataset
@@ -238,9 +255,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         f"--protocol sim --out {eval_dir}`; full report: "
         f"[{_rel(eval_dir, out)}/report.md]({_rel(eval_dir, out)}/report.md)).",
         "",
-        "| " + " | ".join(cols) + " |",
-        "|" + "---|" * len(cols),
-        "| " + " | ".join(f"{m[c]:.3f}" for c in cols) + " |",
+        *markdown_table(cols, [[f"{m[c]:.3f}" for c in cols]]),
         "",
         "RGB | true depth | predicted depth | error:",
         "",
@@ -270,8 +285,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         ecfg = EvalConfig(
             out=str(folder), video_episodes=2 if kind == "pred-depth" else 0, **episodes
         )
-        estimator = load_estimator(ocfg) if kind == "pred-depth" else None
-        res = evaluate_baseline(ocfg, ecfg, GapFollowerConfig(), estimator=estimator)
+        res = evaluate_baseline(ocfg, ecfg, GapFollowerConfig())
         results[f"baseline {kind}"] = res["summary"]
         rows.append(_nav_row(f"gap-following baseline, {kind}", res["summary"]))
         timings[f"baseline {kind}"] = time.perf_counter() - t0
@@ -324,9 +338,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         "same for every row (`simdepth baseline --obs true-depth|pred-depth --episodes "
         f"{b.episodes} --seed {1000 + cfg.seed} --max-episode-steps {b.max_episode_steps}`).",
         "",
-        "| policy | episodes | success rate | SPL | collisions / episode | path length [m] |",
-        "|---|---|---|---|---|---|",
-        *rows,
+        *markdown_table(NAV_HEADER, rows),
         "",
         *ppo_note,
         f"Video ([{_rel(video, out)}]({_rel(video, out)})): the baseline on predicted depth, "
@@ -344,9 +356,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         lines += ["![video frame](video_frame.png)", ""]
 
     total = sum(timings.values())
-    lines += ["## Wall time by stage", "", "| stage | seconds |", "|---|---|"]
-    lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
-    lines += [f"| total | {total:.1f} |", ""]
+    stages = [[k, f"{v:.1f}"] for k, v in timings.items()] + [["total", f"{total:.1f}"]]
+    lines += ["## Wall time by stage", "", *markdown_table(["stage", "seconds"], stages), ""]
     atomic_write_json(
         out / "timings.json",
         {"flavour": flavour, "stages": timings, "total": total, "config": asdict(cfg)},

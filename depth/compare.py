@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from depth.eval_depth import COLUMN_TITLES
+from depth.eval_depth import COLUMN_TITLES, markdown_table
 from depth.metrics import HIGHER_IS_BETTER
 from envs.errors import UserError
 
@@ -88,7 +88,7 @@ def comparison_table(named: list[tuple[str, dict[str, Any]]]) -> str:
     best = {c: _best([r["metrics"].get(c) for r in reports], c) for c in columns}
     header = ["report", "checkpoint", "protocol", "scaling", "input", "images"]
     header += [COLUMN_TITLES.get(c, c) for c in columns]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    rows = []
     for name, r in named:
         size = r.get("eval", {}).get("input_size")
         cells = [
@@ -104,7 +104,8 @@ def comparison_table(named: list[tuple[str, dict[str, Any]]]) -> str:
             text = "-" if v is None else f"{float(v):.3f}"
             bold = v is not None and v == best[c]  # ties are all bold
             cells.append(f"**{text}**" if bold else text)
-        lines.append("| " + " | ".join(cells) + " |")
+        rows.append(cells)
+    lines = markdown_table(header, rows)
     protocols = sorted({r["protocol"].get("name", "?") for r in reports})
     if len(protocols) > 1:
         lines += [

@@ -26,7 +26,7 @@ import itertools
 import json
 import math
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -245,7 +245,8 @@ def _fmt(x: Any, digits: int = 3) -> str:
     return "-" if x is None else f"{float(x):.{digits}f}"
 
 
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """The lines of a Markdown table."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     return lines + ["| " + " | ".join(r) + " |" for r in rows]
 
@@ -300,14 +301,14 @@ def report_markdown(report: dict[str, Any]) -> str:
     lines = [
         f"# Depth evaluation: `{ck.get('name', 'predictions')}` under `{proto['name']}`",
         "",
-        *_table(["", "evaluated"], setting),
+        *markdown_table(["", "evaluated"], setting),
         "",
         "## Metrics",
         "",
         "Mean over images (the paper's numbers), in the paper's column order; the second row",
         "pools every pixel.",
         "",
-        *_table(
+        *markdown_table(
             [""] + [COLUMN_TITLES[c] for c in columns],
             [
                 ["mean over images", *(_fmt(report["metrics"][c]) for c in columns)],
@@ -322,7 +323,7 @@ def report_markdown(report: dict[str, Any]) -> str:
             "",
             "Pixel-pooled over the dataset, by true depth; the scaling is each whole image's.",
             "",
-            *_table(
+            *markdown_table(
                 ["true depth [m]", "pixels", "images", *(COLUMN_TITLES[c] for c in BIN_COLUMNS)],
                 [
                     [
@@ -344,7 +345,7 @@ def report_markdown(report: dict[str, Any]) -> str:
             f"Canny edges of the true and predicted depth ({b['edge_space']} space), distances",
             f"truncated at {b['max_dist_px']:g} px; lower is better.",
             "",
-            *_table(
+            *markdown_table(
                 ["accuracy dbe_acc [px]", "completeness dbe_comp [px]", "images with edges"],
                 [[_fmt(b["dbe_acc"], 2), _fmt(b["dbe_comp"], 2), str(b["n_images"])]],
             ),

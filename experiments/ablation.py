@@ -26,6 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from depth.eval_depth import markdown_table  # noqa: E402
 from experiments.common import (  # noqa: E402
     add_budget_arguments,
     budget_from_args,
@@ -33,7 +34,6 @@ from experiments.common import (  # noqa: E402
     generate_if_missing,
     load_metrics,
     mark_if_collapsed,
-    markdown_table,
     row_note,
     run_jobs,
     train_job,
@@ -83,13 +83,13 @@ def main(argv=None) -> int:
     generate_if_missing(args.data, STREET)
     runs = {name: args.out / name for name, *_ in rows}
     jobs = [train_job(title, args.data, runs[name], opts, budget) for name, title, opts, _ in rows]
-    run_jobs([j for j in jobs if j], args.jobs)
+    run_jobs(jobs, args.jobs)
     reports = {name: args.out / name / "report_street" for name, *_ in rows}
     jobs = [
         eval_job(title, runs[name], args.data, "sim", reports[name], args.device)
         for name, title, *_ in rows
     ]
-    run_jobs([j for j in jobs if j], args.jobs)
+    run_jobs(jobs, args.jobs)
 
     for name, *_ in rows:
         mark_if_collapsed(runs[name], args.data)
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         for r in results
     ]  # fmt: skip
     text = f"Budget: {budget.describe()}; data {args.data}; `sim` protocol.\n\n"
-    text += markdown_table(header, table)
+    text += "\n".join(markdown_table(header, table)) + "\n"
     write_result(args.out, "ablation", text, {"budget": budget.__dict__, "rows": results})
     return 0
 

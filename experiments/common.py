@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
+import shutil
 import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,14 +29,23 @@ class Budget:
     """The training budget every row of an experiment gets (same for all rows)."""
 
     steps: int = 400
+    """training steps of every row"""
     height: int = 64
+    """training height"""
     width: int = 192
+    """training width"""
     batch_size: int = 4
+    """images per step"""
     precision: str = "bf16"
+    """fp32 or bf16"""
     threads: int = 1
+    """torch threads per run"""
     device: str = "cpu"
+    """cpu or cuda"""
     seed: int = 0
-    extra: list[str] = field(default_factory=list)
+    """seed of every row"""
+    train_extra: str = ""
+    """more train-depth options for every row, one string"""
 
     def train_args(self) -> list[str]:
         return [
@@ -44,7 +53,8 @@ class Budget:
             "--width", str(self.width), "--batch-size", str(self.batch_size),
             "--precision", self.precision, "--threads", str(self.threads),
             "--device", self.device, "--seed", str(self.seed), "--workers", "1",
-            "--val-images", "40", "--checkpoint-every", "50", "--no-progress", *self.extra,
+            "--val-images", "40", "--checkpoint-every", "50", "--no-progress",
+            *self.train_extra.split(),
         ]  # fmt: skip
 
     def describe(self) -> str:
@@ -55,26 +65,16 @@ class Budget:
 
 
 def add_budget_arguments(p) -> None:
-    d = Budget()
-    p.add_argument("--steps", type=int, default=d.steps, help="training steps of every row")
-    p.add_argument("--height", type=int, default=d.height, help="training height")
-    p.add_argument("--width", type=int, default=d.width, help="training width")
-    p.add_argument("--batch-size", type=int, default=d.batch_size, help="images per step")
-    p.add_argument("--precision", default=d.precision, help="fp32 or bf16")
-    p.add_argument("--threads", type=int, default=d.threads, help="torch threads per run")
-    p.add_argument("--device", default=d.device, help="cpu or cuda")
-    p.add_argument("--seed", type=int, default=d.seed, help="seed of every row")
+    from envs.clitools import add_dataclass_arguments
+
+    add_dataclass_arguments(p, Budget)
     p.add_argument("--jobs", type=int, default=1, help="rows trained at the same time")
-    p.add_argument(
-        "--train-extra", default="", help="more train-depth options for every row, one string"
-    )
 
 
 def budget_from_args(args) -> Budget:
-    return Budget(
-        args.steps, args.height, args.width, args.batch_size, args.precision,
-        args.threads, args.device, args.seed, args.train_extra.split(),
-    )  # fmt: skip
+    from envs.clitools import dataclass_from_args
+
+    return dataclass_from_args(Budget, args)
 
 
 def checkpoint_step(run: Path) -> int:
@@ -82,15 +82,14 @@ def checkpoint_step(run: Path) -> int:
     path = run / "last.pth"
     if not path.is_file():
         return 0
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    return int(state.get("meta", {}).get("step", state.get("step", 0)))
+    return int(torch.load(path, map_location="cpu", weights_only=True).get("step", 0))
 
 
-def _env() -> dict:
-    env = dict(os.environ)
-    env.setdefault("MUJOCO_GL", "egl")
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
-    return env
+def record_collapse(run: Path) -> int:
+    """Mark ``run`` as collapsed (``collapsed.json``); returns the step it is scored at."""
+    step = checkpoint_step(run)
+    (run / "collapsed.json").write_text(json.dumps({"checkpoint_step": step}))
+    return step
 
 
 @dataclass
@@ -109,15 +108,15 @@ class Job:
         if returncode == 0:
             return "done"
         if self.run is not None and "training collapsed" in self.log.read_text(errors="replace"):
-            step = checkpoint_step(self.run)
-            (self.run / "collapsed.json").write_text(json.dumps({"checkpoint_step": step}))
+            step = record_collapse(self.run)
             return f"collapsed (disparity saturated; last checkpoint at step {step})"
         return None
 
 
-def run_jobs(jobs: Sequence[Job], parallel: int) -> None:
-    """Run the commands, ``parallel`` at a time, each logging to its file; fail loudly."""
-    pending = list(jobs)
+def run_jobs(jobs: Sequence[Job | None], parallel: int) -> None:
+    """Run the commands (None: nothing left to do), ``parallel`` at a time, each logging to
+    its file; fail loudly."""
+    pending = [j for j in jobs if j is not None]
     running: list[Job] = []
     failed: list[Job] = []
     total = len(pending)
@@ -129,7 +128,7 @@ def run_jobs(jobs: Sequence[Job], parallel: int) -> None:
             print(f"[start] {job.name}: {' '.join(job.argv[2:])}", flush=True)
             with open(job.log, "a", encoding="utf-8") as log:
                 job.proc = subprocess.Popen(
-                    job.argv, stdout=log, stderr=subprocess.STDOUT, env=_env(), cwd=REPO
+                    job.argv, stdout=log, stderr=subprocess.STDOUT, cwd=REPO
                 )
             job.started = time.time()
             running.append(job)
@@ -160,9 +159,7 @@ def train_job(
     if (run / "last.pth").exists():
         argv.append("--resume")
     elif run.exists():
-        # A run killed before its first checkpoint: nothing to keep.
-        for p in sorted(run.rglob("*"), reverse=True):
-            p.unlink() if p.is_file() else p.rmdir()
+        shutil.rmtree(run)  # a run killed before its first checkpoint: nothing to keep
     return Job(name, argv, run.parent / f"{run.name}.log", run=run)
 
 
@@ -204,7 +201,7 @@ def generate_if_missing(out: Path, args: Sequence[str]) -> None:
         args = [*args, "--resume"]
     argv = [*SIMDEPTH, "generate", *args, "--out", str(out)]
     print(f"[generate] {' '.join(argv[2:])}", flush=True)
-    subprocess.run(argv, check=True, env=_env(), cwd=REPO)
+    subprocess.run(argv, check=True, cwd=REPO)
 
 
 def load_metrics(report: Path) -> dict:
@@ -250,15 +247,8 @@ def mark_if_collapsed(run: Path, data: Path, n: int = 4) -> bool:
     with torch.inference_mode():
         saturated = float(net(x)[0].max()) < SATURATED_DISP
     if saturated:
-        (run / "collapsed.json").write_text(json.dumps({"checkpoint_step": checkpoint_step(run)}))
+        record_collapse(run)
     return saturated
-
-
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    align = ["---"] + ["---:"] * (len(header) - 1)
-    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(align) + " |"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
 
 
 def write_result(out: Path, name: str, text: str, data: dict) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from depth.eval_depth import markdown_table  # noqa: E402
 from experiments.common import (  # noqa: E402
     add_budget_arguments,
     budget_from_args,
@@ -28,7 +29,6 @@ from experiments.common import (  # noqa: E402
     generate_if_missing,
     load_metrics,
     mark_if_collapsed,
-    markdown_table,
     row_note,
     run_jobs,
     train_job,
@@ -79,13 +79,13 @@ def main(argv=None) -> int:
         for w in roots
         for name, title, opts in MODELS
     ]
-    run_jobs([j for j in jobs if j], args.jobs)
+    run_jobs(jobs, args.jobs)
     reports = {(key, test): runs[key] / f"report_{test}" for key in runs for test, _ in TESTS}
     jobs = [
         eval_job(f"{key[1]} ({key[0]}) on {test}", runs[key], data[test], "sim", rep, args.device)
         for (key, test), rep in reports.items()
     ]
-    run_jobs([j for j in jobs if j], args.jobs)
+    run_jobs(jobs, args.jobs)
 
     for (w, _), run in runs.items():
         mark_if_collapsed(run, data[w])
@@ -102,9 +102,13 @@ def main(argv=None) -> int:
             results.append({"model": name, "trained_on": train_on, "test": test, **m})
         rows.append([*cells, row_note(runs[train_on, name], budget.steps)])
     text = (
-        f"Budget: {budget.describe()}; `sim` protocol (median scaling; cap 80 m street, "
-        f"10 m indoor). Bold: the test split of the training world.\n\n"
-    ) + markdown_table(header, rows)
+        (
+            f"Budget: {budget.describe()}; `sim` protocol (median scaling; cap 80 m street, "
+            f"10 m indoor). Bold: the test split of the training world.\n\n"
+        )
+        + "\n".join(markdown_table(header, rows))
+        + "\n"
+    )
     data = {"budget": budget.__dict__, "results": results}
     write_result(args.out, "generalisation", text, data)
     return 0
