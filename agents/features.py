@@ -160,6 +160,10 @@ def env_kwargs(cfg: ObsConfig, obs_keys: tuple[str, ...], **extra: Any) -> dict[
 # Depth models
 
 
+_CALIBRATIONS: dict[tuple, float] = {}
+"""``--calibrate`` factors already computed in this process."""
+
+
 def load_estimator(cfg: ObsConfig):
     """The depth estimator of ``cfg.depth_checkpoint`` with ``depth_scale_factor`` applied,
     and the wrapper scale it runs under (``auto`` resolved)."""
@@ -177,11 +181,18 @@ def load_estimator(cfg: ObsConfig):
     if cfg.calibrate:
         if est.scale == "metric":
             raise UserError(f"{path} is metric (stereo-trained): it needs no --calibrate")
-        factor = calibrate_scale(est, cfg.calibrate)
-        print(
-            f"calibrated on {cfg.calibrate} (val split): --depth-scale-factor {factor:.4f}",
-            file=sys.stderr,
-        )
+        # train-agent loads the estimator for its training and its evaluation environments:
+        # calibrate once per checkpoint file, data set and numeric path.
+        key = (os.path.abspath(path), os.stat(path).st_mtime_ns, os.path.abspath(cfg.calibrate),
+               cfg.device, cfg.depth_fast)  # fmt: skip
+        if key not in _CALIBRATIONS:
+            _CALIBRATIONS[key] = calibrate_scale(est, cfg.calibrate)
+            print(
+                f"calibrated on {cfg.calibrate} (val split): "
+                f"--depth-scale-factor {_CALIBRATIONS[key]:.4f}",
+                file=sys.stderr,
+            )
+        factor = _CALIBRATIONS[key]
     if factor != 1.0:
         meta = replace(est.meta, depth_scale=est.meta.depth_scale * factor)
         est = DepthEstimator(est.net, meta, est.device, est.fast, est.batch_size, est.input_size)

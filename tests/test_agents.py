@@ -229,7 +229,7 @@ def test_bad_input_is_a_clear_error(tmp_path):
         ObsConfig(rooms="one")
 
 
-def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ckpt):
+def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ckpt, monkeypatch):
     """The calibration is the median over val images of median(true) / median(predicted);
     applied, it makes a relative-scale estimator's depth match the truth in median."""
     from agents.features import calibrate_scale, load_estimator
@@ -258,6 +258,15 @@ def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ck
     assert scale == "none"
     assert calibrated.meta.depth_scale == pytest.approx(est.meta.depth_scale * factor)
     assert calibrate_scale(calibrated, street_data) == pytest.approx(1.0, rel=1e-4)
+    # A second load (train-agent's evaluation environment) reuses the calibration.
+    import agents.features as features
+
+    def no_second_calibration(*args):
+        raise AssertionError("calibrated twice")
+
+    monkeypatch.setattr(features, "calibrate_scale", no_second_calibration)
+    again, _ = load_estimator(cfg)
+    assert again.meta.depth_scale == calibrated.meta.depth_scale
 
     with pytest.raises(UserError, match="not both"):
         ObsConfig(obs="pred-depth", depth_checkpoint=str(ckpt), calibrate="d",
