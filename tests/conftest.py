@@ -36,3 +36,14 @@ def indoor_data(tmp_path_factory):
     out = tmp_path_factory.mktemp("indoor")
     generate(GenerateConfig(scene="indoor", **TINY), out, progress=False)
     return out
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch thread for a test module (restored after it)."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -30,12 +30,8 @@ TINY_ENV = dict(height=H, width=W, texture_size=16, rooms="1x1", max_episode_ste
 TINY_PPO = dict(envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+# Rendering and torch threads fight on a small machine (docs/environment.md).
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

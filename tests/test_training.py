@@ -60,6 +60,34 @@ def tiny(tmp_path_factory):
     return out
 
 
+def _tiny_config(tiny, tmp_path, **overrides):
+    """A TrainConfig on the tiny dataset, in the test's folder, quiet and in-process."""
+    from depth.train import TrainConfig
+
+    base = dict(
+        data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
+        workers=0, preload=False, progress=False,
+    )  # fmt: skip
+    return TrainConfig(**{**base, **overrides})
+
+
+def _patch_terms(monkeypatch, edit) -> dict:
+    """Let ``edit(terms, call_number)`` change what the objective returns; counts the calls."""
+    from depth import objective
+
+    real = objective.BDEdepthObjective.__call__
+    calls = {"n": 0}
+
+    def patched(self, batch, generator=None):
+        terms = real(self, batch, generator)
+        calls["n"] += 1
+        edit(terms, calls["n"])
+        return terms
+
+    monkeypatch.setattr(objective.BDEdepthObjective, "__call__", patched)
+    return calls
+
+
 def _cli(*args, env=None, **kw):
     return subprocess.run(
         [sys.executable, "-m", "envs.cli", *args],
@@ -212,20 +240,10 @@ def test_two_process_ddp(tiny, tmp_path):
 
 
 def test_time_budget_stops_the_run(tiny, tmp_path, capsys):
-    from depth.train import TrainConfig, learning_rate, train
+    from depth.train import learning_rate, train
 
-    cfg = TrainConfig(
-        data=str(tiny),
-        out=str(tmp_path / "run"),
-        height=64,
-        width=96,
-        batch_size=2,
-        max_steps=10_000,
-        time_budget_min=0.03,
-        workers=0,
-        preload=False,
-        progress=True,
-        val_images=2,
+    cfg = _tiny_config(
+        tiny, tmp_path, max_steps=10_000, time_budget_min=0.03, progress=True, val_images=2
     )
     result = train(cfg)
     assert 0 < result["step"] < 10_000 and result["train_seconds"] < 60
@@ -239,33 +257,14 @@ def test_time_budget_stops_the_run(tiny, tmp_path, capsys):
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tiny, tmp_path, monkeypatch):
-    from depth import objective
-    from depth.train import TrainConfig, train
+    from depth.train import train
 
-    real = objective.BDEdepthObjective.__call__
-    calls = {"n": 0}
-
-    def poisoned(self, batch, generator=None):
-        terms = real(self, batch, generator)
-        calls["n"] += 1
-        if calls["n"] == 3:
+    def poison(terms, n):
+        if n == 3:
             terms["loss"] = terms["loss"] * float("nan")
-        return terms
 
-    monkeypatch.setattr(objective.BDEdepthObjective, "__call__", poisoned)
-    cfg = TrainConfig(
-        data=str(tiny),
-        out=str(tmp_path / "run"),
-        height=64,
-        width=96,
-        batch_size=2,
-        max_steps=6,
-        workers=0,
-        preload=False,
-        progress=False,
-        checkpoint_every=1,
-        val_split="",
-    )
+    _patch_terms(monkeypatch, poison)
+    cfg = _tiny_config(tiny, tmp_path, max_steps=6, checkpoint_every=1, val_split="")
     with pytest.raises(FloatingPointError, match="step 2"):
         train(cfg)
     from depth.checkpoint import load_checkpoint
@@ -276,26 +275,16 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tiny, tmp_path, monkeypat
 def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
     """A disparity saturated at 0 everywhere (depth = max depth) has no gradient: training
     stops after COLLAPSE_STEPS such steps with a message naming the remedies."""
-    from depth import objective
     from depth import train as train_mod
-    from depth.train import TrainConfig, TrainingCollapsed, train
+    from depth.train import TrainingCollapsed, train
 
-    real = objective.BDEdepthObjective.__call__
-    calls = {"n": 0}
-
-    def collapsing(self, batch, generator=None):
-        terms = real(self, batch, generator)
-        calls["n"] += 1
-        if calls["n"] >= 2:  # from the second step on, as a collapsed network would give
+    def collapse(terms, n):
+        if n >= 2:  # from the second step on, as a collapsed network would give
             terms["disp"] = torch.zeros_like(terms["disp"])
-        return terms
 
-    monkeypatch.setattr(objective.BDEdepthObjective, "__call__", collapsing)
+    calls = _patch_terms(monkeypatch, collapse)
     monkeypatch.setattr(train_mod, "COLLAPSE_STEPS", 3)
-    cfg = TrainConfig(
-        data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
-        max_steps=10, workers=0, preload=False, progress=False, val_split="",
-    )  # fmt: skip
+    cfg = _tiny_config(tiny, tmp_path, max_steps=10, val_split="")
     with pytest.raises(TrainingCollapsed, match="since step 2"):
         train(cfg)
     err = capsys.readouterr().err
@@ -305,7 +294,7 @@ def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
 def test_clip_grad_bounds_the_gradient_the_optimizer_sees(tiny, tmp_path, monkeypatch):
     """With --clip-grad the optimizer steps on gradients of at most that norm; the norm before
     clipping (far larger for an untrained net) goes to TensorBoard."""
-    from depth.train import TrainConfig, train
+    from depth.train import train
 
     seen = []
     real_step = torch.optim.AdamW.step
@@ -316,12 +305,7 @@ def test_clip_grad_bounds_the_gradient_the_optimizer_sees(tiny, tmp_path, monkey
         return real_step(self, *args, **kwargs)
 
     monkeypatch.setattr(torch.optim.AdamW, "step", recording_step)
-    cfg = TrainConfig(
-        data=str(tiny), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
-        max_steps=2, workers=0, preload=False, progress=False, val_split="", log_every=1,
-        clip_grad=1e-3,
-    )  # fmt: skip
-    train(cfg)
+    train(_tiny_config(tiny, tmp_path, max_steps=2, val_split="", log_every=1, clip_grad=1e-3))
     assert len(seen) == 2 and max(seen) <= 1e-3 * (1 + 1e-4), seen
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

@@ -32,12 +32,8 @@ H, W = 64, 192  # camera and network size (the network's strides need multiples 
 FAST = dict(height=H, width=W, scene_seeds=(3,), texture_size=16, rooms=(2, 1))
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+# Rendering and torch threads fight on a small machine (docs/environment.md).
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
@@ -162,6 +158,7 @@ def test_batched_wrapper_threads_apply_to_the_forward_pass_only(estimator, monke
 
     monkeypatch.setattr(type(estimator), "predict", recording)
     before = torch.get_num_threads()
+    assert before == 1  # (one_torch_thread) so that a request for 2 is observable
     plain = PredictedDepthVector(gym.vector.SyncVectorEnv([lambda: _make()] * 2), estimator)
     two = PredictedDepthVector(
         gym.vector.SyncVectorEnv([lambda: _make()] * 2), estimator, threads=2
