@@ -186,6 +186,27 @@ def apply_resize_crop(images: torch.Tensor, params: ResizeCropParams) -> torch.T
     return F.grid_sample(images, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
 
+def crop_box_in_original(
+    params: ResizeCropParams, image_hw: tuple[int, int]
+) -> list[tuple[int, int, int, int]]:
+    """The region of the original image that each crop view shows, rounded to whole pixels
+    as the released code rounds it for the distillation: ``(x, y, w, h)`` per sample with
+    ``w = round(W / f_s)``, ``h = round(H / f_s)`` and the corner ``x = round(W x0 / (w_c - 1))``
+    (``w_c = floor(W f_s)``, the canvas width; likewise ``y``), moved inside the image where
+    rounding would put the box one pixel past its edge. The exact region is
+    ``x0 / f_s .. (x0 + W) / f_s`` in pixel-edge coordinates, eq. (a)."""
+    h, w = image_hw
+    boxes = []
+    for s, x0, y0 in zip(
+        params.scale.tolist(), params.x0.tolist(), params.y0.tolist(), strict=True
+    ):
+        ch, cw = canvas_size(image_hw, s)
+        bw, bh = min(round(w / s), w), min(round(h / s), h)
+        bx, by = min(round(w * x0 / (cw - 1)), w - bw), min(round(h * y0 / (ch - 1)), h - bh)
+        boxes.append((bx, by, bw, bh))
+    return boxes
+
+
 def rectification_matrix(
     K: torch.Tensor, params: ResizeCropParams, image_hw: tuple[int, int]
 ) -> torch.Tensor:
@@ -302,8 +323,18 @@ def apply_split_permute(images: torch.Tensor, params: SplitPermuteParams) -> tor
     return _cyclic_shift(images, params.rows, params.cols)
 
 
-def restore_split_permute(maps: torch.Tensor, params: SplitPermuteParams) -> torch.Tensor:
+def restore_split_permute(
+    maps: torch.Tensor, params: SplitPermuteParams, stride: int = 1
+) -> torch.Tensor:
     """``Restore()`` of §III-B: put a map ``(B, C, H, W)`` predicted from the split-permuted
-    view back into the original layout (the inverse of :func:`apply_split_permute`)."""
+    view back into the original layout (the inverse of :func:`apply_split_permute`).
+
+    ``stride``: the map is a decoder output at ``1 / stride`` of the image the split was drawn
+    for (a multi-scale decoder); the seam then moves to ``round((H * stride - rows) / stride)``
+    of its rows (and likewise columns), as the released code restores its coarser outputs."""
     h, w = maps.shape[-2:]
-    return _cyclic_shift(maps, (h - params.rows) % h, (w - params.cols) % w)
+    if stride == 1:
+        return _cyclic_shift(maps, (h - params.rows) % h, (w - params.cols) % w)
+    rows = torch.tensor([round((h * stride - int(r)) / stride) % h for r in params.rows.tolist()])
+    cols = torch.tensor([round((w * stride - int(c)) / stride) % w for c in params.cols.tolist()])
+    return _cyclic_shift(maps, rows, cols)

@@ -33,7 +33,8 @@ from typing import Literal
 import torch
 import torch.nn.functional as F
 
-from depth.augment import ResizeCropParams, apply_resize_crop
+from depth.augment import ResizeCropParams, apply_resize_crop, crop_box_in_original
+from depth.geometry import disp_to_depth
 
 #: Weight of the SSIM term in eq. (4).
 ALPHA = 0.85
@@ -223,6 +224,35 @@ def rc_distillation_loss(
     region = apply_resize_crop(student, params)
     scale = params.scale.to(device=teacher.device, dtype=teacher.dtype).reshape(-1, 1, 1, 1)
     return scale_invariant_error(region, scale * teacher, beta)
+
+
+def rc_distillation_loss_box(
+    disp: torch.Tensor,
+    disp_rc: torch.Tensor,
+    params: ResizeCropParams,
+    min_depth: float,
+    max_depth: float,
+    beta: float = BETA,
+    detach: DistillDetach = "none",
+) -> torch.Tensor:
+    """Eq. (12) as the released code computes it (the training default): the crop view's
+    *disparity* ``(B, 1, h, w)`` is resized bilinearly onto the rounded box of the original
+    view that it shows (:func:`depth.augment.crop_box_in_original`), turned into depth and
+    multiplied by ``f_s``, and compared by SI with the depth of the original view's full-scale
+    disparity ``(B, 1, h, w)`` inside that box, image by image (the boxes differ in size).
+
+    :func:`rc_distillation_loss` is the exact alternative: no rounding of the box, ``D_t``
+    resampled onto the crop's pixels."""
+    student, teacher = _detached(disp, disp_rc, detach)
+    boxes = crop_box_in_original(params, tuple(disp.shape[-2:]))
+    scale = params.scale.tolist()
+    terms = []
+    for i, (x, y, w, h) in enumerate(boxes):
+        small = F.interpolate(teacher[i : i + 1], size=(h, w), mode="bilinear", align_corners=False)
+        depth_rc = disp_to_depth(small, min_depth, max_depth)[1] * scale[i]
+        depth = disp_to_depth(student[i : i + 1, :, y : y + h, x : x + w], min_depth, max_depth)[1]
+        terms.append(scale_invariant_error(depth_rc, depth, beta))
+    return torch.stack(terms).mean()
 
 
 def sp_distillation_loss(

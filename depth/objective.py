@@ -1,9 +1,24 @@
 """The BDEdepth training objective for one batch (paper Fig. 2, eqs. 1–18).
 
 ``BDEdepthObjective(depth_net, pose_net, config)(batch, generator)`` returns the total loss and
-every term for logging. Three views of each target frame go through the DepthNet in one
-forward pass: the original ``I_t``, the Resizing-Cropping view ``I_t^rc`` and the
-Splitting-Permuting view ``I_t^sp``.
+every term for logging. Three views of each target frame go through the DepthNet: the
+original ``I_t``, the Resizing-Cropping view ``I_t^rc`` and the Splitting-Permuting view
+``I_t^sp``, each in its own forward pass as in the released training code, so that train-mode
+batch norm normalises each view by its own statistics (one concatenated pass would share them
+across views and change the encoder's gradient by more than 100 % at initialisation).
+
+Where the released code and the paper's equations leave a choice, the default is the released
+code's, and the alternative is a named option (docs/bdedepth.md, "what we do, per term"):
+
+======================  ==============================  =====================================
+term                    default (released)              option
+======================  ==============================  =====================================
+DepthNet passes         one per view                    ``views_forward="joint"``
+L_sm of the SP view     restored disparity, ``I_t``     ``sp_smooth="permuted"``
+L_sd^rc (eq. 12)        crop disparity resized onto     ``rc_distill="exact"``: ``D_t``
+                        the rounded box of ``D_t``      resampled onto the crop's pixels
+multi-scale decoder     every view at every scale       (the U-Net rows of Table V)
+======================  ==============================  =====================================
 """
 
 from __future__ import annotations
@@ -43,19 +58,40 @@ class ObjectiveConfig:
     max_depth: float = 100.0
     scale_range: tuple[float, float] = A.SCALE_RANGE
     split_range: tuple[float, float] = A.SPLIT_RANGE
+    views_forward: str = "separate"
+    """separate (a DepthNet pass per view, batch norm per view, as released) or joint (one
+    pass over the three views concatenated: shared batch-norm statistics, a departure)"""
+    sp_smooth: str = "restored"
+    """smoothness of the SP view: restored (its restored disparity with I_t, as released) or
+    permuted (the raw disparity with the permuted I_t, whose edges include the seams)"""
+    rc_distill: str = "box"
+    """L_sd^rc: box (the crop view resized onto the rounded box of D_t, as released) or exact
+    (D_t resampled onto the crop view's pixels, aligned to the sub-pixel)"""
+
+    def __post_init__(self) -> None:
+        for name, allowed in (
+            ("views_forward", ("separate", "joint")),
+            ("sp_smooth", ("restored", "permuted")),
+            ("rc_distill", ("box", "exact")),
+            ("detach", ("none", "teacher", "student")),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
 
 
-def _to_full(disp: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
-    if disp.shape[-2:] == hw:
-        return disp
-    return F.interpolate(disp, size=hw, mode="bilinear", align_corners=False)
+def _resize(x: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
+    if tuple(x.shape[-2:]) == tuple(hw):
+        return x
+    return F.interpolate(x, size=tuple(hw), mode="bilinear", align_corners=False)
 
 
 class BDEdepthObjective:
     """Computes eq. (18) for a batch from ``depth.data`` (``color``, ``color_aug``, ``K``,
     optional ``stereo_T``). Temporal sources are the frame ids -1 and +1 (PoseNet), the stereo
-    partner is ``"s"`` (known baseline). Works with any DepthNet: a multi-scale one (the
-    Monodepth2 U-Net) gets Monodepth2's per-scale loss on the original view."""
+    partner is ``"s"`` (known baseline). Works with any DepthNet: with a multi-scale one (the
+    Monodepth2 U-Net) every view's loss is Monodepth2's per-scale average (each disparity
+    up-sampled to full size for the warp, smoothness at its own scale weighted by
+    ``1 / 2**s``), and the distillation terms are averaged over the scales, as released."""
 
     def __init__(self, depth_net, pose_net, config: ObjectiveConfig = ObjectiveConfig()) -> None:
         self.depth_net, self.pose_net, self.cfg = depth_net, pose_net, config
@@ -76,14 +112,38 @@ class BDEdepthObjective:
             out[f] = pose_vec_to_matrix(axis.float(), trans.float(), invert=f < 0)
         return out
 
-    def _view_loss(self, disp, target, sources, poses, K, identity_sources, gen):
-        """L_ss of one view: auto-masked min reprojection (eq. 3) + gamma * smoothness (eq. 5)."""
-        _, depth = disp_to_depth(disp, self.cfg.min_depth, self.cfg.max_depth)
-        warped = [warp(sources[f], depth, poses[f], K) for f in sources]
-        pe = L.photometric_loss(
-            target, warped, identity_sources if self.cfg.automask else None, generator=gen
-        )
-        return pe
+    def _forward(self, views: list[torch.Tensor]) -> list[dict[int, torch.Tensor]]:
+        """The DepthNet's float32 outputs ``{s: disp_s}`` for each view."""
+        if self.cfg.views_forward == "joint":
+            b = views[0].shape[0]
+            out = self.depth_net(torch.cat(views, 0))
+            return [
+                {s: d[k * b : (k + 1) * b].float() for s, d in out.items()}
+                for k in range(len(views))
+            ]
+        return [{s: d.float() for s, d in self.depth_net(v).items()} for v in views]
+
+    def _ss(self, disps, target, sources, poses, K, gen, smooth_images, terms=None):
+        """``L_ss`` of one view (eqs. 15-17) averaged over the decoder's scales: the auto-masked
+        minimum reprojection error of each disparity up-sampled to ``target``'s size, plus
+        ``gamma`` times the smoothness of ``smooth_images[s] = (disp_s, image_s)`` over
+        ``2**s``."""
+        cfg = self.cfg
+        hw = target.shape[-2:]
+        ids = list(sources)
+        per_scale = []
+        for s, d in disps.items():
+            _, depth = disp_to_depth(_resize(d, hw), cfg.min_depth, cfg.max_depth)
+            warped = [warp(sources[f], depth, poses[f], K) for f in ids]
+            identity = [sources[f] for f in ids] if cfg.automask else None
+            pe = L.photometric_loss(target, warped, identity, generator=gen)
+            sm_disp, sm_image = smooth_images[s]
+            sm = L.smoothness_loss(sm_disp, sm_image) / (2**s)
+            per_scale.append(L.self_supervised_loss(pe.loss, sm, cfg.gamma))
+            if terms is not None and s == 0:
+                terms["pe"], terms["smooth"] = pe.loss.detach(), sm.detach()
+                terms["automask_kept"] = pe.mask.float().mean().detach()
+        return torch.stack(per_scale).mean()
 
     def __call__(self, batch: dict, generator: torch.Generator | None = None) -> dict:
         cfg = self.cfg
@@ -93,7 +153,6 @@ class BDEdepthObjective:
         source_ids = [f for f in color if f != 0]
         sources = {f: color[f] for f in source_ids}
         poses = self.poses(batch)
-        id_sources = [color[f] for f in source_ids]
 
         views = [aug[0]]
         if cfg.resize_crop:
@@ -102,65 +161,75 @@ class BDEdepthObjective:
         if cfg.split_permute:
             sp = A.sample_split_permute(b, (h, w), cfg.split_range, generator=generator)
             views.append(A.apply_split_permute(aug[0], sp))
-        out = self.depth_net(torch.cat(views, 0))
-        disps = {s: d.float() for s, d in out.items()}
+        outs = self._forward(views)
+        disps = outs[0]
+        strides = {s: h // d.shape[-2] for s, d in disps.items()}
         terms: dict[str, torch.Tensor] = {}
+        images = {s: _resize(target, d.shape[-2:]) for s, d in disps.items()}
 
-        # Original view; a multi-scale decoder averages its scales, each up-sampled (Monodepth2).
-        ss_scales = []
-        for s, d in disps.items():
-            d0 = _to_full(d[:b], (h, w))
-            pe = self._view_loss(d0, target, sources, poses, K, id_sources, generator)
-            d_native = d[:b]
-            img = (
-                target
-                if d_native.shape[-2:] == (h, w)
-                else F.interpolate(
-                    target, size=d_native.shape[-2:], mode="bilinear", align_corners=False
-                )
-            )
-            sm = L.smoothness_loss(d_native, img) / (2**s)
-            ss_scales.append(L.self_supervised_loss(pe.loss, sm, cfg.gamma))
-            if s == 0:
-                terms["pe"], terms["smooth"] = pe.loss.detach(), sm.detach()
-                terms["automask_kept"] = pe.mask.float().mean().detach()
-        ss = torch.stack(ss_scales).mean()
-        disp = _to_full(disps[0][:b], (h, w))
-        _, depth = disp_to_depth(disp, cfg.min_depth, cfg.max_depth)
+        # Original view (eqs. 3-5).
+        ss = self._ss(
+            disps, target, sources, poses, K, generator,
+            {s: (d, images[s]) for s, d in disps.items()}, terms,
+        )  # fmt: skip
         terms["ss"] = ss
+        disp = _resize(disps[0], (h, w))
 
         ss_rc = ss_sp = sd_rc = sd_sp = None
         k = 1
         if cfg.resize_crop:
-            disp_rc = _to_full(disps[0][k * b : (k + 1) * b], (h, w))
+            disps_rc = outs[k]
             k += 1
             crop = lambda x: A.apply_resize_crop(x, rc)  # noqa: E731
             poses_rc = {f: A.rectify_pose(poses[f], K, rc, (h, w)) for f in source_ids}
             target_rc = crop(target)
             src_rc = {f: crop(sources[f]) for f in source_ids}
-            pe = self._view_loss(
-                disp_rc, target_rc, src_rc, poses_rc, K, [src_rc[f] for f in source_ids], generator
-            )
-            ss_rc = L.self_supervised_loss(
-                pe.loss, L.smoothness_loss(disp_rc, target_rc), cfg.gamma
-            )
+            # eqs. (8)-(9): the crop views with the unchanged K and the rectified poses
+            ss_rc = self._ss(
+                disps_rc, target_rc, src_rc, poses_rc, K, generator,
+                {s: (d, _resize(target_rc, d.shape[-2:])) for s, d in disps_rc.items()},
+            )  # fmt: skip
             terms["ss_rc"] = ss_rc
             if cfg.distill:
-                _, depth_rc = disp_to_depth(disp_rc, cfg.min_depth, cfg.max_depth)
-                sd_rc = L.rc_distillation_loss(depth, depth_rc, rc, detach=cfg.detach)
+                per_scale = []
+                for s, d_rc in disps_rc.items():
+                    d0 = _resize(disps[s], (h, w))
+                    if cfg.rc_distill == "box":
+                        per_scale.append(
+                            L.rc_distillation_loss_box(
+                                d0, d_rc, rc, cfg.min_depth, cfg.max_depth, detach=cfg.detach
+                            )
+                        )
+                    else:
+                        _, depth0 = disp_to_depth(d0, cfg.min_depth, cfg.max_depth)
+                        _, depth_rc = disp_to_depth(
+                            _resize(d_rc, (h, w)), cfg.min_depth, cfg.max_depth
+                        )
+                        per_scale.append(
+                            L.rc_distillation_loss(depth0, depth_rc, rc, detach=cfg.detach)
+                        )
+                sd_rc = torch.stack(per_scale).mean()
                 terms["sd_rc"] = sd_rc
         if cfg.split_permute:
-            disp_sp_raw = _to_full(disps[0][k * b : (k + 1) * b], (h, w))
-            disp_sp = A.restore_split_permute(disp_sp_raw, sp)
+            raw_sp = outs[k]
+            restored = {
+                s: A.restore_split_permute(d, sp, stride=strides[s]) for s, d in raw_sp.items()
+            }
+            if cfg.sp_smooth == "restored":
+                smooth = {s: (d, images[s]) for s, d in restored.items()}
+            else:  # the permuted layout, whose image edges include the split seams
+                permuted = A.apply_split_permute(target, sp)
+                smooth = {s: (d, _resize(permuted, d.shape[-2:])) for s, d in raw_sp.items()}
             # eqs. (10)-(11): the restored depth with the original I_t and I_s
-            pe = self._view_loss(disp_sp, target, sources, poses, K, id_sources, generator)
-            # smoothness in the permuted layout, whose image edges include the split seams
-            sm = L.smoothness_loss(disp_sp_raw, A.apply_split_permute(target, sp))
-            ss_sp = L.self_supervised_loss(pe.loss, sm, cfg.gamma)
+            ss_sp = self._ss(restored, target, sources, poses, K, generator, smooth)
             terms["ss_sp"] = ss_sp
             if cfg.distill:
-                _, depth_sp = disp_to_depth(disp_sp, cfg.min_depth, cfg.max_depth)
-                sd_sp = L.sp_distillation_loss(depth, depth_sp, detach=cfg.detach)
+                per_scale = []
+                for s, d_sp in restored.items():
+                    _, depth0 = disp_to_depth(disps[s], cfg.min_depth, cfg.max_depth)
+                    _, depth_sp = disp_to_depth(d_sp, cfg.min_depth, cfg.max_depth)
+                    per_scale.append(L.sp_distillation_loss(depth0, depth_sp, detach=cfg.detach))
+                sd_sp = torch.stack(per_scale).mean()
                 terms["sd_sp"] = sd_sp
         terms["loss"] = L.total_loss(ss, ss_rc, ss_sp, sd_rc, sd_sp, cfg.lam)
         terms["disp"] = disp.detach()

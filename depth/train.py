@@ -71,6 +71,12 @@ class TrainConfig:
     """self-distillation terms; need RC or SP (default: on for bdedepth, off for monodepth2)"""
     detach: str = "none"
     """stop-gradient of the distillation: none (released code; default), teacher or student"""
+    views_forward: str = "separate"
+    """separate (a DepthNet pass per view, batch norm per view, as released) or joint"""
+    sp_smooth: str = "restored"
+    """SP-view smoothness: restored (as released) or permuted (in the permuted layout)"""
+    rc_distill: str = "box"
+    """RC distillation: box (rounded crop box, as released) or exact (sub-pixel resampling)"""
     full_scale: bool | None = None
     """full-scale encoder branch (default: on for bdedepth, off for monodepth2)"""
     decoder: str = ""
@@ -368,6 +374,9 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
             split_permute=cfg.split_permute,
             distill=cfg.distill,
             detach=cfg.detach,
+            views_forward=cfg.views_forward,
+            sp_smooth=cfg.sp_smooth,
+            rc_distill=cfg.rc_distill,
             min_depth=cfg.min_depth,
             max_depth=cfg.max_depth,
         ),

@@ -394,19 +394,18 @@ def test_objective_with_exact_depth_and_pose_is_low(street_data):
         return ((1.0 / d) - min_disp) / (max_disp - min_disp)
 
     class Oracle(torch.nn.Module):
-        """Returns disparities of the exact depth for whatever views it is given."""
+        """Returns disparities of the exact depth for the views, in the order the objective
+        passes them (original, Resizing-Cropping, Splitting-Permuting), one per call."""
 
         def __init__(self, constant: bool = False):
             super().__init__()
             self.constant = constant
-            self.views = None
+            self.views = []
 
         def forward(self, x):
-            return {
-                0: torch.full_like(x[:, :1], float(as_disp(torch.tensor(20.0))))
-                if self.constant
-                else self.views
-            }
+            if self.constant:
+                return {0: torch.full_like(x[:, :1], float(as_disp(torch.tensor(20.0))))}
+            return {0: self.views.pop(0)}
 
     for constant in (False, True):
         oracle = Oracle(constant)
@@ -419,10 +418,10 @@ def test_objective_with_exact_depth_and_pose_is_low(street_data):
         sp = A.sample_split_permute(2, (96, 320), generator=g2)
         d_rc = A.apply_resize_crop(depth, rc) / rc.scale.float().reshape(-1, 1, 1, 1)
         d_sp = A.apply_split_permute(depth, sp)
-        oracle.views = torch.cat([as_disp(depth), as_disp(d_rc.clamp(0.1, 100)), as_disp(d_sp)], 0)
-        terms = obj(batch, g)
-        _, back = disp_to_depth(oracle.views[:2], 0.1, 100.0)
+        oracle.views = [as_disp(depth), as_disp(d_rc.clamp(0.1, 100)), as_disp(d_sp)]
+        _, back = disp_to_depth(oracle.views[0], 0.1, 100.0)
         assert torch.allclose(back, depth, rtol=1e-4)
+        terms = obj(batch, g)
         if not constant:
             exact = {k: float(terms[k]) for k in ("pe", "ss_rc", "ss_sp")}
             assert all(v < 0.06 for v in exact.values()), exact
