@@ -14,6 +14,12 @@ File layout (``torch.save`` of a plain dict; loaded with ``weights_only=True``):
                   config (the training config, plain data)
     ...           anything else (optimizer state, epoch, ...) is kept as ``extra``
 
+A training run writes two kinds of file with ``save_checkpoint``: ``last.pth`` adds what an
+exact ``--resume`` needs (``optimizer``, ``step``, ``epoch``, ``best_abs_rel``, ``val``), and
+``best.pth``, like any file meant for inference, adds only ``step`` and ``val``: the AdamW
+moments are twice the size of the networks and are of no use without the run. Both load alike
+here; only ``--resume`` tells them apart (it refuses a file without ``optimizer``).
+
 Released names: the encoder trunk under ``encoder.``; the full-scale branch ``conv1`` /
 ``bn1`` (ResNet) or ``context_conv`` / ``context_bn`` (HRNet); the grid decoder's modules
 ``decoder.{idx}`` numbered as ``GridDecoder.released_prefixes`` explains; the PoseNet as

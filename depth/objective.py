@@ -33,6 +33,15 @@ from depth import losses as L
 from depth.geometry import disp_to_depth, pose_vec_to_matrix, warp
 
 
+#: The values each choice of :class:`ObjectiveConfig` takes, the released code's first.
+CHOICES: dict[str, tuple[str, ...]] = {
+    "views_forward": ("separate", "joint"),
+    "sp_smooth": ("restored", "permuted"),
+    "rc_distill": ("box", "exact"),
+    "detach": ("none", "teacher", "student"),
+}
+
+
 @dataclass(frozen=True)
 class ObjectiveConfig:
     """Which terms of eq. (18) are on, and their constants."""
@@ -69,12 +78,7 @@ class ObjectiveConfig:
     (D_t resampled onto the crop view's pixels, aligned to the sub-pixel)"""
 
     def __post_init__(self) -> None:
-        for name, allowed in (
-            ("views_forward", ("separate", "joint")),
-            ("sp_smooth", ("restored", "permuted")),
-            ("rc_distill", ("box", "exact")),
-            ("detach", ("none", "teacher", "student")),
-        ):
+        for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
 

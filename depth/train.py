@@ -7,7 +7,8 @@ pure function of (seed, epoch, step), so ``--resume`` after a kill continues exa
     torchrun --nproc_per_node 2 -m depth.train --data data/street --out runs/ddp
 
 The run folder holds ``config.json``, TensorBoard logs (``tb/``), ``last.pth`` (every
-``--checkpoint-every`` steps and at the end), ``best.pth`` (lowest validation abs_rel) and
+``--checkpoint-every`` steps and at the end; what resume needs), ``best.pth`` (lowest
+validation abs_rel; the networks only, for inference) and
 ``log.jsonl`` (one line per validation).
 """
 
@@ -143,6 +144,7 @@ class TrainConfig:
             )
         if self.decoder not in ("", "grid", "unet"):
             problems.append(f"decoder must be grid or unet, got {self.decoder!r}")
+        problems += self._range_problems()
         if problems:
             raise ValueError("; ".join(problems))
         # A preset gives the defaults; each component can be switched on or off over it
@@ -162,6 +164,76 @@ class TrainConfig:
                     "--distill needs an augmented view to distil into: add --resize-crop "
                     "and/or --split-permute"
                 )
+
+    def _range_problems(self) -> list[str]:
+        """What is wrong with the numeric options, the device and the objective's choices,
+        each as a message naming the option and what it takes. Refused here, before any
+        work, rather than as a division by zero, a silent no-op or a crash steps later."""
+        problems = []
+
+        def bad(x: float, lowest: float, inclusive: bool) -> bool:
+            # NaN and inf compare false / pass comparisons: refuse them explicitly.
+            return not math.isfinite(x) or (x < lowest if inclusive else x <= lowest)
+
+        if bad(self.min_depth, 0.0, inclusive=False):
+            problems.append(
+                f"--min-depth must be a positive number (the depth of disparity 1, the nearest "
+                f"the network predicts), got {self.min_depth}"
+            )
+        if bad(self.max_depth, 0.0, inclusive=False) or self.max_depth <= self.min_depth:
+            problems.append(
+                f"--max-depth must be above --min-depth (the depth range the disparity maps "
+                f"to), got --min-depth {self.min_depth} --max-depth "
+                f"{self.max_depth}; e.g. --min-depth 0.1 --max-depth 100"
+            )
+        for name, what in (
+            ("checkpoint_every", "steps between checkpoints"),
+            ("log_every", "steps between TensorBoard scalars"),
+        ):
+            if getattr(self, name) <= 0:
+                problems.append(
+                    f"--{name.replace('_', '-')} must be at least 1 ({what}), "
+                    f"got {getattr(self, name)}"
+                )
+        for name, what in (
+            ("max_steps", "0: the epochs decide"),
+            ("time_budget_min", "minutes; 0: no limit"),
+            ("weight_decay", "0: off"),
+            ("clip_grad", "0: off"),
+            ("val_images", "0: all"),
+            ("workers", "0: load in the main process"),
+            ("threads", "0: PyTorch's default"),
+        ):
+            if bad(getattr(self, name), 0.0, inclusive=True):
+                problems.append(
+                    f"--{name.replace('_', '-')} must be 0 or more ({what}), "
+                    f"got {getattr(self, name)}"
+                )
+        if bad(self.lr, 0.0, inclusive=False):
+            problems.append(f"--lr must be a positive number (paper: 1e-4), got {self.lr}")
+        if bad(self.lr_drop, 0.0, inclusive=False) or self.lr_drop > 1:
+            problems.append(
+                f"--lr-drop must be in (0, 1] (the fraction of training after which the LR "
+                f"drops 10x; paper: 0.75, 1: never), got {self.lr_drop}"
+            )
+        if self.device not in ("cpu", "cuda"):
+            problems.append(f"--device must be cpu or cuda, got {self.device!r}")
+        elif self.device == "cuda" and not torch.cuda.is_available():
+            problems.append(
+                "--device cuda: PyTorch sees no CUDA device here (torch.cuda.is_available() "
+                "is false); train with --device cpu"
+            )
+        # The objective's choices, checked here so that a bad value stops the run before any
+        # data is read.
+        from depth.objective import CHOICES
+
+        for name, allowed in CHOICES.items():
+            if getattr(self, name) not in allowed:
+                problems.append(
+                    f"--{name.replace('_', '-')} must be one of {', '.join(allowed)}, "
+                    f"got {getattr(self, name)!r}"
+                )
+        return problems
 
 
 # ------------------------------------------------------------------------------------------
@@ -267,10 +339,22 @@ def save_run_checkpoint(
     epoch: int,
     best: float,
     val: dict | None,
+    *,
+    resume_state: bool = True,
 ) -> None:
+    """Write a run checkpoint (``depth.checkpoint`` layout, loadable with ``weights_only``).
+
+    ``resume_state=True`` (``last.pth``): what an exact ``--resume`` needs, the networks plus
+    the AdamW state, step, epoch, best abs_rel and last validation. ``resume_state=False``
+    (``best.pth``, files for inference): the networks, their metadata (size, depth range,
+    config), the step and the validation numbers only. The AdamW moments are twice the
+    networks' size (244 of 366 MB at ResNet18), and nothing resumes from a best file."""
     from depth.checkpoint import save_checkpoint
 
     unwrap = lambda m: m.module if hasattr(m, "module") else m  # noqa: E731
+    extra = {"step": step, "val": val or {}}
+    if resume_state:
+        extra |= {"optimizer": optimizer.state_dict(), "epoch": epoch, "best_abs_rel": best}
     save_checkpoint(
         path,
         unwrap(depth_net),
@@ -281,13 +365,7 @@ def save_run_checkpoint(
         min_depth=cfg.min_depth,
         max_depth=cfg.max_depth,
         config=asdict(cfg),
-        extra={
-            "optimizer": optimizer.state_dict(),
-            "step": step,
-            "epoch": epoch,
-            "best_abs_rel": best,
-            "val": val or {},
-        },
+        extra=extra,
     )
 
 
@@ -324,11 +402,22 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                 f"run folder {out} is not empty: pass --resume to continue it "
                 "or choose another --out"
             )
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(out / "config.json", asdict(cfg))
 
     # -- data
     train_ds, val_ds = build_datasets(cfg)
+    # The loader drops the last partial batch: a split smaller than one step's batches would
+    # train nothing (steps_per_epoch still says 1). Refused before the run folder is written.
+    if len(train_ds) < cfg.batch_size * world:
+        procs = f" x {world} processes = {cfg.batch_size * world}" if world > 1 else ""
+        raise ValueError(
+            f"--batch-size {cfg.batch_size}{procs} is larger than the training split "
+            f"({len(train_ds)} samples in {cfg.train_split!r}): not even one step per epoch; "
+            f"use --batch-size {max(1, len(train_ds) // world)} or less, or a larger split"
+            + (" or fewer processes" if world > 1 else "")
+        )
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(out / "config.json", asdict(cfg))
     scene = getattr(getattr(train_ds, "ds", None), "scene", "street")
     if cfg.preload:
         train_ds.preload(progress=cfg.progress and rank == 0)
@@ -348,6 +437,11 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         from depth.checkpoint import load_checkpoint, load_released
 
         ck = load_checkpoint(last_path)
+        if "optimizer" not in ck.extra:
+            raise ValueError(
+                f"{last_path} holds networks only (an inference file, such as best.pth), not "
+                "the optimizer state --resume needs; resume from a run's own last.pth"
+            )
         for module, key in (
             (depth_net.encoder, "encoder"),
             (depth_net.decoder, "depth"),
@@ -542,6 +636,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
                     epoch,
                     best,
                     last_val,
+                    resume_state=False,
                 )
         if step >= total or out_of_time:
             break

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
@@ -357,3 +358,56 @@ def test_save_refuses_non_plain_data_and_keeps_old_file(tmp_path, monkeypatch):
         _save(path, net)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["c.pth"]
+
+
+# --------------------------------------------------------------------------------------------
+# A training run's two files
+
+
+def test_run_best_holds_the_networks_only_and_last_resumes(street_data, tmp_path):
+    """``best.pth`` carries the networks and what the loaders need, no optimizer state (about
+    a third of ``last.pth``), and loads for inference; ``last.pth`` keeps the resume state,
+    and ``--resume`` refuses a networks-only file."""
+    import dataclasses
+    import shutil
+
+    from depth import DepthEstimator
+    from depth.train import TrainConfig, train
+    from envs.dataset import SimDataset
+
+    cfg = TrainConfig(
+        data=str(street_data), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,
+        max_steps=1, val_images=2, workers=0, preload=False, progress=False, threads=1,
+    )  # fmt: skip
+    with torch.enable_grad():  # the module's autouse fixture turns autograd off
+        train(cfg)
+    last, best = tmp_path / "run" / "last.pth", tmp_path / "run" / "best.pth"
+    raw_last = torch.load(last, map_location="cpu", weights_only=True)
+    raw_best = torch.load(best, map_location="cpu", weights_only=True)
+    resume_keys = {"optimizer", "epoch", "best_abs_rel"}
+    assert resume_keys <= set(raw_last) and raw_last["optimizer"]["state"]
+    assert not resume_keys & set(raw_best), sorted(raw_best)
+    assert raw_best["step"] == raw_last["step"] == 1
+    assert raw_best["val"]["abs_rel"] == raw_last["best_abs_rel"]
+    # AdamW keeps two moments per parameter: the networks are about a third of last.pth.
+    mb_last, mb_best = last.stat().st_size / 2**20, best.stat().st_size / 2**20
+    print(f"last.pth {mb_last:.1f} MiB, best.pth {mb_best:.1f} MiB")
+    assert mb_best < 0.4 * mb_last, (mb_best, mb_last)
+
+    ck_last, ck_best = load_checkpoint(last), load_checkpoint(best)
+    assert ck_best.meta == ck_last.meta and ck_best.meta.config["max_steps"] == 1
+    assert (ck_best.meta.height, ck_best.meta.width, ck_best.meta.scale) == (64, 96, "relative")
+    assert set(ck_best.states) == {"encoder", "depth", "pose_encoder", "pose"}
+    for key, state in ck_last.states.items():  # one step: both hold the same weights
+        assert all(torch.equal(v, ck_best.states[key][k]) for k, v in state.items()), key
+    assert ck_best.build_pose_net() is not None
+    ds = SimDataset(street_data)
+    rgb = ds.rgb(ds.sequences[0], 0)
+    depth = DepthEstimator.from_checkpoint(best).predict(rgb)
+    assert depth.shape == (1, *rgb.shape[:2]) and np.isfinite(depth).all()
+
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(best, other / "last.pth")
+    with pytest.raises(ValueError, match="networks only"):
+        train(dataclasses.replace(cfg, out=str(other)), resume=True)

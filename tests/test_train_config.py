@@ -1,0 +1,143 @@
+"""train-depth refuses bad options at start, naming the option and what it takes: in
+``TrainConfig`` for the options alone, at the start of ``train()`` for what needs the data
+(a batch larger than the training split), and through the CLI as exit 2 with nothing written."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from depth.train import TrainConfig, build_datasets, train
+
+
+def _config(**overrides) -> TrainConfig:
+    return TrainConfig(**{"data": "d", "out": "o", **overrides})
+
+
+# (overrides, the option the message must name, another word it must hold)
+REFUSED = [
+    ({"max_depth": 0.1}, "--max-depth", "--min-depth"),
+    ({"min_depth": 20.0, "max_depth": 10.0}, "--max-depth", "above"),
+    ({"min_depth": 0.0}, "--min-depth", "positive"),
+    ({"min_depth": -1.0}, "--min-depth", "positive"),
+    ({"max_depth": math.inf}, "--max-depth", "above"),
+    ({"checkpoint_every": 0}, "--checkpoint-every", "at least 1"),
+    ({"log_every": 0}, "--log-every", "at least 1"),
+    ({"log_every": -5}, "--log-every", "at least 1"),
+    ({"max_steps": -1}, "--max-steps", "0 or more"),
+    ({"time_budget_min": -0.5}, "--time-budget-min", "0 or more"),
+    ({"lr": 0.0}, "--lr", "positive"),
+    ({"lr": -1e-4}, "--lr", "positive"),
+    ({"lr": math.nan}, "--lr", "positive"),
+    ({"lr_drop": 0.0}, "--lr-drop", "(0, 1]"),
+    ({"lr_drop": 1.5}, "--lr-drop", "(0, 1]"),
+    ({"weight_decay": -0.01}, "--weight-decay", "0 or more"),
+    ({"clip_grad": -1.0}, "--clip-grad", "0 or more"),
+    ({"val_images": -1}, "--val-images", "0 or more"),
+    ({"workers": -1}, "--workers", "0 or more"),
+    ({"threads": -2}, "--threads", "0 or more"),
+    ({"device": "gpu"}, "--device", "cpu or cuda"),
+    ({"views_forward": "both"}, "--views-forward", "separate, joint"),
+    ({"sp_smooth": "none"}, "--sp-smooth", "restored, permuted"),
+    ({"rc_distill": "nearest"}, "--rc-distill", "box, exact"),
+    ({"detach": "both"}, "--detach", "none, teacher, student"),
+]
+
+
+@pytest.mark.parametrize(
+    "overrides, option, words",
+    REFUSED,
+    ids=[",".join(f"{k}={v}" for k, v in o.items()) for o, _, _ in REFUSED],
+)
+def test_bad_option_is_refused_naming_it(overrides, option, words):
+    with pytest.raises(ValueError) as err:
+        _config(**overrides)
+    assert option in str(err.value) and words in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"lr_drop": 1.0},
+        {"max_steps": 0, "time_budget_min": 0.0, "clip_grad": 0.0, "weight_decay": 0.0},
+        {"val_images": 0, "workers": 0, "threads": 0},
+        {"checkpoint_every": 1, "log_every": 1},
+        {"min_depth": 0.5, "max_depth": 10.0},
+    ],
+)
+def test_edge_values_that_mean_off_or_all_are_accepted(overrides):
+    cfg = _config(**overrides)
+    assert all(getattr(cfg, k) == v for k, v in overrides.items())
+
+
+def test_every_problem_is_named_at_once():
+    with pytest.raises(ValueError) as err:
+        _config(lr=0.0, workers=-1, log_every=0)
+    assert all(o in str(err.value) for o in ("--lr", "--workers", "--log-every"))
+
+
+def test_cuda_without_a_cuda_device_suggests_cpu(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ValueError, match=r"--device cuda.*--device cpu"):
+        _config(device="cuda")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert _config(device="cuda").device == "cuda"
+
+
+@pytest.mark.parametrize("name", ["views_forward", "sp_smooth", "rc_distill", "detach"])
+def test_objective_choices_are_checked_at_start(name):
+    from depth.objective import CHOICES
+
+    for value in CHOICES[name]:
+        assert getattr(_config(**{name: value}), name) == value
+    with pytest.raises(ValueError, match=f"--{name.replace('_', '-')} must be one of"):
+        _config(**{name: "bogus"})
+
+
+def _street_config(street_data, tmp_path, **overrides) -> TrainConfig:
+    base = dict(
+        data=str(street_data), out=str(tmp_path / "run"), height=64, width=96, workers=0,
+        preload=False, progress=False, threads=1,
+    )  # fmt: skip
+    return TrainConfig(**{**base, **overrides})
+
+
+def test_batch_larger_than_the_split_is_refused_before_writing(street_data, tmp_path):
+    cfg = _street_config(street_data, tmp_path, batch_size=64)
+    n = len(build_datasets(cfg)[0])
+    assert n < 64
+    with pytest.raises(ValueError) as err:
+        train(cfg)
+    msg = str(err.value)
+    assert "--batch-size 64" in msg and f"({n} samples" in msg and f"--batch-size {n}" in msg
+    assert not (tmp_path / "run").exists()
+
+
+def _cli(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "envs.cli", "train-depth", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_cli_refuses_with_exit_2_and_writes_nothing(street_data, tmp_path):
+    # One option refused by TrainConfig, one by the data check at the start of train().
+    bad_lr = tmp_path / "bad_lr"
+    r = _cli("--data", str(street_data), "--out", str(bad_lr), "--lr", "0")
+    assert r.returncode == 2, r.stderr
+    assert "simdepth train-depth: error:" in r.stderr and "--lr must be" in r.stderr, r.stderr
+    assert not bad_lr.exists()
+    big = tmp_path / "big_batch"
+    r = _cli(
+        "--data", str(street_data), "--out", str(big), "--batch-size", "64", "--height", "64",
+        "--width", "96", "--no-preload", "--no-progress", "--workers", "0", "--threads", "1",
+    )  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert "--batch-size 64 is larger than the training split" in r.stderr, r.stderr
+    assert not (big / "config.json").exists() and not big.exists()
