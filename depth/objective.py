@@ -32,7 +32,6 @@ from depth import augment as A
 from depth import losses as L
 from depth.geometry import disp_to_depth, pose_vec_to_matrix, warp
 
-
 #: The values each choice of :class:`ObjectiveConfig` takes, the released code's first.
 CHOICES: dict[str, tuple[str, ...]] = {
     "views_forward": ("separate", "joint"),
