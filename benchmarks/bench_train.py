@@ -1,11 +1,26 @@
-"""Training-step throughput: BDEdepth vs the Monodepth2 preset, M vs MS, float32 vs bf16.
+"""Training-step speed: the default BDEdepth step against the float32 eager step, in one process.
 
-    python benchmarks/bench_train.py [--sizes 96x320 192x640] [--steps 3] [--batch 4]
+    python benchmarks/bench_train.py [--sizes 96x320 192x640] [--steps 3] [--rounds 3]
+        [--batch 4] [--threads 2] [--preset bdedepth]
 
-Each configuration runs in its own process (so peak memory is its own) on a generated street
-dataset, with the data loader as in training (preloaded frames, 2 workers). Prints samples/s,
-peak RSS, the split of step time into data / forward / backward / optimizer, and the ratios
-bf16 / fp32 (target >= 1.5) and data share of the step (target < 10 %).
+A training step is what ``train-depth`` does per batch: the objective (every view through the
+DepthNet, PoseNet, warps, the three losses), backward and the AdamW update; data loading is
+left out (one fixed batch of generated street frames, the loader runs in other processes).
+Each configuration below gets its own networks and optimizer; the configurations take turns
+for ``--rounds`` rounds of ``--steps`` timed steps each (after one warm-up step), so that a
+machine whose speed drifts treats them alike, and the fastest round of each is compared.
+Peak memory is measured apart, one configuration per child process (its peak RSS over a step).
+
+| configuration        | views (DepthNet passes) | precision            | layout        | AdamW   |
+|----------------------|-------------------------|----------------------|---------------|---------|
+| ``fp32 eager joint`` | one concatenated pass   | float32              | NCHW          | foreach |
+| ``fp32 per-view``    | one pass per view       | float32              | NCHW          | foreach |
+| ``bf16 per-view``    | one pass per view       | bf16 autocast        | NCHW          | foreach |
+| ``default``          | one pass per view       | bf16 autocast        | channels-last | fused   |
+
+``fp32 eager joint`` is the project's step before issue 11 (the baseline of the ratios);
+``default`` is what ``train-depth`` runs with its default options. Targets (issue 11): default
+/ baseline >= 2.2 at 320x96 and >= 1.5 at 640x192; per-view / joint within 10 %.
 """
 
 from __future__ import annotations
@@ -13,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -23,170 +37,162 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+# name -> (views_forward, precision, channels_last, fused AdamW)
+CONFIGS = {
+    "fp32 eager joint": ("joint", "fp32", False, False),
+    "fp32 per-view": ("separate", "fp32", False, False),
+    "bf16 per-view": ("separate", "bf16", False, False),
+    "default": ("separate", "bf16", True, True),
+}
+BASELINE = "fp32 eager joint"
 
-def measure(spec: dict) -> dict:
+
+def fixed_batch(data: Path, h: int, w: int, batch: int, mode: str) -> dict:
+    """``batch`` training items of the generated street data, collated."""
+    from depth.data import SimTripletDataset, collate
+
+    frame_ids = (0, -1, 1, "s") if mode == "MS" else (0, -1, 1)
+    ds = SimTripletDataset(data, "train", h, w, frame_ids=frame_ids, train=True)
+    return collate([ds[i] for i in range(batch)])
+
+
+def make_step(name: str, preset: str, batch: dict):
+    """A closure running one training step of configuration ``name``."""
     import torch
 
-    from depth.data import collate
     from depth.networks import PoseNet, build_depth_net
     from depth.objective import BDEdepthObjective, ObjectiveConfig
-    from depth.train import TrainConfig, build_datasets, step_generator
+    from depth.train import TrainConfig, step_generator
 
-    cfg = TrainConfig(
-        data=spec["data"],
-        out="unused",
-        mode=spec["mode"],
-        preset=spec["preset"],
-        height=spec["h"],
-        width=spec["w"],
-        batch_size=spec["batch"],
-        val_split="",
-        precision=spec["precision"],
-        progress=False,
-    )
-    train_ds, _ = build_datasets(cfg)
-    train_ds.preload(progress=False)
+    views, precision, channels_last, fused = CONFIGS[name]
+    cfg = TrainConfig(data="unused", out="unused", preset=preset)
+    torch.manual_seed(0)
     depth_net = build_depth_net(cfg.backbone, cfg.decoder, cfg.full_scale)
     pose_net = PoseNet()
-    opt = torch.optim.AdamW(list(depth_net.parameters()) + list(pose_net.parameters()), lr=1e-4)
+    if channels_last:
+        depth_net = depth_net.to(memory_format=torch.channels_last)
+        pose_net = pose_net.to(memory_format=torch.channels_last)
+    params = list(depth_net.parameters()) + list(pose_net.parameters())
+    opt = torch.optim.AdamW(params, lr=1e-4, fused=fused or None, foreach=None if fused else True)
     objective = BDEdepthObjective(
         depth_net,
         pose_net,
         ObjectiveConfig(
-            resize_crop=cfg.resize_crop, split_permute=cfg.split_permute, distill=cfg.distill
+            resize_crop=cfg.resize_crop,
+            split_permute=cfg.split_permute,
+            distill=cfg.distill,
+            views_forward=views,
         ),
     )
-    loader = torch.utils.data.DataLoader(
-        train_ds,
-        batch_size=cfg.batch_size,
-        shuffle=True,
-        num_workers=2,
-        collate_fn=collate,
-        drop_last=True,
-        persistent_workers=True,
-    )
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
-    times = {"data": 0.0, "forward": 0.0, "backward": 0.0, "optimizer": 0.0}
-    n = 0
-    it = iter(loader)
-    for step in range(spec["steps"] + 1):
-        t0 = time.perf_counter()
-        try:
-            batch = next(it)
-        except StopIteration:
-            it = iter(loader)
-            batch = next(it)
-        t1 = time.perf_counter()
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16")
+    counter = [0]
+
+    def step() -> None:
         with autocast:
-            loss = objective(batch, step_generator(cfg, step, 0))["loss"]
-        t2 = time.perf_counter()
-        opt.zero_grad()
+            loss = objective(batch, step_generator(cfg, counter[0], 0))["loss"]
+        opt.zero_grad(set_to_none=True)
         loss.backward()
-        t3 = time.perf_counter()
         opt.step()
-        t4 = time.perf_counter()
-        if step == 0:
-            continue  # warm-up
-        for k, dt in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
-            times[k] += dt
-        n += 1
-    total = sum(times.values())
-    return {
-        **spec,
-        "samples_s": n * cfg.batch_size / total,
-        "step_s": total / n,
-        "split": {k: v / total for k, v in times.items()},
-        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
-    }
+        counter[0] += 1
+
+    return step
+
+
+def peak_memory(spec: dict) -> float:
+    """Peak RSS (GB) of a child process that runs two steps of one configuration."""
+    r = subprocess.run(
+        [sys.executable, __file__, "--memory-of", json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return float(r.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--sizes", nargs="+", default=["96x320", "192x640"])
-    p.add_argument("--steps", type=int, default=3)
+    p.add_argument("--sizes", nargs="+", default=["96x320", "192x640"], help="HxW")
+    p.add_argument("--steps", type=int, default=3, help="timed steps per round")
+    p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--batch", type=int, default=4)
-    p.add_argument("--one", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--preset", default="bdedepth", choices=("bdedepth", "monodepth2"))
+    p.add_argument("--mode", default="M", choices=("M", "MS"))
+    p.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    p.add_argument("--no-memory", action="store_true", help="skip the peak-memory processes")
+    p.add_argument("--memory-of", default=None, help=argparse.SUPPRESS)
     a = p.parse_args()
-    if a.one:
-        print(json.dumps(measure(json.loads(a.one))))
+
+    import torch
+
+    torch.set_num_threads(a.threads)
+    if a.memory_of:
+        spec = json.loads(a.memory_of)
+        step = make_step(
+            spec["name"],
+            spec["preset"],
+            fixed_batch(Path(spec["data"]), spec["h"], spec["w"], spec["batch"], spec["mode"]),
+        )
+        step()
+        step()
+        # VmHWM, not getrusage's ru_maxrss: a process started by fork + exec inherits its
+        # parent's ru_maxrss, while VmHWM belongs to the new address space.
+        hwm = next(
+            ln
+            for ln in Path("/proc/self/status").read_text().splitlines()
+            if ln.startswith("VmHWM")
+        )
+        print(int(hwm.split()[1]) / 1e6)
         return
+
     from envs.generate import GenerateConfig, generate
 
-    rows = []
+    names = [BASELINE] + [n for n in a.configs if n != BASELINE]
+    print(f"torch {torch.__version__}, {a.threads} threads, batch {a.batch}, {a.preset} {a.mode}")
     with tempfile.TemporaryDirectory() as tmp:
         for size in a.sizes:
             h, w = (int(v) for v in size.split("x"))
             data = Path(tmp) / size
             generate(
                 GenerateConfig(
-                    scene="street",
-                    sequences=2,
-                    frames=12,
-                    height=h,
-                    width=w,
-                    stereo=True,
-                    val_sequences=0,
-                    test_sequences=0,
+                    scene="street", sequences=1, frames=8, height=h, width=w, stereo=True,
+                    val_sequences=0, test_sequences=0,
                 ),
                 data,
-                workers=2,
+                workers=1,
                 progress=False,
-            )
-            for preset in ("bdedepth", "monodepth2"):
-                for mode in ("M", "MS"):
-                    for precision in ("fp32", "bf16"):
-                        spec = dict(
-                            data=str(data),
-                            h=h,
-                            w=w,
-                            preset=preset,
-                            mode=mode,
-                            precision=precision,
-                            steps=a.steps,
-                            batch=a.batch,
-                        )
-                        r = subprocess.run(
-                            [sys.executable, __file__, "--one", json.dumps(spec)],
-                            capture_output=True,
-                            text=True,
-                            check=True,
-                        )
-                        row = json.loads(r.stdout.strip().splitlines()[-1])
-                        rows.append(row)
-                        s = row["split"]
-                        print(
-                            f"{w}x{h} {preset:10s} {mode:2s} {precision}: {row['samples_s']:6.2f} samples/s "
-                            f"({row['step_s']:.2f} s/step, batch {a.batch}), peak RSS {row['peak_rss_gb']:.2f} GB, "
-                            f"data {s['data']:.1%} fwd {s['forward']:.1%} bwd {s['backward']:.1%} "
-                            f"opt {s['optimizer']:.1%}",
-                            flush=True,
-                        )
-    print("\nratios")
-    for r in rows:
-        if r["precision"] != "bf16":
-            continue
-        base = next(
-            x
-            for x in rows
-            if x["precision"] == "fp32" and all(x[k] == r[k] for k in ("h", "w", "preset", "mode"))
-        )
-        print(
-            f"{r['w']}x{r['h']} {r['preset']:10s} {r['mode']:2s}: bf16/fp32 = {r['samples_s'] / base['samples_s']:.2f}"
-        )
-    for r in rows:
-        if r["preset"] == "bdedepth":
-            base = next(
-                x
-                for x in rows
-                if x["preset"] == "monodepth2"
-                and all(x[k] == r[k] for k in ("h", "w", "mode", "precision"))
-            )
-            print(
-                f"{r['w']}x{r['h']} {r['mode']:2s} {r['precision']}: bdedepth/monodepth2 step time = "
-                f"{base['samples_s'] / r['samples_s']:.2f}x"
-            )
+            )  # fmt: skip
+            batch = fixed_batch(data, h, w, a.batch, a.mode)
+            steps = {n: make_step(n, a.preset, batch) for n in names}
+            for step in steps.values():
+                step()  # warm-up: allocator, oneDNN kernels
+            best = {n: float("inf") for n in names}
+            for _ in range(a.rounds):
+                for n in names:
+                    t0 = time.perf_counter()
+                    for _ in range(a.steps):
+                        steps[n]()
+                    best[n] = min(best[n], (time.perf_counter() - t0) / a.steps)
+            del steps
+            print(f"\n{w}x{h}")
+            for n in names:
+                mem = ""
+                if not a.no_memory:
+                    spec = dict(name=n, preset=a.preset, data=str(data), h=h, w=w,
+                                batch=a.batch, mode=a.mode)  # fmt: skip
+                    mem = f", peak RSS {peak_memory(spec):.2f} GB"
+                print(
+                    f"  {n:18s} {best[n]:6.3f} s/step  {a.batch / best[n]:5.2f} samples/s  "
+                    f"x{best[BASELINE] / best[n]:.2f} vs {BASELINE}{mem}",
+                    flush=True,
+                )
+            if "fp32 per-view" in best:
+                print(
+                    f"  per-view / joint step time (fp32): "
+                    f"{best['fp32 per-view'] / best[BASELINE]:.2f}"
+                )
 
 
 if __name__ == "__main__":

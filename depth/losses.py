@@ -95,10 +95,20 @@ def min_photometric_error(
     return errors.min(1, keepdim=True).values
 
 
+def identity_error(
+    target: torch.Tensor, sources: Sequence[torch.Tensor], alpha: float = ALPHA
+) -> torch.Tensor:
+    """``pe(target, source)`` of each unwarped source, ``(B, S, H, W)``: the auto-mask's
+    reference (eq. 4 per source). It depends on the images only, so one computation serves
+    every view and scale that compares the same target and sources."""
+    with torch.no_grad():
+        return torch.cat([photometric_error(target, s, alpha) for s in sources], 1)
+
+
 def automask(
     reprojection: torch.Tensor,
     target: torch.Tensor,
-    sources: Sequence[torch.Tensor],
+    sources: Sequence[torch.Tensor] | torch.Tensor,
     alpha: float = ALPHA,
     noise_std: float = AUTOMASK_NOISE,
     generator: torch.Generator | None = None,
@@ -107,8 +117,12 @@ def automask(
     reprojection error ``(B, 1, H, W)`` is strictly below the minimum identity error of the
     unwarped ``sources`` (plus ``N(0, noise_std)`` noise that breaks ties, e.g. in textureless
     regions). Drops pixels that do not change between frames (static camera, objects moving
-    with the camera)."""
-    identity = torch.cat([photometric_error(target, s, alpha) for s in sources], 1)
+    with the camera). ``sources`` may also be their :func:`identity_error`, already computed;
+    the noise is drawn afresh on every call, as in Monodepth2."""
+    if torch.is_tensor(sources):
+        identity = sources
+    else:
+        identity = identity_error(target, sources, alpha)
     if noise_std > 0:
         device = generator.device if generator is not None else identity.device
         noise = torch.randn(identity.shape, generator=generator, device=device)
@@ -131,14 +145,15 @@ class PhotometricLoss:
 def photometric_loss(
     target: torch.Tensor,
     warped: Sequence[torch.Tensor],
-    sources: Sequence[torch.Tensor] | None = None,
+    sources: Sequence[torch.Tensor] | torch.Tensor | None = None,
     alpha: float = ALPHA,
     noise_std: float = AUTOMASK_NOISE,
     generator: torch.Generator | None = None,
 ) -> PhotometricLoss:
     """``mu L_pe`` of eqs. (15)-(17): the minimum over sources of the photometric error
     between ``target`` and the ``warped`` sources (eqs. 3, 9, 11), auto-masked with the
-    unwarped ``sources`` (``None``: no auto-mask), averaged over all pixels.
+    unwarped ``sources`` or their :func:`identity_error` (``None``: no auto-mask), averaged
+    over all pixels.
 
     Monodepth2 averages ``min(identity, reprojection)``; the gradient is the same, the value
     here leaves out the constant identity errors of the masked pixels. For the

@@ -126,11 +126,11 @@ class BDEdepthObjective:
             ]
         return [{s: d.float() for s, d in self.depth_net(v).items()} for v in views]
 
-    def _ss(self, disps, target, sources, poses, K, gen, smooth_images, terms=None):
+    def _ss(self, disps, target, sources, poses, K, gen, smooth_images, identity, terms=None):
         """``L_ss`` of one view (eqs. 15-17) averaged over the decoder's scales: the auto-masked
         minimum reprojection error of each disparity up-sampled to ``target``'s size, plus
         ``gamma`` times the smoothness of ``smooth_images[s] = (disp_s, image_s)`` over
-        ``2**s``."""
+        ``2**s``. ``identity``: the auto-mask's identity errors of ``sources`` (or None)."""
         cfg = self.cfg
         hw = target.shape[-2:]
         ids = list(sources)
@@ -138,7 +138,6 @@ class BDEdepthObjective:
         for s, d in disps.items():
             _, depth = disp_to_depth(_resize(d, hw), cfg.min_depth, cfg.max_depth)
             warped = [warp(sources[f], depth, poses[f], K) for f in ids]
-            identity = [sources[f] for f in ids] if cfg.automask else None
             pe = L.photometric_loss(target, warped, identity, generator=gen)
             sm_disp, sm_image = smooth_images[s]
             sm = L.smoothness_loss(sm_disp, sm_image) / (2**s)
@@ -169,11 +168,16 @@ class BDEdepthObjective:
         strides = {s: h // d.shape[-2] for s, d in disps.items()}
         terms: dict[str, torch.Tensor] = {}
         images = {s: _resize(target, d.shape[-2:]) for s, d in disps.items()}
+        # The auto-mask's identity errors depend on the images only: one computation serves
+        # the original and the Splitting-Permuting view (same I_t, I_s) at every scale.
+        identity = None
+        if cfg.automask:
+            identity = L.identity_error(target, [sources[f] for f in source_ids])
 
         # Original view (eqs. 3-5).
         ss = self._ss(
             disps, target, sources, poses, K, generator,
-            {s: (d, images[s]) for s, d in disps.items()}, terms,
+            {s: (d, images[s]) for s, d in disps.items()}, identity, terms,
         )  # fmt: skip
         terms["ss"] = ss
         disp = _resize(disps[0], (h, w))
@@ -187,10 +191,14 @@ class BDEdepthObjective:
             poses_rc = {f: A.rectify_pose(poses[f], K, rc, (h, w)) for f in source_ids}
             target_rc = crop(target)
             src_rc = {f: crop(sources[f]) for f in source_ids}
+            identity_rc = None
+            if cfg.automask:
+                identity_rc = L.identity_error(target_rc, [src_rc[f] for f in source_ids])
             # eqs. (8)-(9): the crop views with the unchanged K and the rectified poses
             ss_rc = self._ss(
                 disps_rc, target_rc, src_rc, poses_rc, K, generator,
                 {s: (d, _resize(target_rc, d.shape[-2:])) for s, d in disps_rc.items()},
+                identity_rc,
             )  # fmt: skip
             terms["ss_rc"] = ss_rc
             if cfg.distill:
@@ -224,7 +232,7 @@ class BDEdepthObjective:
                 permuted = A.apply_split_permute(target, sp)
                 smooth = {s: (d, _resize(permuted, d.shape[-2:])) for s, d in raw_sp.items()}
             # eqs. (10)-(11): the restored depth with the original I_t and I_s
-            ss_sp = self._ss(restored, target, sources, poses, K, generator, smooth)
+            ss_sp = self._ss(restored, target, sources, poses, K, generator, smooth, identity)
             terms["ss_sp"] = ss_sp
             if cfg.distill:
                 per_scale = []

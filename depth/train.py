@@ -104,8 +104,11 @@ class TrainConfig:
     """local ImageNet weights for the encoder (torchvision resnet18 / HRNet-W18-C file)"""
     pose_pretrained: str = ""
     """local ImageNet resnet18 weights for the PoseNet"""
-    precision: str = "fp32"
-    """fp32 or bf16 (autocast; losses stay float32)"""
+    precision: str = "bf16"
+    """bf16 (autocast: the networks' convolutions in bfloat16, their disparity heads and the
+    losses in float32) or fp32"""
+    channels_last: bool = True
+    """networks in channels-last memory format (faster convolutions on CPU and GPU)"""
     workers: int = 2
     """data-loader worker processes"""
     preload: bool = True
@@ -430,8 +433,12 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
     ).to(device)
     pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
+    if cfg.channels_last:
+        depth_net = depth_net.to(memory_format=torch.channels_last)
+        pose_net = pose_net.to(memory_format=torch.channels_last)
     params = list(depth_net.parameters()) + list(pose_net.parameters())
-    optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # The fused kernel does AdamW's update in one pass over each parameter (same update).
+    optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     step, best, last_val = 0, math.inf, None
     if resume and last_path.exists():
         from depth.checkpoint import load_checkpoint, load_released

@@ -8,7 +8,21 @@ without renaming.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+
+def disparity_head(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
+    """``sigmoid(conv(reflection_pad(x)))``: a decoder's disparity ``(B, 1, H, W)`` from its last
+    features ``(B, C, H, W)``, always computed in float32.
+
+    Under bf16 autocast the sigmoid's output would be rounded to bf16, whose spacing near 0.5
+    is 2^-8: the grid decoder's released initialisation (std 0.02) leaves its logits within
+    about 1e-5 of 0 at step 0, so the disparity would be exactly 0.5 everywhere and the
+    photometric loss would see no depth structure at all. In float32 the head is the same
+    computation as without autocast."""
+    with torch.autocast(x.device.type, enabled=False):
+        return torch.sigmoid(conv(F.pad(x.float(), (1, 1, 1, 1), mode="reflect")))
 
 
 def conv3x3(in_channels: int, out_channels: int, stride: int = 1) -> nn.Conv2d:

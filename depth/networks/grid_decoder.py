@@ -21,6 +21,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from depth.networks.blocks import disparity_head
+
 # Row width at full resolution; other rows are half the encoder width of their level.
 FULL_SCALE_ROW_CHANNELS = 16
 
@@ -122,7 +124,7 @@ class GridDecoder(nn.Module):
                     x = x + below
                 if i > 0:
                     from_below[j] = self.upsample[i - 1][j](x, features[i - 1].shape[-2:])
-        disp = torch.sigmoid(self.disp_conv(F.pad(x, (1, 1, 1, 1), mode="reflect")))
+        disp = disparity_head(self.disp_conv, x)
         if tuple(disp.shape[-2:]) != tuple(image_size):
             disp = F.interpolate(disp, size=tuple(image_size), mode="bilinear", align_corners=False)
         return {0: disp}

@@ -13,6 +13,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from depth.networks.blocks import disparity_head
+
 DECODER_CHANNELS = (16, 32, 64, 128, 256)
 
 
@@ -90,7 +92,7 @@ class UNetDecoder(nn.Module):
             x = second(x)
             if i in self.scales:
                 head = self.dispconv[str(i)]
-                out[i] = torch.sigmoid(head(F.pad(x, (1, 1, 1, 1), mode="reflect")))
+                out[i] = disparity_head(head, x)
         return out
 
     def released_prefixes(self) -> dict[str, str]:
