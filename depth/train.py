@@ -34,6 +34,10 @@ COLLAPSE_STEPS = 20
 """Consecutive saturated steps after which training stops (it cannot recover)."""
 
 
+FLAT_SPREAD = 0.05
+"""A validation prediction whose depth spread (std / mean per image) is below this is flat."""
+
+
 class TrainingCollapsed(RuntimeError):
     """The disparity saturated at 0 everywhere; the run cannot recover."""
 
@@ -304,7 +308,9 @@ def step_generator(cfg: TrainConfig, step: int, rank: int) -> torch.Generator:
 
 @torch.inference_mode()
 def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
-    """Median-scaled (M) or metric (MS) errors against the exact depth of the val split."""
+    """Median-scaled (M) or metric (MS) errors against the exact depth of the val split, and
+    the prediction's ``spread``: std / mean of the predicted depth over each image, averaged
+    (a real depth map of the simulated worlds has about 0.5-1; below FLAT_SPREAD it is flat)."""
     from depth.geometry import disp_to_depth
     from depth.metrics import MetricAccumulator
     from depth.protocols import get_protocol
@@ -315,6 +321,7 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
     depth_net.eval()
     n = len(val_ds) if not cfg.val_images else min(cfg.val_images, len(val_ds))
     idx = np.linspace(0, len(val_ds) - 1, n).round().astype(int)
+    spreads = []
     for i in idx:
         item = val_ds[int(i)]
         x = item["color"][0][None].to(device)
@@ -322,12 +329,14 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
         _, depth = disp_to_depth(disp, cfg.min_depth, cfg.max_depth)
         gt = item["depth_gt"].numpy()
         acc.add_result(protocol.evaluate(gt, depth[0, 0].cpu().numpy(), acc.config))
+        spreads.append(float(depth.std() / depth.mean()))
     depth_net.train(was_training)
     s = acc.summary()
     return {
         "abs_rel": float(s["metrics"]["abs_rel"]),
         "rmse": float(s["metrics"]["rmse"]),
         "delta1": float(s["metrics"]["delta1"]),
+        "spread": float(np.mean(spreads)),
         "n_images": int(s["n_images"]),
     }
 
@@ -627,7 +636,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
             net = depth_net.module if hasattr(depth_net, "module") else depth_net
             last_val = validate(cfg, net, val_ds, device, scene) | {"step": step, "epoch": epoch}
             if writer is not None:
-                for k in ("abs_rel", "rmse", "delta1"):
+                for k in ("abs_rel", "rmse", "delta1", "spread"):
                     writer.add_scalar(f"val/{k}", last_val[k], step)
             with open(out / "log.jsonl", "a") as f:
                 f.write(json.dumps(last_val) + "\n")

@@ -14,7 +14,8 @@ On a GPU, the same script with a larger budget::
     python experiments/ablation.py --device cuda --threads 0 --steps 20000 --height 192 \\
         --width 640 --batch-size 10 --jobs 1
 
-Rows already trained to ``--steps`` and reports already written are kept, so a killed run
+``--seeds 0 1`` trains every row with each seed (runs in ``OUT/seed{S}/{row}``) and tabulates
+mean and standard deviation. Rows already trained to ``--steps`` and reports already written are kept, so a killed run
 continues where it stopped; the table goes to ``OUT/ablation.md`` and ``OUT/ablation.json``.
 """
 
@@ -22,7 +23,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -32,6 +36,7 @@ from experiments.common import (  # noqa: E402
     budget_from_args,
     eval_job,
     generate_if_missing,
+    last_validation,
     load_metrics,
     mark_if_collapsed,
     row_note,
@@ -61,6 +66,8 @@ ROWS = [
     ("ours", "Ours", [], 0.102),
 ]
 
+METRICS = ("abs_rel", "sq_rel", "rmse", "delta1", "dbe_acc", "spread")
+
 STREET = [
     "--scene", "street", "--sequences", "8", "--frames", "100", "--height", "192",
     "--width", "640", "--stereo", "--seed", "0", "--workers", "2",
@@ -72,48 +79,79 @@ def main(argv=None) -> int:
     p.add_argument("--data", type=Path, default=Path("data/street"), help="street dataset")
     p.add_argument("--out", type=Path, default=Path("runs/ablation"), help="runs and table")
     p.add_argument("--rows", nargs="+", default=None, help="only these run names")
+    p.add_argument(
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=None,
+        help="train every row with each (default: --seed)",
+    )
     add_budget_arguments(p)
     args = p.parse_args(argv)
     budget = budget_from_args(args)
+    seeds = args.seeds or [budget.seed]
     rows = [r for r in ROWS if args.rows is None or r[0] in args.rows]
     if args.rows and len(rows) != len(args.rows):
         known = ", ".join(r[0] for r in ROWS)
         p.error(f"unknown row in {args.rows}; rows are: {known}")
 
     generate_if_missing(args.data, STREET)
-    runs = {name: args.out / name for name, *_ in rows}
-    jobs = [train_job(title, args.data, runs[name], opts, budget) for name, title, opts, _ in rows]
-    run_jobs(jobs, args.jobs)
-    reports = {name: args.out / name / "report_street" for name, *_ in rows}
+    runs = {(name, s): args.out / f"seed{s}" / name for name, *_ in rows for s in seeds}
+    budgets = {s: replace(budget, seed=s) for s in seeds}
     jobs = [
-        eval_job(title, runs[name], args.data, "sim", reports[name], args.device)
-        for name, title, *_ in rows
+        train_job(f"{title} (seed {s})", args.data, runs[name, s], opts, budgets[s])
+        for s in seeds
+        for name, title, opts, _ in rows
+    ]
+    run_jobs(jobs, args.jobs)
+    reports = {key: run / "report_street" for key, run in runs.items()}
+    jobs = [
+        eval_job(
+            f"{name} (seed {s})", runs[name, s], args.data, "sim", reports[name, s], args.device
+        )
+        for (name, s) in runs
     ]
     run_jobs(jobs, args.jobs)
 
-    for name, *_ in rows:
-        mark_if_collapsed(runs[name], args.data)
+    for run in runs.values():
+        mark_if_collapsed(run, args.data)
     results = []
     for name, title, opts, paper in rows:
-        m = load_metrics(reports[name])
+        per_seed = []
+        for s in seeds:
+            run = runs[name, s]
+            per_seed.append(
+                {"seed": s, **dict.fromkeys(METRICS, float("nan")), **load_metrics(reports[name, s]), "spread": last_validation(run).get("spread", float("nan")),
+                 "train_minutes": train_minutes(run), "note": row_note(run, budget.steps)}
+            )  # fmt: skip
         results.append(
-            {"name": name, "title": title, "options": opts, "paper_abs_rel": paper,
-             "train_minutes": train_minutes(runs[name]),
-             "note": row_note(runs[name], budget.steps), **m}
+            {"name": name, "title": title, "options": opts, "paper_abs_rel": paper, "seeds": per_seed,
+             **{k: float(np.mean([r[k] for r in per_seed])) for k in METRICS},
+             **{f"{k}_std": float(np.std([r[k] for r in per_seed])) for k in METRICS}}
         )  # fmt: skip
+
+    def cell(r: dict, k: str, digits: int) -> str:
+        if len(seeds) == 1:
+            return f"{r[k]:.{digits}f}"
+        return f"{r[k]:.{digits}f} ± {r[k + '_std']:.{digits}f}"
+
     header = [
-        "method", "AbsRel ↓", "SqRel ↓", "RMSE ↓", "δ<1.25 ↑", "DBE acc ↓", "train min",
-        "paper AbsRel (KITTI)", "note",
+        "method", "AbsRel ↓", "SqRel ↓", "RMSE ↓", "δ<1.25 ↑", "DBE acc ↓", "depth spread",
+        "train min", "paper AbsRel (KITTI)", "note",
     ]  # fmt: skip
     table = [
-        [r["title"], f"{r['abs_rel']:.3f}", f"{r['sq_rel']:.3f}", f"{r['rmse']:.3f}",
-         f"{r['delta1']:.3f}", f"{r.get('dbe_acc', float('nan')):.2f}",
-         f"{r['train_minutes']:.1f}", f"{r['paper_abs_rel']:.3f}", r["note"]]
+        [r["title"], cell(r, "abs_rel", 3), cell(r, "sq_rel", 3), cell(r, "rmse", 3),
+         cell(r, "delta1", 3), cell(r, "dbe_acc", 2), cell(r, "spread", 2),
+         f"{np.mean([x['train_minutes'] for x in r['seeds']]):.1f}", f"{r['paper_abs_rel']:.3f}",
+         "; ".join(f"seed {x['seed']}: {x['note']}" for x in r["seeds"] if x["note"])]
         for r in results
     ]  # fmt: skip
-    text = f"Budget: {budget.describe()}; data {args.data}; `sim` protocol.\n\n"
+    seeds_text = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean ± std over seeds {seeds}"
+    text = f"Budget: {budget.describe()}; {seeds_text}; data {args.data}; `sim` protocol.\n\n"
     text += "\n".join(markdown_table(header, table)) + "\n"
-    write_result(args.out, "ablation", text, {"budget": budget.__dict__, "rows": results})
+    write_result(
+        args.out, "ablation", text, {"budget": budget.__dict__, "seeds": seeds, "rows": results}
+    )
     return 0
 
 

@@ -211,6 +211,13 @@ def load_metrics(report: Path) -> dict:
     return row
 
 
+def last_validation(run: Path) -> dict:
+    """The last line of ``run/log.jsonl`` (the run's last validation), {} when there is none."""
+    path = run / "log.jsonl"
+    lines = path.read_text().splitlines() if path.is_file() else []
+    return json.loads(lines[-1]) if lines else {}
+
+
 def train_minutes(run: Path) -> float:
     """Training wall time of a run: ``train_seconds`` of the last summary ``train-depth``
     printed to the row's log (NaN when it never finished)."""

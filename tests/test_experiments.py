@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from experiments import ablation, generalisation
 from experiments.common import checkpoint_step
 
@@ -16,20 +18,22 @@ def test_ablation_rows_train_evaluate_and_tabulate(street_data, tmp_path, capsys
     assert ablation.main(["--data", str(street_data), "--out", str(out), "--rows", *rows,
                           *TINY_BUDGET, "--jobs", "2"]) == 0  # fmt: skip
     for name in rows:
-        assert checkpoint_step(out / name) == 2
-        cfg = json.loads((out / name / "config.json").read_text())
+        assert checkpoint_step(out / "seed0" / name) == 2
+        cfg = json.loads((out / "seed0" / name / "config.json").read_text())
         assert cfg["max_steps"] == 2 and cfg["seed"] == 0
     # Each row trained what its title says.
-    base = json.loads((out / "baseline" / "config.json").read_text())
-    fs = json.loads((out / "baseline_fs" / "config.json").read_text())
-    no_sd = json.loads((out / "ours_no_sd" / "config.json").read_text())
+    base = json.loads((out / "seed0" / "baseline" / "config.json").read_text())
+    fs = json.loads((out / "seed0" / "baseline_fs" / "config.json").read_text())
+    no_sd = json.loads((out / "seed0" / "ours_no_sd" / "config.json").read_text())
     assert (base["decoder"], base["full_scale"], base["resize_crop"]) == ("unet", False, False)
     assert (fs["decoder"], fs["full_scale"], fs["resize_crop"]) == ("unet", True, False)
     assert (no_sd["decoder"], no_sd["distill"], no_sd["split_permute"]) == ("grid", False, True)
     # The table holds the reports' numbers.
     table = json.loads((out / "ablation.json").read_text())
     for row in table["rows"]:
-        report = json.loads((out / row["name"] / "report_street" / "metrics.json").read_text())
+        report = json.loads(
+            (out / "seed0" / row["name"] / "report_street" / "metrics.json").read_text()
+        )
         assert row["abs_rel"] == report["metrics"]["abs_rel"]
         assert f"{row['abs_rel']:.3f}" in (out / "ablation.md").read_text()
     # A second call finds everything done and trains nothing.
@@ -37,6 +41,21 @@ def test_ablation_rows_train_evaluate_and_tabulate(street_data, tmp_path, capsys
     assert ablation.main(["--data", str(street_data), "--out", str(out), "--rows", *rows,
                           *TINY_BUDGET]) == 0  # fmt: skip
     assert "[start]" not in capsys.readouterr().out
+
+
+def test_ablation_with_seeds_tabulates_mean_and_spread(street_data, tmp_path):
+    out = tmp_path / "ablation"
+    assert ablation.main(["--data", str(street_data), "--out", str(out), "--rows", "baseline",
+                          "--seeds", "0", "1", *TINY_BUDGET, "--jobs", "2"]) == 0  # fmt: skip
+    seeds = [json.loads((out / f"seed{s}" / "baseline" / "config.json").read_text())["seed"]
+             for s in (0, 1)]  # fmt: skip
+    assert seeds == [0, 1]
+    row = json.loads((out / "ablation.json").read_text())["rows"][0]
+    per_seed = [r["abs_rel"] for r in row["seeds"]]
+    assert row["abs_rel"] == pytest.approx(sum(per_seed) / 2)
+    assert row["abs_rel_std"] == pytest.approx(abs(per_seed[0] - per_seed[1]) / 2)
+    assert all(r["spread"] > 0 for r in row["seeds"])  # from the runs' last validation
+    assert f"{row['abs_rel']:.3f} ± {row['abs_rel_std']:.3f}" in (out / "ablation.md").read_text()
 
 
 def test_unknown_ablation_row_is_refused(street_data, tmp_path, capsys):
