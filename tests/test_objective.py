@@ -1,0 +1,161 @@
+"""The BDEdepth objective as the released trainer computes it: which views the DepthNet sees
+together, the training precision, the rounded crop box and the coarse-scale restore."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from depth import augment as A
+from depth import losses as L
+from depth.data import SimTripletDataset, collate
+from depth.networks import PoseNet, build_depth_net
+from depth.objective import BDEdepthObjective, ObjectiveConfig
+
+
+@pytest.fixture(scope="module")
+def batch(street_data):
+    ds = SimTripletDataset(street_data, "train", 64, 96, frame_ids=(0, -1, 1), train=True)
+    return collate([ds[i] for i in range(3)])
+
+
+def _first_batch_norm(net: torch.nn.Module) -> torch.nn.BatchNorm2d:
+    return next(m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d))
+
+
+def test_each_view_is_normalised_by_its_own_batch_statistics(batch):
+    """The released trainer runs the DepthNet once per view, so train-mode batch norm sees one
+    view at a time; a concatenated pass would normalise the three views together."""
+    torch.manual_seed(0)
+    net, pose = build_depth_net(), PoseNet()
+    seen = []
+    hook = _first_batch_norm(net).register_forward_hook(
+        lambda m, inp, out: seen.append(inp[0].detach())
+    )
+    terms = BDEdepthObjective(net, pose, ObjectiveConfig())(batch, torch.Generator().manual_seed(0))
+    hook.remove()
+    b = batch["color"][0].shape[0]
+    assert [x.shape[0] for x in seen] == [b, b, b]  # original, resizing-cropping, split-permuting
+    means = torch.stack([x.mean((0, 2, 3)) for x in seen])
+    assert (means[0] - means[1]).abs().max() > 1e-4 and (means[0] - means[2]).abs().max() > 1e-4
+    # The original view's disparity is that of the original view alone, in train mode.
+    with torch.no_grad():
+        alone = net(batch["color_aug"][0])[0]
+    assert torch.allclose(terms["disp"], alone, rtol=0, atol=1e-7)
+    # ... and a concatenated pass of the three views gives another one.
+    joint = BDEdepthObjective(net, pose, ObjectiveConfig(views_forward="joint"))(
+        batch, torch.Generator().manual_seed(0)
+    )
+    assert not torch.allclose(joint["disp"], alone, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("decoder, full_scale", [("grid", True), ("unet", False)])
+def test_untrained_depth_net_is_not_constant_in_bf16(batch, decoder, full_scale):
+    """Under bf16 autocast (the training default) the untrained DepthNet's disparity varies
+    over the image as it does in float32: the disparity head runs in float32. Rounded to bf16
+    the grid decoder's output at its released initialisation would be exactly 0.5."""
+    torch.manual_seed(0)
+    net = build_depth_net(decoder=decoder, full_scale=full_scale)
+    x = batch["color"][0]
+    with torch.no_grad():
+        fp32 = net(x)[0]
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            bf16 = net(x)[0]
+    assert bf16.dtype == torch.float32
+    assert bf16.unique().numel() > 100 and bf16.std() > 0.5 * fp32.std() > 0
+    assert torch.corrcoef(torch.stack([bf16.flatten(), fp32.flatten()]))[0, 1] > 0.9
+    if decoder == "grid":
+        assert bf16.to(torch.bfloat16).unique().numel() == 1  # what a bf16 head would give
+
+
+def test_crop_box_is_the_shown_region_rounded():
+    """The rounded box of the distillation lies within a pixel of the region the crop view
+    shows (``x0 / f_s`` to ``(x0 + W) / f_s`` in pixel edges) and inside the image."""
+    g = torch.Generator().manual_seed(3)
+    h, w = 96, 320
+    params = A.sample_resize_crop(200, (h, w), generator=g)
+    for (bx, by, bw, bh), s, x0, y0 in zip(
+        A.crop_box_in_original(params, (h, w)),
+        params.scale.tolist(),
+        params.x0.tolist(),
+        params.y0.tolist(),
+        strict=True,
+    ):
+        assert abs(bx - x0 / s) <= 1.0 and abs(by - y0 / s) <= 1.0
+        assert abs(bw - w / s) <= 0.5 and abs(bh - h / s) <= 0.5
+        assert 0 <= bx and bx + bw <= w and 0 <= by and by + bh <= h
+
+
+def _as_disp(depth, lo=0.1, hi=100.0):
+    return (1.0 / depth - 1.0 / hi) / (1.0 / lo - 1.0 / hi)
+
+
+def test_box_distillation_vanishes_for_consistent_depths_only():
+    """L_sd^rc on the rounded box: near 0 when the crop view predicts the crop of the
+    original depth divided by f_s (eq. 12), clearly larger for an unrelated depth."""
+    g = torch.Generator().manual_seed(0)
+    h, w = 64, 192
+    yy, xx = torch.meshgrid(torch.linspace(0, 1, h), torch.linspace(0, 1, w), indexing="ij")
+    depth = (8.0 + 30.0 * yy + 5.0 * torch.sin(6 * xx))[None, None].repeat(4, 1, 1, 1)
+    rc = A.sample_resize_crop(4, (h, w), generator=g)
+    depth_rc = A.apply_resize_crop(depth, rc) / rc.scale.float().reshape(-1, 1, 1, 1)
+    good = L.rc_distillation_loss_box(_as_disp(depth), _as_disp(depth_rc), rc, 0.1, 100.0)
+    bad = L.rc_distillation_loss_box(_as_disp(depth), _as_disp(depth_rc.flip(-1)), rc, 0.1, 100.0)
+    assert float(good) < 2e-3 and 10 * float(good) < float(bad)
+    exact = L.rc_distillation_loss(depth, depth_rc, rc)
+    assert float(exact) < float(good)  # no rounding, no resize: closer still
+
+
+def test_restore_at_a_coarser_scale_inverts_the_permutation():
+    """A decoder output at 1/2 of the split image is restored with the seam moved to half its
+    rows and columns (even splits: exactly the coarse map of the unpermuted image)."""
+    h, w = 32, 64
+    image = torch.rand(2, 1, h, w)
+    params = A.split_permute_params(torch.tensor([0.25, 0.5]), torch.tensor([0.125, 0.75]), (h, w))
+    assert all(int(r) % 2 == 0 for r in params.rows) and all(int(c) % 2 == 0 for c in params.cols)
+    coarse = torch.nn.functional.avg_pool2d(A.apply_split_permute(image, params), 2)
+    restored = A.restore_split_permute(coarse, params, stride=2)
+    assert torch.allclose(restored, torch.nn.functional.avg_pool2d(image, 2))
+    assert torch.equal(A.restore_split_permute(A.apply_split_permute(image, params), params), image)
+
+
+def test_split_permute_smoothness_options(batch):
+    """``sp_smooth``: the released smoothness of the restored disparity with I_t, or the raw
+    disparity with the permuted I_t; the photometric terms are the same either way."""
+    torch.manual_seed(0)
+    net, pose = build_depth_net(), PoseNet()
+    out = {}
+    for option in ("restored", "permuted"):
+        cfg = ObjectiveConfig(resize_crop=False, sp_smooth=option)
+        with torch.no_grad():
+            out[option] = BDEdepthObjective(net, pose, cfg)(batch, torch.Generator().manual_seed(1))
+    assert torch.equal(out["restored"]["pe"], out["permuted"]["pe"])
+    assert not torch.equal(out["restored"]["ss_sp"], out["permuted"]["ss_sp"])
+
+
+def test_multi_scale_decoder_trains_every_view_at_every_scale(batch):
+    """With the U-Net's four scales (the Table V rows "baseline + RC / SP"), the augmented
+    views' losses and the distillation use every scale, as the released trainer's do: the
+    coarsest output of each augmented view has a gradient from its terms."""
+    torch.manual_seed(0)
+
+    class Recording(torch.nn.Module):
+        def __init__(self, net):
+            super().__init__()
+            self.net, self.outputs = net, []
+
+        def forward(self, x):
+            self.outputs.append(self.net(x))
+            return self.outputs[-1]
+
+    net = Recording(build_depth_net(decoder="unet", full_scale=False))
+    terms = BDEdepthObjective(net, PoseNet(), ObjectiveConfig())(
+        batch, torch.Generator().manual_seed(0)
+    )
+    original, crop, permuted = net.outputs
+    assert set(crop) == {0, 1, 2, 3}
+    for term, view in (("ss_rc", crop), ("sd_rc", crop), ("ss_sp", permuted), ("sd_sp", permuted)):
+        (grad,) = torch.autograd.grad(terms[term], view[3], retain_graph=True)
+        assert grad.abs().sum() > 0, term
+    (grad,) = torch.autograd.grad(terms["sd_sp"], original[3], retain_graph=True)
+    assert grad.abs().sum() > 0  # distilled at the coarse scale too, both sides
