@@ -159,3 +159,24 @@ def test_multi_scale_decoder_trains_every_view_at_every_scale(batch):
         assert grad.abs().sum() > 0, term
     (grad,) = torch.autograd.grad(terms["sd_sp"], original[3], retain_graph=True)
     assert grad.abs().sum() > 0  # distilled at the coarse scale too, both sides
+
+
+def test_short_training_grows_depth_structure_from_the_flat_start(street_data, tmp_path):
+    """The untrained BDEdepth DepthNet predicts an almost flat map (spread std / mean of the
+    depth about 2e-5); trained with the default objective and precision its validation
+    prediction gains structure instead of staying flat, while its error falls."""
+    import json
+
+    from depth.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=str(street_data), out=str(tmp_path / "run"), height=64, width=96, batch_size=4,
+        max_steps=24, workers=0, preload=False, progress=False, threads=1, val_images=6,
+        checkpoint_every=1000,
+    )  # fmt: skip
+    train(cfg)
+    log = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    first, last = log[0], log[-1]
+    assert first["spread"] < 0.005  # near-flat after one epoch of two steps
+    assert last["spread"] > 0.02, [round(x["spread"], 4) for x in log]
+    assert last["abs_rel"] < first["abs_rel"]
