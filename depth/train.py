@@ -98,6 +98,8 @@ class TrainConfig:
     """AdamW learning rate (paper: 1e-4, then 1e-5 for the last quarter)"""
     lr_drop: float = 0.75
     """fraction of training after which the LR drops 10x (paper: 15 of 20 epochs)"""
+    warmup_steps: int = 0
+    """linear LR warm-up from lr / warmup-steps over the first steps (0: none, as released)"""
     weight_decay: float = 1e-2
     """AdamW weight decay (PyTorch's default)"""
     clip_grad: float = 0.0
@@ -204,6 +206,7 @@ class TrainConfig:
                 )
         for name, what in (
             ("max_steps", "0: the epochs decide"),
+            ("warmup_steps", "0: no warm-up"),
             ("time_budget_min", "minutes; 0: no limit"),
             ("weight_decay", "0: off"),
             ("clip_grad", "0: off"),
@@ -291,12 +294,13 @@ class EpochSampler(torch.utils.data.Sampler):
 
 def learning_rate(cfg: TrainConfig, step: int, total_steps: int, elapsed_s: float = 0.0) -> float:
     """The paper's schedule: ``lr``, then ``lr / 10`` for the last quarter of the steps (or of
-    the time budget, when one is set)."""
+    the time budget, when one is set); with ``warmup_steps``, ramped up linearly first."""
     if cfg.time_budget_min > 0:
         late = elapsed_s >= cfg.lr_drop * cfg.time_budget_min * 60.0
     else:
         late = step >= round(cfg.lr_drop * total_steps)
-    return cfg.lr * (0.1 if late else 1.0)
+    warm = min(1.0, (step + 1) / cfg.warmup_steps) if cfg.warmup_steps > 0 else 1.0
+    return cfg.lr * (0.1 if late else 1.0) * warm
 
 
 def step_generator(cfg: TrainConfig, step: int, rank: int) -> torch.Generator:

@@ -141,3 +141,15 @@ def test_cli_refuses_with_exit_2_and_writes_nothing(street_data, tmp_path):
     assert r.returncode == 2, r.stderr
     assert "--batch-size 64 is larger than the training split" in r.stderr, r.stderr
     assert not (big / "config.json").exists() and not big.exists()
+
+
+def test_warmup_ramps_the_learning_rate_then_the_paper_schedule_follows():
+    from depth.train import learning_rate
+
+    cfg = _config(lr=1e-4, warmup_steps=10)
+    lrs = [learning_rate(cfg, step, 100) for step in range(100)]
+    assert lrs[0] == pytest.approx(1e-5) and lrs[4] == pytest.approx(5e-5)
+    assert lrs[9] == lrs[74] == pytest.approx(1e-4) and lrs[75] == pytest.approx(1e-5)
+    assert [learning_rate(_config(lr=1e-4), s, 100) for s in (0, 74, 75)] == pytest.approx(
+        [1e-4, 1e-4, 1e-5]
+    )
