@@ -17,6 +17,7 @@ Peak memory is measured apart, one configuration per child process (its peak RSS
 | ``fp32 per-view``    | one pass per view       | float32              | NCHW          | foreach |
 | ``bf16 per-view``    | one pass per view       | bf16 autocast        | NCHW          | foreach |
 | ``default``          | one pass per view       | bf16 autocast        | channels-last | fused   |
+| ``bf16-encoder``     | one pass per view       | bf16, fp32 decoder   | channels-last | fused   |
 
 ``fp32 eager joint`` is the project's step before issue 11 (the baseline of the ratios);
 ``default`` is what ``train-depth`` runs with its default options. Targets (issue 11): default
@@ -43,6 +44,7 @@ CONFIGS = {
     "fp32 per-view": ("separate", "fp32", False, False),
     "bf16 per-view": ("separate", "bf16", False, False),
     "default": ("separate", "bf16", True, True),
+    "bf16-encoder": ("separate", "bf16-encoder", True, True),
 }
 BASELINE = "fp32 eager joint"
 
@@ -84,7 +86,8 @@ def make_step(name: str, preset: str, batch: dict):
             views_forward=views,
         ),
     )
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16")
+    depth_net.float32_decoder = precision == "bf16-encoder"
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision != "fp32")
     counter = [0]
 
     def step() -> None:

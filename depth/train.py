@@ -28,6 +28,7 @@ import torch
 import torch.distributed as dist
 
 PRESETS = ("bdedepth", "monodepth2")
+PRECISIONS = ("bf16", "bf16-encoder", "fp32")
 SATURATED_DISP = 1e-4
 """A sigmoid disparity whose maximum over a batch is below this has collapsed to max depth."""
 COLLAPSE_STEPS = 20
@@ -112,7 +113,7 @@ class TrainConfig:
     """local ImageNet resnet18 weights for the PoseNet"""
     precision: str = "bf16"
     """bf16 (autocast: the networks' convolutions in bfloat16, their disparity heads and the
-    losses in float32) or fp32"""
+    losses in float32), bf16-encoder (the DepthNet's decoder in float32 too) or fp32"""
     channels_last: bool = True
     """networks in channels-last memory format (faster convolutions on CPU and GPU)"""
     workers: int = 2
@@ -140,8 +141,10 @@ class TrainConfig:
             problems.append(f"mode must be M or MS, got {self.mode!r}")
         if self.preset not in PRESETS:
             problems.append(f"preset must be one of {PRESETS}, got {self.preset!r}")
-        if self.precision not in ("fp32", "bf16"):
-            problems.append(f"precision must be fp32 or bf16, got {self.precision!r}")
+        if self.precision not in PRECISIONS:
+            problems.append(
+                f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
+            )
         if self.dataset not in ("sim", "kitti"):
             problems.append(f"dataset must be sim or kitti, got {self.dataset!r}")
         for name in ("height", "width", "batch_size", "epochs"):
@@ -446,6 +449,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
     ).to(device)
     pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
+    depth_net.float32_decoder = cfg.precision == "bf16-encoder"
     if cfg.channels_last:
         depth_net = depth_net.to(memory_format=torch.channels_last)
         pose_net = pose_net.to(memory_format=torch.channels_last)
@@ -498,7 +502,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     writer = SummaryWriter(str(out / "tb"), purge_step=step) if rank == 0 else None
     if writer is not None and step == 0:
         writer.add_text("config", "\n".join(f"    {k}: {v}" for k, v in asdict(cfg).items()))
-    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision == "bf16")
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.precision != "fp32")
 
     def checkpoint(epoch: int) -> None:
         if rank == 0:

@@ -73,6 +73,9 @@ class DepthNet(nn.Module):
         self.config = config
         self.encoder = encoder
         self.decoder = decoder
+        self.float32_decoder = False
+        """Run the decoder in float32 when called under autocast (a training choice, not part
+        of the architecture: ``train-depth --precision bf16-encoder``)."""
 
     def forward(self, image: torch.Tensor) -> dict[int, torch.Tensor]:
         h, w = image.shape[-2:]
@@ -82,7 +85,11 @@ class DepthNet(nn.Module):
             raise ValueError(
                 f"input must be at least {MIN_INPUT_SIZE}x{MIN_INPUT_SIZE}, got {h}x{w}"
             )
-        return self.decoder(self.encoder(image), (h, w))
+        features = self.encoder(image)
+        if self.float32_decoder and torch.is_autocast_enabled(image.device.type):
+            with torch.autocast(image.device.type, enabled=False):
+                return self.decoder([f.float() for f in features], (h, w))
+        return self.decoder(features, (h, w))
 
 
 def build_encoder(
