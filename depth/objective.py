@@ -111,9 +111,7 @@ class BDEdepthObjective:
                 continue
             # PoseNet sees frames in temporal order; the pose of an earlier frame is inverted.
             first, second = (aug[f], aug[0]) if f < 0 else (aug[0], aug[f])
-            axis, trans = self.pose_net(first, second)  # PROBE-HACK
-            else:  # PROBE-HACK
-                axis, trans = self.pose_net(first, second)
+            axis, trans = self.pose_net(first, second)
             out[f] = pose_vec_to_matrix(axis.float(), trans.float(), invert=f < 0)
         return out
 
