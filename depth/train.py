@@ -28,7 +28,7 @@ import torch
 import torch.distributed as dist
 
 PRESETS = ("bdedepth", "monodepth2")
-PRECISIONS = ("bf16", "bf16-encoder", "fp32")
+PRECISIONS = ("auto", "bf16", "bf16-encoder", "fp32")
 SATURATED_DISP = 1e-4
 """A sigmoid disparity whose maximum over a batch is below this has collapsed to max depth."""
 COLLAPSE_STEPS = 20
@@ -111,9 +111,10 @@ class TrainConfig:
     """local ImageNet weights for the encoder (torchvision resnet18 / HRNet-W18-C file)"""
     pose_pretrained: str = ""
     """local ImageNet resnet18 weights for the PoseNet"""
-    precision: str = "bf16"
-    """bf16 (autocast: the networks' convolutions in bfloat16, their disparity heads and the
-    losses in float32), bf16-encoder (the DepthNet's decoder in float32 too) or fp32"""
+    precision: str = "auto"
+    """auto (bf16 with the grid decoder, fp32 with the U-Net: from random weights the U-Net rows
+    collapsed in bf16, docs/training.md), bf16 (autocast: the convolutions in bfloat16, the
+    disparity heads and the losses in float32), bf16-encoder (decoder in float32 too) or fp32"""
     channels_last: bool = True
     """networks in channels-last memory format (faster convolutions on CPU and GPU)"""
     workers: int = 2
@@ -168,6 +169,10 @@ class TrainConfig:
                 setattr(self, name, full)
         if not self.decoder:
             self.decoder = "grid" if full else "unet"
+        if self.precision == "auto":
+            # Measured (docs/training.md): the Monodepth2 U-Net rows saturated to max depth in
+            # bf16 in 3 of 8 seeded runs and in none of 3 in float32; the 5 grid-decoder runs did not.
+            self.precision = "bf16" if self.decoder == "grid" else "fp32"
         if self.distill and not (self.resize_crop or self.split_permute):
             if distill_asked is None:
                 self.distill = False  # both views off: nothing left to distil

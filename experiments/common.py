@@ -36,8 +36,9 @@ class Budget:
     """training width"""
     batch_size: int = 4
     """images per step"""
-    precision: str = "bf16"
-    """fp32 or bf16"""
+    precision: str = "auto"
+    """auto (train-depth's default: bf16 with the grid decoder, fp32 with the U-Net), bf16,
+    bf16-encoder or fp32"""
     threads: int = 1
     """torch threads per run"""
     device: str = "cpu"

@@ -153,3 +153,11 @@ def test_warmup_ramps_the_learning_rate_then_the_paper_schedule_follows():
     assert [learning_rate(_config(lr=1e-4), s, 100) for s in (0, 74, 75)] == pytest.approx(
         [1e-4, 1e-4, 1e-5]
     )
+
+
+def test_auto_precision_is_bf16_for_the_grid_decoder_and_fp32_for_the_unet():
+    assert _config().precision == "bf16"  # BDEdepth: grid decoder
+    assert _config(preset="monodepth2").precision == "fp32"
+    assert _config(decoder="unet", full_scale=False).precision == "fp32"  # ours w/o DEDNet
+    assert _config(preset="monodepth2", decoder="grid").precision == "bf16"
+    assert _config(preset="monodepth2", precision="bf16").precision == "bf16"  # asked for
