@@ -74,6 +74,17 @@ STREET = [
 ]  # fmt: skip
 
 
+def nan_mean(values: list[float]) -> float:
+    """Mean over the seeds that have the value (a collapsed run has no spread or minutes)."""
+    kept = [v for v in values if not np.isnan(v)]
+    return float(np.mean(kept)) if kept else float("nan")
+
+
+def nan_std(values: list[float]) -> float:
+    kept = [v for v in values if not np.isnan(v)]
+    return float(np.std(kept)) if kept else float("nan")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", type=Path, default=Path("data/street"), help="street dataset")
@@ -126,8 +137,8 @@ def main(argv=None) -> int:
             )  # fmt: skip
         results.append(
             {"name": name, "title": title, "options": opts, "paper_abs_rel": paper, "seeds": per_seed,
-             **{k: float(np.mean([r[k] for r in per_seed])) for k in METRICS},
-             **{f"{k}_std": float(np.std([r[k] for r in per_seed])) for k in METRICS}}
+             **{k: nan_mean([r[k] for r in per_seed]) for k in METRICS},
+             **{f"{k}_std": nan_std([r[k] for r in per_seed]) for k in METRICS}}
         )  # fmt: skip
 
     def cell(r: dict, k: str, digits: int) -> str:
@@ -142,7 +153,7 @@ def main(argv=None) -> int:
     table = [
         [r["title"], cell(r, "abs_rel", 3), cell(r, "sq_rel", 3), cell(r, "rmse", 3),
          cell(r, "delta1", 3), cell(r, "dbe_acc", 2), cell(r, "spread", 2),
-         f"{np.mean([x['train_minutes'] for x in r['seeds']]):.1f}", f"{r['paper_abs_rel']:.3f}",
+         f"{nan_mean([x['train_minutes'] for x in r['seeds']]):.1f}", f"{r['paper_abs_rel']:.3f}",
          "; ".join(f"seed {x['seed']}: {x['note']}" for x in r["seeds"] if x["note"])]
         for r in results
     ]  # fmt: skip
