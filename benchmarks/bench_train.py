@@ -63,11 +63,11 @@ def make_step(name: str, preset: str, batch: dict):
     import torch
 
     from depth.networks import PoseNet, build_depth_net
-    from depth.objective import BDEdepthObjective, ObjectiveConfig
-    from depth.train import TrainConfig, step_generator
+    from depth.objective import BDEdepthObjective
+    from depth.train import TrainConfig, objective_config, step_generator
 
     views, precision, channels_last, fused = CONFIGS[name]
-    cfg = TrainConfig(data="unused", out="unused", preset=preset)
+    cfg = TrainConfig(data="unused", out="unused", preset=preset, views_forward=views)
     torch.manual_seed(0)
     depth_net = build_depth_net(cfg.backbone, cfg.decoder, cfg.full_scale)
     pose_net = PoseNet()
@@ -76,16 +76,7 @@ def make_step(name: str, preset: str, batch: dict):
         pose_net = pose_net.to(memory_format=torch.channels_last)
     params = list(depth_net.parameters()) + list(pose_net.parameters())
     opt = torch.optim.AdamW(params, lr=1e-4, fused=fused or None, foreach=None if fused else True)
-    objective = BDEdepthObjective(
-        depth_net,
-        pose_net,
-        ObjectiveConfig(
-            resize_crop=cfg.resize_crop,
-            split_permute=cfg.split_permute,
-            distill=cfg.distill,
-            views_forward=views,
-        ),
-    )
+    objective = BDEdepthObjective(depth_net, pose_net, objective_config(cfg))
     depth_net.float32_decoder = precision == "bf16-encoder"
     autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision != "fp32")
     counter = [0]

@@ -311,6 +311,23 @@ def learning_rate(cfg: TrainConfig, step: int, total_steps: int, elapsed_s: floa
     return cfg.lr * (0.1 if late else 1.0) * warm
 
 
+def objective_config(cfg: TrainConfig):
+    """The ``depth.objective.ObjectiveConfig`` that a run of ``cfg`` trains with."""
+    from depth.objective import ObjectiveConfig
+
+    return ObjectiveConfig(
+        resize_crop=cfg.resize_crop,
+        split_permute=cfg.split_permute,
+        distill=cfg.distill,
+        detach=cfg.detach,
+        views_forward=cfg.views_forward,
+        sp_smooth=cfg.sp_smooth,
+        rc_distill=cfg.rc_distill,
+        min_depth=cfg.min_depth,
+        max_depth=cfg.max_depth,
+    )
+
+
 def step_generator(cfg: TrainConfig, step: int, rank: int) -> torch.Generator:
     """The augmentation / auto-mask random stream of one step."""
     g = torch.Generator()
@@ -404,7 +421,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
 
     from depth.data import collate, steps_per_epoch
     from depth.networks import PoseNet, build_depth_net
-    from depth.objective import BDEdepthObjective, ObjectiveConfig
+    from depth.objective import BDEdepthObjective
     from envs.io import atomic_write_json
 
     # -- processes and seeding
@@ -492,17 +509,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     objective = BDEdepthObjective(
         depth_net,
         pose_net,
-        ObjectiveConfig(
-            resize_crop=cfg.resize_crop,
-            split_permute=cfg.split_permute,
-            distill=cfg.distill,
-            detach=cfg.detach,
-            views_forward=cfg.views_forward,
-            sp_smooth=cfg.sp_smooth,
-            rc_distill=cfg.rc_distill,
-            min_depth=cfg.min_depth,
-            max_depth=cfg.max_depth,
-        ),
+        objective_config(cfg),
     )
     writer = SummaryWriter(str(out / "tb"), purge_step=step) if rank == 0 else None
     if writer is not None and step == 0:
