@@ -171,7 +171,7 @@ class TrainConfig:
             self.decoder = "grid" if full else "unet"
         if self.precision == "auto":
             # Measured (docs/training.md): the Monodepth2 U-Net rows saturated to max depth in
-            # bf16 in 3 of 8 seeded runs and in none of 3 in float32; the 5 grid-decoder runs did not.
+            # bf16 in 3 of 8 seeded runs and in none of 3 in float32; the 6 grid-decoder runs did not.
             self.precision = "bf16" if self.decoder == "grid" else "fp32"
         if self.distill and not (self.resize_crop or self.split_permute):
             if distill_asked is None:
