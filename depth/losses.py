@@ -59,17 +59,25 @@ the pseudo label; default), ``"student"`` (the original view's ``D_t``) or ``"no
 # Photometric error, eqs. (3)-(4)
 
 
+def box_mean3(x: torch.Tensor) -> torch.Tensor:
+    """The mean of every 3x3 window, ``(B, C, H, W) -> (B, C, H - 2, W - 2)``: the values of
+    ``F.avg_pool2d(x, 3, 1)`` (up to float rounding), as two passes of three shifted sums, which
+    on this CPU run several times faster than ``avg_pool2d`` forward and backward."""
+    rows = x[:, :, :-2] + x[:, :, 1:-1] + x[:, :, 2:]
+    return (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]) / 9.0
+
+
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Per-pixel SSIM ``(B, C, H, W)`` of two images ``(B, C, H, W)`` over 3x3 windows of the
     reflection-padded images, with population (co)variances and ``C1 = 0.01^2``,
     ``C2 = 0.03^2``."""
     x = F.pad(x, (1, 1, 1, 1), mode="reflect")
     y = F.pad(y, (1, 1, 1, 1), mode="reflect")
-    mu_x = F.avg_pool2d(x, 3, 1)
-    mu_y = F.avg_pool2d(y, 3, 1)
-    sigma_x = F.avg_pool2d(x * x, 3, 1) - mu_x**2
-    sigma_y = F.avg_pool2d(y * y, 3, 1) - mu_y**2
-    sigma_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
+    mu_x = box_mean3(x)
+    mu_y = box_mean3(y)
+    sigma_x = box_mean3(x * x) - mu_x**2
+    sigma_y = box_mean3(y * y) - mu_y**2
+    sigma_xy = box_mean3(x * y) - mu_x * mu_y
     num = (2 * mu_x * mu_y + SSIM_C1) * (2 * sigma_xy + SSIM_C2)
     den = (mu_x**2 + mu_y**2 + SSIM_C1) * (sigma_x + sigma_y + SSIM_C2)
     return num / den

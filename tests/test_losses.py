@@ -12,6 +12,7 @@ from depth.losses import (
     SSIM_C1,
     SSIM_C2,
     automask,
+    box_mean3,
     min_photometric_error,
     photometric_error,
     photometric_loss,
@@ -58,6 +59,20 @@ def test_ssim_matches_direct_computation():
     out = ssim(x, y).numpy()
     for c in range(2):
         np.testing.assert_allclose(out[0, c], _ssim_numpy(x[0, c].numpy(), y[0, c].numpy()))
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_box_mean_is_avg_pool_in_values_and_gradients(channels_last):
+    x = _rand(2, 3, 7, 9, seed=3)
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(box_mean3(x), torch.nn.functional.avg_pool2d(x, 3, 1))
+    xa, xb = x.clone().requires_grad_(), x.clone().requires_grad_()
+    g = _rand(2, 3, 5, 7, seed=4)
+    (box_mean3(xa) * g).sum().backward()
+    (torch.nn.functional.avg_pool2d(xb, 3, 1) * g).sum().backward()
+    torch.testing.assert_close(xa.grad, xb.grad)
+    assert torch.autograd.gradcheck(box_mean3, (x[:1, :1].clone().requires_grad_(),))
 
 
 def test_photometric_error_known_value():

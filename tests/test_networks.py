@@ -240,3 +240,40 @@ def test_posenet_outputs_small_pose():
     assert (
         count_parameters(pose.decoder) == 256 * 512 + 256 + 2 * (256 * 256 * 9 + 256) + 6 * 256 + 6
     )
+
+
+@pytest.mark.parametrize(
+    ("dtype", "autocast"), [(torch.float64, False), (torch.float32, False), (torch.float32, True)]
+)
+def test_prelu_matches_torch_in_values_and_gradients(dtype, autocast):
+    """The grid decoder's PReLU (a faster backward on the CPU) gives nn.PReLU's output, input
+    gradient and slope gradient, in float64, float32 and under bf16 autocast."""
+    from torch import nn
+
+    from depth.networks.blocks import PReLU
+
+    torch.set_grad_enabled(True)  # this file's fixture turns it off
+    torch.manual_seed(0)
+    x = torch.randn(2, 5, 7, 9, dtype=dtype)
+    ours, ref = PReLU().to(dtype), nn.PReLU().to(dtype)
+    assert list(ours.state_dict()) == ["weight"] and ours.weight.item() == 0.25
+    outs = []
+    for m in (ours, ref):
+        m.weight.data.fill_(0.3)
+        xi = x.clone().requires_grad_()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            y = m(xi)
+        y.backward(torch.linspace(-1, 1, y.numel(), dtype=dtype).reshape(y.shape))
+        outs.append((y, xi.grad, m.weight.grad))
+    for a, b in zip(*outs, strict=True):
+        assert a.dtype == b.dtype
+        torch.testing.assert_close(a, b, rtol=1e-12 if dtype == torch.float64 else 1e-6, atol=0)
+
+
+def test_prelu_gradcheck():
+    from depth.networks.blocks import _PReLUFunction
+
+    torch.set_grad_enabled(True)
+    x = torch.randn(3, 4, 5, 6, dtype=torch.float64, requires_grad=True)
+    w = torch.tensor([0.2], dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(_PReLUFunction.apply, (x, w))

@@ -1,4 +1,5 @@
-"""Residual building blocks shared by the ResNet18 and HRNet18 encoders.
+"""Building blocks shared by the networks: residual blocks of the ResNet18 and HRNet18
+encoders, the decoders' disparity head and PReLU.
 
 Attribute names (``conv1``, ``bn1``, ``conv2``, ``bn2``, ``conv3``, ``bn3``, ``downsample``) are
 those of torchvision's ResNet and of the official HRNet code, so ImageNet state dicts load
@@ -23,6 +24,45 @@ def disparity_head(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
     computation as without autocast."""
     with torch.autocast(x.device.type, enabled=False):
         return torch.sigmoid(conv(F.pad(x.float(), (1, 1, 1, 1), mode="reflect")))
+
+
+class _PReLUFunction(torch.autograd.Function):
+    """``prelu(x, w)`` with one shared slope, and a backward made of two fused passes.
+
+    The same gradients as ``torch.prelu`` (``x > 0 ? g : w * g`` for the input, the sum of
+    ``g * min(x, 0)`` for the slope), but on this CPU the native backward kernel takes about 20
+    ms for a (4, 16, 96, 320) tensor where ``leaky_relu_backward`` plus a product and a sum take
+    about 2.5 ms: in the grid decoder's training step that was 15 % of the time."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x, w)
+        return torch.prelu(x, w)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x, w = ctx.saved_tensors
+        grad_x = torch.ops.aten.leaky_relu_backward(grad, x, w.item(), False)
+        grad_w = (grad * x.clamp_max(0)).sum()
+        return grad_x, grad_w.to(w.dtype).reshape(w.shape)
+
+
+class PReLU(nn.PReLU):
+    """``nn.PReLU`` with one slope (the same ``weight`` parameter, initial 0.25, and state-dict
+    key), whose backward on the CPU goes through :class:`_PReLUFunction`. Under autocast it
+    computes in the autocast dtype, as ``torch.prelu`` does; elsewhere it is ``nn.PReLU``."""
+
+    def __init__(self) -> None:
+        super().__init__(num_parameters=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        device = x.device.type
+        if device != "cpu" or not torch.is_grad_enabled():
+            return super().forward(x)
+        if torch.is_autocast_enabled(device):
+            x = x.to(torch.get_autocast_dtype(device))
+        with torch.autocast(device, enabled=False):
+            return _PReLUFunction.apply(x, self.weight.to(x.dtype))
 
 
 def conv3x3(in_channels: int, out_channels: int, stride: int = 1) -> nn.Conv2d:

@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from depth.networks.blocks import disparity_head
+from depth.networks.blocks import PReLU, disparity_head
 
 # Row width at full resolution; other rows are half the encoder width of their level.
 FULL_SCALE_ROW_CHANNELS = 16
@@ -42,9 +42,9 @@ class LateralBlock(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int) -> None:
         super().__init__()
-        self.act1 = nn.PReLU()
+        self.act1 = PReLU()
         self.conv1 = nn.Conv2d(in_channels, out_channels, 3, padding=1)
-        self.act2 = nn.PReLU()
+        self.act2 = PReLU()
         self.conv2 = nn.Conv2d(out_channels, out_channels, 3, padding=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -60,7 +60,7 @@ class UpsampleBlock(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int) -> None:
         super().__init__()
-        self.act = nn.PReLU()
+        self.act = PReLU()
         self.conv = nn.Conv2d(in_channels, out_channels, 3, padding=1)
 
     def forward(self, x: torch.Tensor, size: Sequence[int]) -> torch.Tensor:
