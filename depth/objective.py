@@ -147,7 +147,11 @@ class BDEdepthObjective:
                 terms["automask_kept"] = pe.mask.float().mean().detach()
         return torch.stack(per_scale).mean()
 
-    def __call__(self, batch: dict, generator: torch.Generator | None = None) -> dict:
+    def __call__(
+        self, batch: dict, generator: torch.Generator | None = None, lam_scale: float = 1.0
+    ) -> dict:
+        """The terms and ``loss`` of eq. (18) for ``batch``, with ``lambda * lam_scale`` as the
+        distillation weight (``train-depth --distill-ramp-steps`` ramps it up from 0)."""
         cfg = self.cfg
         color, aug, K = batch["color"], batch["color_aug"], batch["K"]
         target = color[0]
@@ -242,6 +246,6 @@ class BDEdepthObjective:
                     per_scale.append(L.sp_distillation_loss(depth0, depth_sp, detach=cfg.detach))
                 sd_sp = torch.stack(per_scale).mean()
                 terms["sd_sp"] = sd_sp
-        terms["loss"] = L.total_loss(ss, ss_rc, ss_sp, sd_rc, sd_sp, cfg.lam)
+        terms["loss"] = L.total_loss(ss, ss_rc, ss_sp, sd_rc, sd_sp, cfg.lam * lam_scale)
         terms["disp"] = disp.detach()
         return terms

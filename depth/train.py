@@ -101,6 +101,9 @@ class TrainConfig:
     """fraction of training after which the LR drops 10x (paper: 15 of 20 epochs)"""
     warmup_steps: int = 0
     """linear LR warm-up from lr / warmup-steps over the first steps (0: none, as released)"""
+    distill_ramp_steps: int = 0
+    """ramp the distillation weight lambda linearly from 0 over the first steps (0: constant
+    lambda from step 0, as released; a departure for training from random weights)"""
     weight_decay: float = 1e-2
     """AdamW weight decay (PyTorch's default)"""
     clip_grad: float = 0.0
@@ -215,6 +218,7 @@ class TrainConfig:
         for name, what in (
             ("max_steps", "0: the epochs decide"),
             ("warmup_steps", "0: no warm-up"),
+            ("distill_ramp_steps", "0: constant lambda"),
             ("time_budget_min", "minutes; 0: no limit"),
             ("weight_decay", "0: off"),
             ("clip_grad", "0: off"),
@@ -309,6 +313,14 @@ def learning_rate(cfg: TrainConfig, step: int, total_steps: int, elapsed_s: floa
         late = step >= round(cfg.lr_drop * total_steps)
     warm = min(1.0, (step + 1) / cfg.warmup_steps) if cfg.warmup_steps > 0 else 1.0
     return cfg.lr * (0.1 if late else 1.0) * warm
+
+
+def distill_scale(cfg: TrainConfig, step: int) -> float:
+    """The factor on lambda at ``step``: ``(step + 1) / distill_ramp_steps`` until it reaches 1
+    (always 1 without a ramp)."""
+    if cfg.distill_ramp_steps <= 0:
+        return 1.0
+    return min(1.0, (step + 1) / cfg.distill_ramp_steps)
 
 
 def objective_config(cfg: TrainConfig):
@@ -587,7 +599,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
             for g in optimizer.param_groups:
                 g["lr"] = lr
             with autocast:
-                terms = objective(batch, step_generator(cfg, step, rank))
+                terms = objective(batch, step_generator(cfg, step, rank), distill_scale(cfg, step))
             loss = terms["loss"]
             if not torch.isfinite(loss):
                 if rank == 0:

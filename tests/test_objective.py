@@ -68,6 +68,23 @@ def test_untrained_depth_net_is_not_constant_in_bf16(batch, decoder, full_scale)
         assert bf16.to(torch.bfloat16).unique().numel() == 1  # what a bf16 head would give
 
 
+def test_lambda_scale_weights_only_the_distillation_terms(batch):
+    """``lam_scale`` multiplies lambda of eq. (18): at 0 the loss is the three views' mean
+    self-supervised loss, at 1 it adds lambda times both distillation terms."""
+    torch.manual_seed(0)
+    net, pose = build_depth_net(), PoseNet()
+    objective = BDEdepthObjective(net, pose, ObjectiveConfig())
+    with torch.no_grad():
+        terms = {k: objective(batch, torch.Generator().manual_seed(0), k) for k in (0.0, 0.5, 1.0)}
+    t = terms[1.0]
+    ss = (t["ss"] + t["ss_rc"] + t["ss_sp"]) / 3
+    assert t["sd_rc"] > 0 and t["sd_sp"] > 0
+    torch.testing.assert_close(terms[0.0]["loss"], ss)
+    for k in (0.5, 1.0):
+        expected = ss + k * L.LAMBDA * (t["sd_rc"] + t["sd_sp"])
+        torch.testing.assert_close(terms[k]["loss"], expected)
+
+
 def test_crop_box_is_the_shown_region_rounded():
     """The rounded box of the distillation lies within a pixel of the region the crop view
     shows (``x0 / f_s`` to ``(x0 + W) / f_s`` in pixel edges) and inside the image."""

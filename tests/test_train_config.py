@@ -37,6 +37,7 @@ REFUSED = [
     ({"lr_drop": 1.5}, "--lr-drop", "(0, 1]"),
     ({"weight_decay": -0.01}, "--weight-decay", "0 or more"),
     ({"clip_grad": -1.0}, "--clip-grad", "0 or more"),
+    ({"distill_ramp_steps": -10}, "--distill-ramp-steps", "0 or more"),
     ({"val_images": -1}, "--val-images", "0 or more"),
     ({"workers": -1}, "--workers", "0 or more"),
     ({"threads": -2}, "--threads", "0 or more"),
@@ -153,6 +154,14 @@ def test_warmup_ramps_the_learning_rate_then_the_paper_schedule_follows():
     assert [learning_rate(_config(lr=1e-4), s, 100) for s in (0, 74, 75)] == pytest.approx(
         [1e-4, 1e-4, 1e-5]
     )
+
+
+def test_distillation_ramp_scales_lambda_from_zero():
+    from depth.train import distill_scale
+
+    cfg = _config(distill_ramp_steps=4)
+    assert [distill_scale(cfg, s) for s in range(6)] == pytest.approx([0.25, 0.5, 0.75, 1, 1, 1])
+    assert distill_scale(_config(), 0) == 1.0
 
 
 def test_auto_precision_is_bf16_for_the_grid_decoder_and_fp32_for_the_unet():
