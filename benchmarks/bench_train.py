@@ -11,22 +11,27 @@ for ``--rounds`` rounds of ``--steps`` timed steps each (after one warm-up step)
 machine whose speed drifts treats them alike, and the fastest round of each is compared.
 Peak memory is measured apart, one configuration per child process (its peak RSS over a step).
 
-| configuration        | views (DepthNet passes) | precision            | layout        | AdamW   |
-|----------------------|-------------------------|----------------------|---------------|---------|
-| ``fp32 eager joint`` | one concatenated pass   | float32              | NCHW          | foreach |
-| ``fp32 per-view``    | one pass per view       | float32              | NCHW          | foreach |
-| ``bf16 per-view``    | one pass per view       | bf16 autocast        | NCHW          | foreach |
-| ``default``          | one pass per view       | bf16 autocast        | channels-last | fused   |
-| ``bf16-encoder``     | one pass per view       | bf16, fp32 decoder   | channels-last | fused   |
+| configuration        | views (DepthNet passes) | precision          | layout        | AdamW   | kernels |
+|----------------------|-------------------------|--------------------|---------------|---------|---------|
+| ``fp32 eager joint`` | one concatenated pass   | float32            | NCHW          | foreach | native  |
+| ``fp32 per-view``    | one pass per view       | float32            | NCHW          | foreach | native  |
+| ``bf16 per-view``    | one pass per view       | bf16 autocast      | NCHW          | foreach | native  |
+| ``default native``   | one pass per view       | bf16 autocast      | channels-last | fused   | native  |
+| ``default``          | one pass per view       | bf16 autocast      | channels-last | fused   | ours    |
+| ``bf16-encoder``     | one pass per view       | bf16, fp32 decoder | channels-last | fused   | ours    |
 
 ``fp32 eager joint`` is the project's step before issue 11 (the baseline of the ratios);
-``default`` is what ``train-depth`` runs with its default options. Targets (issue 11): default
+``default`` is what ``train-depth`` runs with its default options. Kernels: ``native`` is
+``nn.PReLU`` and SSIM's 3x3 means by ``F.avg_pool2d``, as before issue 11; ``ours`` is
+``depth.networks.blocks.PReLU`` (a two-pass backward) and ``depth.losses.box_mean3``
+(shifted sums): the same values and gradients, faster on this CPU. Targets (issue 11): default
 / baseline >= 2.2 at 320x96 and >= 1.5 at 640x192; per-view / joint within 10 %.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -38,13 +43,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# name -> (views_forward, precision, channels_last, fused AdamW)
+# name -> (views_forward, precision, channels_last, fused AdamW, native kernels)
 CONFIGS = {
-    "fp32 eager joint": ("joint", "fp32", False, False),
-    "fp32 per-view": ("separate", "fp32", False, False),
-    "bf16 per-view": ("separate", "bf16", False, False),
-    "default": ("separate", "bf16", True, True),
-    "bf16-encoder": ("separate", "bf16-encoder", True, True),
+    "fp32 eager joint": ("joint", "fp32", False, False, True),
+    "fp32 per-view": ("separate", "fp32", False, False, True),
+    "bf16 per-view": ("separate", "bf16", False, False, True),
+    "default native": ("separate", "bf16", True, True, True),
+    "default": ("separate", "bf16", True, True, False),
+    "bf16-encoder": ("separate", "bf16-encoder", True, True, False),
 }
 BASELINE = "fp32 eager joint"
 
@@ -58,6 +64,38 @@ def fixed_batch(data: Path, h: int, w: int, batch: int, mode: str) -> dict:
     return collate([ds[i] for i in range(batch)])
 
 
+@contextlib.contextmanager
+def native_kernels(on: bool):
+    """SSIM's 3x3 means by ``F.avg_pool2d`` while ``on`` (the step before issue 11)."""
+    import torch.nn.functional as F
+
+    from depth import losses
+
+    fast = losses.box_mean3
+    if on:
+        losses.box_mean3 = lambda x: F.avg_pool2d(x, 3, 1)
+    try:
+        yield
+    finally:
+        losses.box_mean3 = fast
+
+
+def with_native_prelu(net):
+    """``net`` with each ``depth.networks.blocks.PReLU`` replaced by an ``nn.PReLU`` of the same
+    slope."""
+    from torch import nn
+
+    from depth.networks.blocks import PReLU
+
+    for module in list(net.modules()):
+        for key, child in module.named_children():
+            if isinstance(child, PReLU):
+                native = nn.PReLU()
+                native.weight.data.copy_(child.weight.data)
+                setattr(module, key, native)
+    return net
+
+
 def make_step(name: str, preset: str, batch: dict):
     """A closure running one training step of configuration ``name``."""
     import torch
@@ -66,10 +104,12 @@ def make_step(name: str, preset: str, batch: dict):
     from depth.objective import BDEdepthObjective
     from depth.train import TrainConfig, objective_config, step_generator
 
-    views, precision, channels_last, fused = CONFIGS[name]
+    views, precision, channels_last, fused, native = CONFIGS[name]
     cfg = TrainConfig(data="unused", out="unused", preset=preset, views_forward=views)
     torch.manual_seed(0)
     depth_net = build_depth_net(cfg.backbone, cfg.decoder, cfg.full_scale)
+    if native:
+        depth_net = with_native_prelu(depth_net)
     pose_net = PoseNet()
     if channels_last:
         depth_net = depth_net.to(memory_format=torch.channels_last)
@@ -82,7 +122,7 @@ def make_step(name: str, preset: str, batch: dict):
     counter = [0]
 
     def step() -> None:
-        with autocast:
+        with native_kernels(native), autocast:
             loss = objective(batch, step_generator(cfg, counter[0], 0))["loss"]
         opt.zero_grad(set_to_none=True)
         loss.backward()

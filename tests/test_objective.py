@@ -197,3 +197,26 @@ def test_short_training_grows_depth_structure_from_the_flat_start(street_data, t
     assert first["spread"] < 0.005  # near-flat after one epoch of two steps
     assert last["spread"] > 0.02, [round(x["spread"], 4) for x in log]
     assert last["abs_rel"] < first["abs_rel"]
+
+
+def test_native_and_fast_kernels_give_the_same_training_gradients(batch):
+    """benchmarks/bench_train.py times the step before issue 11 with nn.PReLU and avg_pool2d:
+    in float32 it is the same computation as today's kernels, to float rounding."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_train import native_kernels, with_native_prelu
+
+    grads = []
+    for native in (False, True):
+        torch.manual_seed(0)
+        net, pose = build_depth_net(), PoseNet()
+        if native:
+            net = with_native_prelu(net)
+        assert any(type(m) is torch.nn.PReLU for m in net.modules()) == native
+        with native_kernels(native):
+            loss = BDEdepthObjective(net, pose)(batch, torch.Generator().manual_seed(0))["loss"]
+        loss.backward()
+        grads.append(torch.cat([p.grad.flatten() for p in net.parameters()]))
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-4, atol=1e-6)
