@@ -394,11 +394,13 @@ def save_run_checkpoint(
     val: dict | None,
     *,
     resume_state: bool = True,
+    train_seconds: float = 0.0,
 ) -> None:
     """Write a run checkpoint (``depth.checkpoint`` layout, loadable with ``weights_only``).
 
     ``resume_state=True`` (``last.pth``): what an exact ``--resume`` needs, the networks plus
-    the AdamW state, step, epoch, best abs_rel and last validation. ``resume_state=False``
+    the AdamW state, step, epoch, best abs_rel, last validation and the seconds trained so far
+    (a ``--time-budget-min`` run resumes with what is left of its budget). ``resume_state=False``
     (``best.pth``, files for inference): the networks, their metadata (size, depth range,
     config), the step and the validation numbers only. The AdamW moments are twice the
     networks' size (244 of 366 MB at ResNet18), and nothing resumes from a best file."""
@@ -407,7 +409,12 @@ def save_run_checkpoint(
     unwrap = lambda m: m.module if hasattr(m, "module") else m  # noqa: E731
     extra = {"step": step, "val": val or {}}
     if resume_state:
-        extra |= {"optimizer": optimizer.state_dict(), "epoch": epoch, "best_abs_rel": best}
+        extra |= {
+            "optimizer": optimizer.state_dict(),
+            "epoch": epoch,
+            "best_abs_rel": best,
+            "train_seconds": train_seconds,
+        }
     save_checkpoint(
         path,
         unwrap(depth_net),
@@ -490,7 +497,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     params = list(depth_net.parameters()) + list(pose_net.parameters())
     # The fused kernel does AdamW's update in one pass over each parameter (same update).
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
-    step, best, last_val = 0, math.inf, None
+    step, best, last_val, trained_s = 0, math.inf, None, 0.0
     if resume and last_path.exists():
         from depth.checkpoint import load_checkpoint, load_released
 
@@ -510,6 +517,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         optimizer.load_state_dict(ck.extra["optimizer"])
         step, best = int(ck.extra["step"]), float(ck.extra["best_abs_rel"])
         last_val = ck.extra.get("val") or None
+        trained_s = float(ck.extra.get("train_seconds", 0.0))
         if rank == 0:
             print(f"resumed {last_path} at step {step}", file=sys.stderr)
     if world > 1:
@@ -531,15 +539,16 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     def checkpoint(epoch: int) -> None:
         if rank == 0:
             save_run_checkpoint(
-                last_path, cfg, depth_net, pose_net, optimizer, step, epoch, best, last_val
-            )
+                last_path, cfg, depth_net, pose_net, optimizer, step, epoch, best, last_val,
+                train_seconds=time.perf_counter() - t_start,
+            )  # fmt: skip
 
     # A time budget is what ends such a run: the bar then counts its seconds (with a true ETA)
     # and shows the step beside, instead of a step total that is only an upper bound.
     timed = cfg.time_budget_min > 0
     bar = tqdm(
         total=round(cfg.time_budget_min * 60) if timed else total,
-        initial=0 if timed else step,
+        initial=round(trained_s) if timed else step,
         unit="s" if timed else "step",
         desc="train-depth (time budget)" if timed else "train-depth",
         dynamic_ncols=True,
@@ -551,7 +560,7 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         ),
     )
     t_data = t_step = 0.0
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() - trained_s  # a resumed run counts the time it trained before
     out_of_time = False
     losses: list[float] = []
     dead_steps = 0  # consecutive steps with a saturated (collapsed) disparity

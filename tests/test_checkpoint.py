@@ -406,6 +406,14 @@ def test_run_best_holds_the_networks_only_and_last_resumes(street_data, tmp_path
     depth = DepthEstimator.from_checkpoint(best).predict(rgb)
     assert depth.shape == (1, *rgb.shape[:2]) and np.isfinite(depth).all()
 
+    # A time-budgeted run resumes with what is left of its budget: none here, no more steps.
+    trained = raw_last["train_seconds"]
+    assert trained > 0
+    budget = dataclasses.replace(cfg, max_steps=50, time_budget_min=trained / 2 / 60)
+    with torch.enable_grad():
+        again = train(budget, resume=True)
+    assert again["step"] == 1 and again["train_seconds"] >= trained
+
     other = tmp_path / "other"
     other.mkdir()
     shutil.copy(best, other / "last.pth")
