@@ -86,6 +86,15 @@ def checkpoint_step(run: Path) -> int:
     return int(torch.load(path, map_location="cpu", weights_only=True).get("step", 0))
 
 
+def trained_seconds(run: Path) -> float:
+    """The wall-clock seconds ``run/last.pth`` had trained when it was saved (0 without one)."""
+    path = run / "last.pth"
+    if not path.is_file():
+        return 0.0
+    ck = torch.load(path, map_location="cpu", weights_only=True)
+    return float(ck.get("train_seconds", 0.0))
+
+
 def record_collapse(run: Path) -> int:
     """Mark ``run`` as collapsed (``collapsed.json``); returns the step it is scored at."""
     step = checkpoint_step(run)

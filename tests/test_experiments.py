@@ -125,3 +125,28 @@ def test_a_saturated_checkpoint_is_found_collapsed(street_data, tmp_path):
         save_checkpoint(run / "last.pth", net, height=64, width=96, use_stereo=False)
         assert mark_if_collapsed(run, street_data) == (name == "dead")
         assert (collapsed_at(run) is not None) == (name == "dead")
+
+
+def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, capsys):
+    from experiments import equal_time
+    from experiments.common import trained_seconds
+
+    out = tmp_path / "eq"
+    argv = ["--data", str(street_data), "--out", str(out), "--minutes", "0.05", "--seeds", "0",
+            "--height", "64", "--width", "96", "--batch-size", "2",
+            "--variant", "ramp", "--distill-ramp-steps 3"]  # fmt: skip
+    assert equal_time.main(argv) == 0
+    table = json.loads((out / "equal_time.json").read_text())
+    assert [r["name"] for r in table["rows"]] == ["monodepth2", "bdedepth", "ramp"]
+    for row in table["rows"]:
+        run = out / "seed0" / row["name"]
+        cfg = json.loads((run / "config.json").read_text())
+        assert cfg["time_budget_min"] == 0.05 and trained_seconds(run) >= 3.0
+        report = json.loads((run / "report_street" / "metrics.json").read_text())
+        assert row["abs_rel"] == report["metrics"]["abs_rel"] and row["steps"] >= 1
+        assert row["band_0_10"] == report["bins"][0]["abs_rel"]
+    ramp = json.loads((out / "seed0" / "ramp" / "config.json").read_text())
+    assert (ramp["distill_ramp_steps"], ramp["decoder"]) == (3, "grid")
+    capsys.readouterr()
+    assert equal_time.main(argv) == 0  # everything done: nothing trains again
+    assert "[start]" not in capsys.readouterr().out

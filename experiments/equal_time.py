@@ -1,0 +1,188 @@
+"""BDEdepth against Monodepth2 at equal wall clock, on the generated street data.
+
+For each seed, the rows (the two presets, and any ``--variant``) train at the same time for
+``--minutes`` of wall clock with one torch thread each, so that they share the machine alike;
+each is then scored on the street test split against the exact depth (``sim`` protocol,
+median scaling): the metrics, AbsRel per distance band, the depth-boundary errors, the depth
+spread of its last validation and the steps it reached in the time.
+
+On this project's 2-core CPU (docs/results.md)::
+
+    python experiments/equal_time.py --minutes 40 --seeds 0 1
+
+``--variant NAME "OPTIONS"`` adds a BDEdepth row with more ``train-depth`` options, e.g.
+``--variant ramp "--distill-ramp-steps 500"``. A killed experiment continues where it
+stopped: each run resumes with what is left of its time budget, and finished runs and reports
+are kept. The table goes to ``OUT/equal_time.md`` and ``OUT/equal_time.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from depth.eval_depth import markdown_table  # noqa: E402
+from experiments.ablation import STREET, nan_mean, nan_std  # noqa: E402
+from experiments.common import (  # noqa: E402
+    SIMDEPTH,
+    Job,
+    collapsed_at,
+    eval_job,
+    generate_if_missing,
+    last_validation,
+    load_metrics,
+    mark_if_collapsed,
+    row_note,
+    run_jobs,
+    trained_seconds,
+    write_result,
+)
+
+# (run name, row title, train-depth options)
+ROWS = [
+    ("monodepth2", "Monodepth2 (ResNet18 + U-Net)", ["--preset", "monodepth2"]),
+    ("bdedepth", "BDEdepth (ResNet18, full-scale + grid, RC + SP + SD)", ["--preset", "bdedepth"]),
+]
+BANDS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 80.0))
+METRICS = ("abs_rel", "sq_rel", "rmse", "delta1", "dbe_acc", "dbe_comp", "spread", "steps")
+METRICS += tuple(f"band_{lo:g}_{hi:g}" for lo, hi in BANDS)
+
+
+def train_args(args, seed: int) -> list[str]:
+    """The budget every row gets: ``--minutes`` of wall clock, no step limit in practice."""
+    return [
+        "--mode", "M", "--max-steps", "1000000", "--time-budget-min", str(args.minutes),
+        "--height", str(args.height), "--width", str(args.width),
+        "--batch-size", str(args.batch_size), "--precision", args.precision,
+        "--threads", str(args.threads), "--device", args.device, "--seed", str(seed),
+        "--workers", "1", "--val-images", "40", "--checkpoint-every", "50", "--no-progress",
+    ]  # fmt: skip
+
+
+def timed_train_job(name: str, data: Path, run: Path, opts: list[str], args, seed: int):
+    """The ``train-depth`` command of one row, or None when it has trained its minutes."""
+    if trained_seconds(run) >= args.minutes * 60 or collapsed_at(run) is not None:
+        return None
+    argv = [*SIMDEPTH, "train-depth", "--data", str(data), "--out", str(run)]
+    argv += [*opts, *train_args(args, seed)]
+    if (run / "last.pth").exists():
+        argv.append("--resume")
+    elif run.exists() and (run / "config.json").is_file():
+        shutil.rmtree(run)  # ours, killed before its first checkpoint: nothing to keep
+    return Job(name, argv, run.parent / f"{run.name}.log", run=run)
+
+
+def band_metrics(report: Path) -> dict:
+    """AbsRel of each distance band of ``BANDS`` from the report's ``bins``."""
+    bins = json.loads((report / "metrics.json").read_text()).get("bins") or []
+    out = {}
+    for lo, hi in BANDS:
+        hit = [b for b in bins if (b["lo"], b["hi"]) == (lo, hi)]
+        out[f"band_{lo:g}_{hi:g}"] = hit[0]["abs_rel"] if hit else float("nan")
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", type=Path, default=Path("data/street"), help="street dataset")
+    p.add_argument("--out", type=Path, default=Path("runs/equal_time"), help="runs and table")
+    p.add_argument("--minutes", type=float, default=40.0, help="wall clock of every run")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    p.add_argument("--height", type=int, default=96)
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "bf16-encoder", "fp32"))
+    p.add_argument("--threads", type=int, default=1, help="torch threads per run")
+    p.add_argument("--device", default="cpu")
+    p.add_argument(
+        "--variant",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("NAME", "OPTIONS"),
+        help="another BDEdepth row with these train-depth options (repeatable)",
+    )
+    args = p.parse_args(argv)
+    if args.minutes <= 0:
+        p.error(f"--minutes must be positive, got {args.minutes}")
+    rows = list(ROWS)
+    for name, opts in args.variant:
+        if not name.isidentifier() or name in {r[0] for r in rows}:
+            p.error(f"--variant name {name!r} must be a new identifier (rows: {rows})")
+        rows.append((name, f"BDEdepth, {opts}", ["--preset", "bdedepth", *opts.split()]))
+
+    generate_if_missing(args.data, STREET)
+    runs = {(name, s): args.out / f"seed{s}" / name for name, *_ in rows for s in args.seeds}
+    for s in args.seeds:  # the rows of a seed share the machine for the same minutes
+        jobs = [
+            timed_train_job(f"{title} (seed {s})", args.data, runs[name, s], opts, args, s)
+            for name, title, opts in rows
+        ]
+        if any(jobs) and not all(jobs):
+            print(
+                f"seed {s}: some rows already trained their minutes; the others train alone, "
+                "with more of the machine than their rivals had",
+                flush=True,
+            )
+        run_jobs(jobs, len(rows))
+    reports = {key: run / "report_street" for key, run in runs.items()}
+    run_jobs([eval_job(f"{n} (seed {s})", runs[n, s], args.data, "sim", reports[n, s],
+                       args.device) for (n, s) in runs], 1)  # fmt: skip
+
+    results = []
+    for name, title, opts in rows:
+        per_seed = []
+        for s in args.seeds:
+            run = runs[name, s]
+            mark_if_collapsed(run, args.data)
+            val = last_validation(run)
+            per_seed.append(
+                {"seed": s, **dict.fromkeys(METRICS, float("nan")), **load_metrics(reports[name, s]),
+                 **band_metrics(reports[name, s]), "spread": val.get("spread", float("nan")),
+                 "steps": val.get("step", float("nan")),
+                 "minutes": trained_seconds(run) / 60, "note": row_note(run, 0)}
+            )  # fmt: skip
+        results.append(
+            {"name": name, "title": title, "options": opts, "seeds": per_seed,
+             **{k: nan_mean([r[k] for r in per_seed]) for k in METRICS},
+             **{f"{k}_std": nan_std([r[k] for r in per_seed]) for k in METRICS}}
+        )  # fmt: skip
+
+    def cell(r: dict, k: str, digits: int) -> str:
+        if len(args.seeds) == 1:
+            return f"{r[k]:.{digits}f}"
+        return f"{r[k]:.{digits}f} ± {r[k + '_std']:.{digits}f}"
+
+    bands = [f"band_{lo:g}_{hi:g}" for lo, hi in BANDS]
+    header = ["model", "steps", "AbsRel ↓", "SqRel ↓", "RMSE ↓", "δ<1.25 ↑",
+              *(f"{lo:g}–{hi:g} m" for lo, hi in BANDS), "DBE acc ↓", "DBE comp ↓",
+              "depth spread", "note"]  # fmt: skip
+    table = [
+        [r["title"], cell(r, "steps", 0), cell(r, "abs_rel", 3), cell(r, "sq_rel", 3),
+         cell(r, "rmse", 3), cell(r, "delta1", 3), *(cell(r, b, 3) for b in bands),
+         cell(r, "dbe_acc", 2), cell(r, "dbe_comp", 2), cell(r, "spread", 2),
+         "; ".join(f"seed {x['seed']}: {x['note']}" for x in r["seeds"] if x["note"])]
+        for r in results
+    ]  # fmt: skip
+    seeds_text = (
+        f"seed {args.seeds[0]}" if len(args.seeds) == 1 else f"mean ± std over seeds {args.seeds}"
+    )
+    text = (
+        f"Budget: {args.minutes:g} minutes of wall clock per run, the rows of a seed at the "
+        f"same time, {args.threads} thread(s) each; {args.width}x{args.height}, batch "
+        f"{args.batch_size}, {args.precision}, M, {args.device}; {seeds_text}; data "
+        f"{args.data}; `sim` protocol, median scaling.\n\n"
+    )
+    text += "\n".join(markdown_table(header, table)) + "\n"
+    write_result(args.out, "equal_time", text, {"args": vars(args) | {"data": str(args.data),
+                 "out": str(args.out)}, "seeds": args.seeds, "rows": results})  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
