@@ -149,9 +149,14 @@ def warp(
     ``(B, 1, H, W)``, the relative pose ``T_t_to_s`` ``(B, 4, 4)`` and intrinsics ``K``
     ``(B, 3, 3)``: paper eq. (2), bilinear sampling with border padding."""
     h, w = depth.shape[-2:]
-    K3 = K[:, :3, :3]
-    grid = project(backproject(depth, torch.linalg.inv(K3)), K3, T_t_to_s, h, w)
-    return F.grid_sample(source, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    # In float32 even under autocast, which would round the matrix products to bf16 (pixel
+    # coordinates of 320 wide are spaced 2 apart in bf16).
+    with torch.autocast(depth.device.type, enabled=False):
+        K3 = K[:, :3, :3].float()
+        grid = project(backproject(depth.float(), torch.linalg.inv(K3)), K3, T_t_to_s.float(), h, w)
+        return F.grid_sample(
+            source.float(), grid, mode="bilinear", padding_mode="border", align_corners=False
+        )
 
 
 # --------------------------------------------------------------------------------------------

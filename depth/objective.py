@@ -98,6 +98,14 @@ class BDEdepthObjective:
 
     def __init__(self, depth_net, pose_net, config: ObjectiveConfig = ObjectiveConfig()) -> None:
         self.depth_net, self.pose_net, self.cfg = depth_net, pose_net, config
+        self._autocast: tuple[str, bool, torch.dtype] = ("cpu", False, torch.bfloat16)
+
+    def _net(self, net, *inputs):
+        """``net(*inputs)`` under the caller's autocast (bf16 training runs the networks in
+        bf16); everything else in the objective runs in float32."""
+        device, enabled, dtype = self._autocast
+        with torch.autocast(device, dtype=dtype, enabled=enabled):
+            return net(*inputs)
 
     def poses(self, batch: dict) -> dict:
         """``T_t->s`` ``(B, 4, 4)`` for every source frame id."""
@@ -111,7 +119,7 @@ class BDEdepthObjective:
                 continue
             # PoseNet sees frames in temporal order; the pose of an earlier frame is inverted.
             first, second = (aug[f], aug[0]) if f < 0 else (aug[0], aug[f])
-            axis, trans = self.pose_net(first, second)
+            axis, trans = self._net(self.pose_net, first, second)
             out[f] = pose_vec_to_matrix(axis.float(), trans.float(), invert=f < 0)
         return out
 
@@ -119,12 +127,12 @@ class BDEdepthObjective:
         """The DepthNet's float32 outputs ``{s: disp_s}`` for each view."""
         if self.cfg.views_forward == "joint":
             b = views[0].shape[0]
-            out = self.depth_net(torch.cat(views, 0))
+            out = self._net(self.depth_net, torch.cat(views, 0))
             return [
                 {s: d[k * b : (k + 1) * b].float() for s, d in out.items()}
                 for k in range(len(views))
             ]
-        return [{s: d.float() for s, d in self.depth_net(v).items()} for v in views]
+        return [{s: d.float() for s, d in self._net(self.depth_net, v).items()} for v in views]
 
     def _ss(self, disps, target, sources, poses, K, gen, smooth_images, identity, terms=None):
         """``L_ss`` of one view (eqs. 15-17) averaged over the decoder's scales: the auto-masked
@@ -151,7 +159,22 @@ class BDEdepthObjective:
         self, batch: dict, generator: torch.Generator | None = None, lam_scale: float = 1.0
     ) -> dict:
         """The terms and ``loss`` of eq. (18) for ``batch``, with ``lambda * lam_scale`` as the
-        distillation weight (``train-depth --distill-ramp-steps`` ramps it up from 0)."""
+        distillation weight (``train-depth --distill-ramp-steps`` ramps it up from 0).
+
+        Called under autocast, only the DepthNet and PoseNet run in its precision: the
+        geometry (pose matrices, back-projection and projection, whose matrix products autocast
+        would round to bf16, about 2.5 pixels of error in the sampling grid at 320x96), the
+        augmentations of the loss images and every loss stay in float32."""
+        device = batch["color"][0].device.type
+        self._autocast = (
+            device,
+            torch.is_autocast_enabled(device),
+            torch.get_autocast_dtype(device),
+        )
+        with torch.autocast(device, enabled=False):
+            return self._terms(batch, generator, lam_scale)
+
+    def _terms(self, batch: dict, generator: torch.Generator | None, lam_scale: float) -> dict:
         cfg = self.cfg
         color, aug, K = batch["color"], batch["color_aug"], batch["K"]
         target = color[0]

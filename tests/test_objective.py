@@ -85,6 +85,52 @@ def test_lambda_scale_weights_only_the_distillation_terms(batch):
         torch.testing.assert_close(terms[k]["loss"], expected)
 
 
+class _ImageDisparity(torch.nn.Module):
+    """A stand-in DepthNet whose disparity is a fixed float32 function of the image, the same
+    under autocast or not."""
+
+    def forward(self, x):
+        with torch.autocast("cpu", enabled=False):
+            return {0: 0.02 + 0.3 * x.float().mean(1, keepdim=True)}
+
+
+class _FixedPose(torch.nn.Module):
+    def forward(self, first, second):
+        b = first.shape[0]
+        return torch.tensor([[0.01, -0.02, 0.005]]).expand(b, 3), torch.tensor(
+            [[0.1, 0.0, -0.8]]
+        ).expand(b, 3)
+
+
+def test_under_bf16_autocast_only_the_networks_change_precision(batch):
+    """With networks whose outputs do not depend on the precision, the objective under bf16
+    autocast gives the float32 terms: warps, rectified poses and losses stay in float32
+    (autocast would round the projection's matrix products, about 2.5 px at 320x96)."""
+    objective = BDEdepthObjective(_ImageDisparity(), _FixedPose(), ObjectiveConfig())
+    fp32 = objective(batch, torch.Generator().manual_seed(0))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        bf16 = objective(batch, torch.Generator().manual_seed(0))
+    for key in ("ss", "ss_rc", "ss_sp", "sd_rc", "sd_sp", "loss"):
+        assert bf16[key].dtype == torch.float32, key
+        torch.testing.assert_close(bf16[key], fp32[key], rtol=1e-6, atol=1e-7, msg=key)
+
+
+def test_warp_under_autocast_is_float32():
+    from depth.geometry import warp
+
+    torch.manual_seed(0)
+    h, w = 24, 320
+    K = torch.tensor([[[0.58 * w, 0, w / 2], [0, 1.92 * h, h / 2], [0, 0, 1.0]]])
+    T = torch.eye(4)[None]
+    T[0, :3, 3] = torch.tensor([0.05, 0.0, -0.5])
+    src, depth = torch.rand(1, 3, h, w), 5 + 10 * torch.rand(1, 1, h, w)
+    ref = warp(src, depth, T, K)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = warp(src, depth, T, K)
+    assert out.dtype == torch.float32
+    torch.testing.assert_close(out, ref, rtol=0, atol=1e-6)
+
+
 def test_crop_box_is_the_shown_region_rounded():
     """The rounded box of the distillation lies within a pixel of the region the crop view
     shows (``x0 / f_s`` to ``(x0 + W) / f_s`` in pixel edges) and inside the image."""
