@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -47,8 +47,8 @@ class ObsConfig:
     """camera image height, pixels"""
     width: int = 320
     """camera image width, pixels"""
-    depth_checkpoint: str = ""
-    """depth checkpoint for --obs pred-depth"""
+    depth_checkpoint: str = field(default="", metadata={"aliases": ("--depth-model",)})
+    """depth checkpoint for --obs pred-depth: a file, or the name of a shipped model"""
     pred_scale: str = "auto"
     """scale of predicted depth: auto (metric for stereo-trained checkpoints, else none), metric, none (the network's scale times --depth-scale-factor) or median-true (privileged: rescaled by the exact depth)"""
     depth_scale_factor: float = 1.0
@@ -169,8 +169,12 @@ def load_estimator(cfg: ObsConfig):
     and the wrapper scale it runs under (``auto`` resolved)."""
     from depth.estimator import DepthEstimator
     from depth.networks.weights import CheckpointError
+    from depth.pretrained import resolve
 
-    path = cfg.depth_checkpoint
+    try:
+        path = str(resolve(cfg.depth_checkpoint))  # a file, or a shipped model's name
+    except CheckpointError as err:
+        raise UserError(f"--depth-checkpoint: {err}") from None
     if not os.path.isfile(path):
         raise UserError(f"--depth-checkpoint {path}: not found")
     try:

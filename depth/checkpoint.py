@@ -275,8 +275,11 @@ def load_checkpoint(
     """Read a checkpoint (ours or a released BDEdepth file) without building networks.
 
     Never runs code from the file (``weights_only=True``); ``map_location`` is always passed,
-    so CUDA-saved files load on a CPU-only machine."""
-    p = Path(path)
+    so CUDA-saved files load on a CPU-only machine. ``path`` may also be the name of a
+    shipped model (``depth.pretrained``), whose file is checked first."""
+    from depth.pretrained import resolve
+
+    p = resolve(path)
     raw = read_weights_file(p, map_location)
     if not isinstance(raw, Mapping):
         raise CheckpointError(f"{p}: a checkpoint is a dict, found {type(raw).__name__}")

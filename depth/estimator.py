@@ -158,12 +158,22 @@ class DepthEstimator:
         batch_size: int = 8,
         input_size: tuple[int, int] | None = None,
     ) -> DepthEstimator:
-        """Load a checkpoint (ours or a released BDEdepth file). ``backbone``, when given
-        (``"resnet18"`` / ``"hrnet18"``), must be the checkpoint's; ``input_size`` overrides
-        the training size the network runs at."""
+        """Load a checkpoint (ours, a released BDEdepth file, or a shipped model by name).
+        ``backbone``, when given (``"resnet18"`` / ``"hrnet18"``), must be the checkpoint's;
+        ``input_size`` overrides the training size the network runs at."""
         ckpt = load_checkpoint(path, map_location="cpu")
         net = ckpt.build_depth_net(backbone)
         return cls(net, ckpt.meta, device, fast, batch_size, input_size)
+
+    @classmethod
+    def from_pretrained(
+        cls, name: str, device: str | torch.device = "cpu", **kwargs
+    ) -> DepthEstimator:
+        """A depth model shipped with simdepth, by name (``depth.pretrained.known_models()``
+        lists them); the keyword arguments are ``from_checkpoint``'s."""
+        from depth.pretrained import model_path
+
+        return cls.from_checkpoint(model_path(name), device, **kwargs)
 
     @property
     def scale(self) -> str:

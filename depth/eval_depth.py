@@ -572,7 +572,11 @@ def parse_size(text: str) -> tuple[int, int]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--checkpoint", type=Path, required=True, metavar="CKPT", help="a depth checkpoint"
+        "--checkpoint",
+        type=Path,
+        required=True,
+        metavar="CKPT",
+        help="a depth checkpoint file, or the name of a shipped model",
     )
     parser.add_argument(
         "--data",
@@ -647,7 +651,10 @@ def _load_estimator(args: argparse.Namespace, input_size: tuple[int, int] | None
         raise UserError(f"not a torch device: {args.device!r} (try cpu or cuda)") from None
     if device.type == "cuda" and not torch.cuda.is_available():
         raise UserError("--device cuda given, but no CUDA device is available here")
-    if not args.checkpoint.is_file():
+    from depth.pretrained import looks_like_a_name
+
+    name = looks_like_a_name(str(args.checkpoint))
+    if not name and not args.checkpoint.is_file():
         raise UserError(f"--checkpoint {args.checkpoint}: not found")
     try:
         return DepthEstimator.from_checkpoint(args.checkpoint, device, input_size=input_size)

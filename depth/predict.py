@@ -29,10 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--checkpoint",
-        type=Path,
+        "--model",
+        dest="checkpoint",
         required=True,
         metavar="CKPT",
-        help="a simdepth or BDEdepth checkpoint",
+        help="a simdepth or BDEdepth checkpoint file, or the name of a shipped model",
     )
     parser.add_argument("--out", type=Path, default=Path("predictions"), help="output folder")
     parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")

@@ -29,6 +29,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "compare": ("depth.compare", "put several eval-depth reports side by side"),
     "predict": ("depth.predict", "predict depth for images, folders or videos with a checkpoint"),
+    "export-model": (
+        "depth.pretrained",
+        "write a depth model to ship with simdepth (DepthNet only, half precision), or --list",
+    ),
     "export-kitti-gt": (
         "depth.export_kitti_gt",
         "export KITTI ground-truth depth of a split to .npz",

@@ -26,25 +26,32 @@ def field_docs(cls) -> dict[str, str]:
 def add_dataclass_arguments(
     parser: argparse.ArgumentParser, cls, skip: tuple[str, ...] = ()
 ) -> None:
-    """One ``--field-name`` option per field of ``cls`` (bools as ``--x/--no-x``)."""
+    """One ``--field-name`` option per field of ``cls`` (bools as ``--x/--no-x``), plus the
+    other names in the field's ``metadata["aliases"]``."""
     # argparse expands "%" in help texts; a docstring's "5 %" must stay literal.
     docs = {k: v.replace("%", "%%") for k, v in field_docs(cls).items()}
     for f in fields(cls):
         if f.name in skip:
             continue
         flag = "--" + f.name.replace("_", "-")
+        aliases = tuple(f.metadata.get("aliases", ()))
         default = f.default if f.default is not MISSING else None
         kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "str")
         if kind in ("bool", "bool | None"):
             parser.add_argument(
                 flag,
+                *aliases,
                 action=argparse.BooleanOptionalAction,
                 default=default,
                 help=docs.get(f.name, ""),
             )
         else:
             parser.add_argument(
-                flag, type=_TYPES.get(kind, str), default=default, help=docs.get(f.name, "")
+                flag,
+                *aliases,
+                type=_TYPES.get(kind, str),
+                default=default,
+                help=docs.get(f.name, ""),
             )
 
 

@@ -1,0 +1,218 @@
+"""simdepth's own trained depth models, shipped with the package and loadable by name.
+
+>>> from depth import DepthEstimator
+>>> est = DepthEstimator.from_pretrained("indoor")      # or from_checkpoint("indoor")
+
+A shipped model is a checkpoint of the DepthNet alone with its weights in half precision, in
+``depth/pretrained/`` (the usual layout, so every loader reads it), listed in
+``depth/pretrained/MANIFEST.json`` with its size and SHA-256. Both are checked before a model
+is loaded, so a damaged or truncated file is named together with the way to restore it rather
+than failing deep inside ``torch.load``. Wherever simdepth takes a checkpoint path it also
+takes a model name: a string without a path separator or a ``.pth`` / ``.pt`` suffix that is
+not an existing file.
+
+``simdepth export-model --checkpoint RUN/best.pth --name NAME`` writes such a file from a
+training run and records it in the manifest.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from depth.networks.weights import CheckpointError
+
+MODEL_DIR = Path(__file__).resolve().parent / "pretrained"
+MANIFEST = "MANIFEST.json"
+
+
+class PretrainedModelError(CheckpointError):
+    """An unknown model name, or a shipped model file that is missing or damaged."""
+
+
+def known_models(model_dir: Path | None = None) -> dict[str, dict]:
+    """The manifest's entries: name -> ``{"file", "bytes", "sha256", "description", ...}``."""
+    path = Path(model_dir or MODEL_DIR) / MANIFEST
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as err:
+        raise PretrainedModelError(
+            f"{path} is not readable JSON ({err}); restore it with `git checkout -- {path}`"
+        ) from None
+    return dict(data.get("models", {}))
+
+
+def looks_like_a_name(text: str) -> bool:
+    """Whether ``text`` names a shipped model rather than a file (no separator, no weights
+    suffix, and no such file)."""
+    p = Path(text)
+    return (
+        os.sep not in text
+        and "/" not in text
+        and p.suffix not in (".pth", ".pt", ".ckpt")
+        and not p.exists()
+    )
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def model_path(name: str, model_dir: Path | None = None) -> Path:
+    """The checked file of the shipped model ``name``.
+
+    Raises ``PretrainedModelError`` for an unknown name (listing the known ones) and for a
+    file whose size or SHA-256 is not the manifest's (saying how to restore it)."""
+    models = known_models(model_dir)
+    if name not in models:
+        known = ", ".join(sorted(models)) or "none are shipped yet"
+        raise PretrainedModelError(
+            f"unknown depth model {name!r}: the shipped models are {known}; "
+            "or give the path of a checkpoint file"
+        )
+    entry = models[name]
+    path = Path(model_dir or MODEL_DIR) / entry["file"]
+    restore = (
+        f"restore it with `git checkout -- {_shown(path)}` in a simdepth clone, or reinstall "
+        "simdepth"
+    )
+    if not path.is_file():
+        raise PretrainedModelError(f"the shipped model {name!r} is missing: {path}; {restore}")
+    size = path.stat().st_size
+    if size != entry["bytes"]:
+        raise PretrainedModelError(
+            f"the shipped model file {path} is damaged: {size} bytes where {entry['bytes']} "
+            f"belong (truncated?); {restore}"
+        )
+    if _sha256(path) != entry["sha256"]:
+        raise PretrainedModelError(
+            f"the shipped model file {path} is damaged: its SHA-256 is not the manifest's; "
+            f"{restore}"
+        )
+    return path
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the current folder when it is below it."""
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def resolve(name_or_path: str | os.PathLike[str], model_dir: Path | None = None) -> Path:
+    """A checkpoint path as given, or the checked file of a shipped model's name."""
+    text = os.fspath(name_or_path)
+    if looks_like_a_name(text):
+        return model_path(text, model_dir)
+    return Path(text)
+
+
+def _write_json_atomic(path: Path, data: dict) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=1, sort_keys=True)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def export_model(
+    checkpoint: str | os.PathLike[str],
+    name: str,
+    model_dir: Path | None = None,
+    description: str = "",
+) -> Path:
+    """Write ``model_dir/{name}.pth`` from a training checkpoint (the DepthNet only, its
+    floating-point tensors in half precision, with the checkpoint's metadata, training config,
+    step and validation numbers) and record it in the manifest. Returns the file.
+
+    Refuses to replace a file the manifest does not list (simdepth did not write it)."""
+    import torch
+
+    from depth.checkpoint import load_checkpoint, save_checkpoint
+
+    if not name.isidentifier():
+        raise PretrainedModelError(f"a model name is a Python identifier, got {name!r}")
+    model_dir = Path(model_dir or MODEL_DIR)
+    model_dir.mkdir(parents=True, exist_ok=True)
+    out = model_dir / f"{name}.pth"
+    models = known_models(model_dir)
+    if out.exists() and models.get(name, {}).get("file") != out.name:
+        raise PretrainedModelError(
+            f"{out} exists and is not a model simdepth exported; move it away or pick another name"
+        )
+    ck = load_checkpoint(checkpoint)
+    net = ck.build_depth_net()
+    with torch.no_grad():
+        net = net.half()
+    m = ck.meta
+    extra = {k: ck.extra[k] for k in ("step", "val") if k in ck.extra}
+    save_checkpoint(
+        out, net, height=m.height, width=m.width, use_stereo=m.use_stereo,
+        min_depth=m.min_depth, max_depth=m.max_depth, depth_scale=m.depth_scale,
+        config=m.config, extra=extra,
+    )  # fmt: skip
+    models[name] = {
+        "file": out.name,
+        "bytes": out.stat().st_size,
+        "sha256": _sha256(out),
+        "description": description,
+        "scale": m.scale,
+        "input_size": [m.width, m.height],
+        "source": str(checkpoint),
+    }
+    _write_json_atomic(model_dir / MANIFEST, {"models": models})
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# CLI: simdepth export-model
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--checkpoint", default=None, help="a training run's checkpoint (best.pth)")
+    p.add_argument("--name", default=None, help="the model's name, e.g. street or indoor")
+    p.add_argument("--description", default="", help="one line for the manifest")
+    p.add_argument(
+        "--model-dir",
+        default=None,
+        help=f"where shipped models live (default: the package's, {MODEL_DIR})",
+    )
+    p.add_argument("--list", action="store_true", help="list the shipped models and stop")
+
+
+def run(args) -> int:
+    from envs.errors import UserError
+
+    model_dir = Path(args.model_dir) if args.model_dir else None
+    try:
+        if args.list:
+            models = known_models(model_dir)
+            if not models:
+                print("no shipped depth models")
+            for name, e in sorted(models.items()):
+                print(
+                    f"{name:10s} {e['bytes'] / 2**20:6.1f} MB  {e['scale']:8s} "
+                    f"{e['input_size'][0]}x{e['input_size'][1]}  {e.get('description', '')}"
+                )
+            return 0
+        if not args.checkpoint or not args.name:
+            raise UserError("give --checkpoint and --name (or --list)")
+        out = export_model(args.checkpoint, args.name, model_dir, args.description)
+    except CheckpointError as err:
+        raise UserError(str(err)) from None
+    print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MB); load it as {args.name!r}")
+    return 0
