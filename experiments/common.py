@@ -189,13 +189,19 @@ def row_note(run: Path, steps: int) -> str:
 
 
 def eval_job(
-    name: str, run: Path, data: Path, protocol: str, report: Path, device: str = "cpu"
+    name: str,
+    run: Path,
+    data: Path,
+    protocol: str,
+    report: Path,
+    device: str = "cpu",
+    checkpoint: str = "last.pth",
 ) -> Job | None:
     """The ``eval-depth`` command of one (model, test set), or None when the report exists."""
     if (report / "metrics.json").is_file():
         return None
     argv = [
-        *SIMDEPTH, "eval-depth", "--checkpoint", str(run / "last.pth"), "--data", str(data),
+        *SIMDEPTH, "eval-depth", "--checkpoint", str(run / checkpoint), "--data", str(data),
         "--protocol", protocol, "--out", str(report), "--device", device, "--no-progress",
     ]  # fmt: skip
     return Job(name, argv, report.parent / f"{report.name}.log")

@@ -150,3 +150,34 @@ def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, c
     capsys.readouterr()
     assert equal_time.main(argv) == 0  # everything done: nothing trains again
     assert "[start]" not in capsys.readouterr().out
+
+
+@pytest.mark.slow  # about a minute; `make test-slow` runs it
+def test_train_models_generates_trains_scores_unseen_worlds_and_exports(tmp_path):
+    from depth.pretrained import known_models
+    from experiments import train_models
+
+    out, models = tmp_path / "m", tmp_path / "models"
+    argv = ["--world", "indoor", "--out", str(out), "--minutes", "0.05", "--sequences", "3",
+            "--frames", "4", "--unseen-sequences", "1", "--model-dir", str(models),
+            "--gen-workers", "1", "--workers", "0"]  # fmt: skip
+    assert train_models.main(argv) == 0
+    card = json.loads((out / "indoor_card.json").read_text())
+    report = json.loads((out / "indoor_unseen_report" / "metrics.json").read_text())
+    assert card["metrics"]["abs_rel"] == report["metrics"]["abs_rel"]
+    assert report["checkpoint"]["path"].endswith("best.pth") and card["train_minutes"] >= 0.05
+    train_seeds = {
+        s["scene_seed"]
+        for s in json.loads((out / "data" / "indoor" / "manifest.json").read_text())[
+            "sequences"
+        ].values()
+    }
+    unseen_seeds = {
+        s["scene_seed"]
+        for s in json.loads((out / "data" / "indoor_unseen" / "manifest.json").read_text())[
+            "sequences"
+        ].values()
+    }
+    assert train_seeds and unseen_seeds and not train_seeds & unseen_seeds
+    entry = known_models(models)["indoor"]
+    assert entry["scale"] == "metric" and entry["input_size"] == [320, 96]
