@@ -133,11 +133,10 @@ def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, c
 
     out = tmp_path / "eq"
     argv = ["--data", str(street_data), "--out", str(out), "--minutes", "0.05", "--seeds", "0",
-            "--height", "64", "--width", "96", "--batch-size", "2",
-            "--variant", "ramp", "--distill-ramp-steps 3"]  # fmt: skip
+            "--height", "64", "--width", "96", "--batch-size", "2"]  # fmt: skip
     assert equal_time.main(argv) == 0
     table = json.loads((out / "equal_time.json").read_text())
-    assert [r["name"] for r in table["rows"]] == ["monodepth2", "bdedepth", "ramp"]
+    assert [r["name"] for r in table["rows"]] == ["monodepth2", "bdedepth"]
     for row in table["rows"]:
         run = out / "seed0" / row["name"]
         cfg = json.loads((run / "config.json").read_text())
@@ -145,11 +144,18 @@ def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, c
         report = json.loads((run / "report_street" / "metrics.json").read_text())
         assert row["abs_rel"] == report["metrics"]["abs_rel"] and row["steps"] >= 1
         assert row["band_0_10"] == report["bins"][0]["abs_rel"]
-    ramp = json.loads((out / "seed0" / "ramp" / "config.json").read_text())
-    assert (ramp["distill_ramp_steps"], ramp["decoder"]) == (3, "grid")
     capsys.readouterr()
     assert equal_time.main(argv) == 0  # everything done: nothing trains again
     assert "[start]" not in capsys.readouterr().out
+
+
+def test_equal_time_variants_are_named_rows(tmp_path, capsys):
+    from experiments import equal_time
+
+    for name in ("bdedepth", "not-a-name"):
+        with pytest.raises(SystemExit):
+            equal_time.main(["--out", str(tmp_path), "--variant", name, "--lr 1e-4"])
+        assert "must be a new identifier" in capsys.readouterr().err
 
 
 @pytest.mark.slow  # about a minute; `make test-slow` runs it
