@@ -114,10 +114,6 @@ class TrainConfig:
     """local ImageNet weights for the encoder (torchvision resnet18 / HRNet-W18-C file)"""
     pose_pretrained: str = ""
     """local ImageNet resnet18 weights for the PoseNet"""
-    decoder_init: str = "released"
-    """grid decoder initialisation: released (truncated normal, std 0.02: its output is flat
-    to 1e-5 at step 0) or he (He-normal for the PReLU blocks, the disparity conv as released: a
-    departure, for training from random weights, docs/training.md)"""
     precision: str = "auto"
     """auto (bf16 with the grid decoder, fp32 with the U-Net: from random weights the U-Net rows
     collapsed in bf16, docs/training.md), bf16 (autocast: the convolutions in bfloat16, the
@@ -149,8 +145,6 @@ class TrainConfig:
             problems.append(f"mode must be M or MS, got {self.mode!r}")
         if self.preset not in PRESETS:
             problems.append(f"preset must be one of {PRESETS}, got {self.preset!r}")
-        if self.decoder_init not in ("released", "he"):
-            problems.append(f"decoder-init must be released or he, got {self.decoder_init!r}")
         if self.precision not in PRECISIONS:
             problems.append(
                 f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}"
@@ -495,10 +489,6 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     depth_net = build_depth_net(
         cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
     ).to(device)
-    if cfg.decoder_init == "he" and cfg.decoder == "grid":
-        from depth.networks.grid_decoder import he_init_
-
-        he_init_(depth_net.decoder)
     pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
     depth_net.float32_decoder = cfg.precision == "bf16-encoder"
     if cfg.channels_last:

@@ -131,26 +131,6 @@ def test_warp_under_autocast_is_float32():
     torch.testing.assert_close(out, ref, rtol=0, atol=1e-6)
 
 
-def test_he_decoder_init_carries_depth_structure_at_step_zero(batch):
-    """--decoder-init he: the untrained grid decoder's disparity varies over the image (the
-    released initialisation leaves it flat to 1e-5); the disparity conv keeps std 0.02."""
-    from depth.networks.grid_decoder import he_init_
-
-    x = batch["color"][0]
-    spreads = {}
-    for init in ("released", "he"):
-        torch.manual_seed(0)
-        net = build_depth_net()
-        head = net.decoder.disp_conv.weight.detach().clone()
-        if init == "he":
-            he_init_(net.decoder)
-        assert torch.equal(net.decoder.disp_conv.weight, head)
-        with torch.no_grad():
-            logit = torch.logit(net(x)[0])
-        spreads[init] = logit.std().item()
-    assert spreads["released"] < 1e-3 < 0.1 < spreads["he"] < 5, spreads
-
-
 def test_crop_box_is_the_shown_region_rounded():
     """The rounded box of the distillation lies within a pixel of the region the crop view
     shows (``x0 / f_s`` to ``(x0 + W) / f_s`` in pixel edges) and inside the image."""

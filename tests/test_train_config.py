@@ -38,7 +38,6 @@ REFUSED = [
     ({"weight_decay": -0.01}, "--weight-decay", "0 or more"),
     ({"clip_grad": -1.0}, "--clip-grad", "0 or more"),
     ({"distill_ramp_steps": -10}, "--distill-ramp-steps", "0 or more"),
-    ({"decoder_init": "xavier"}, "decoder-init", "released or he"),
     ({"val_images": -1}, "--val-images", "0 or more"),
     ({"workers": -1}, "--workers", "0 or more"),
     ({"threads": -2}, "--threads", "0 or more"),

@@ -153,16 +153,3 @@ class GridDecoder(nn.Module):
         return out
 
     released_ignored_prefixes: tuple[str, ...] = ()
-
-
-def he_init_(decoder: GridDecoder) -> GridDecoder:
-    """Re-initialise ``decoder``'s lateral and up-sampling convolutions He-normal for PReLU
-    (slope 0.25, fan-in), zero bias; the disparity conv keeps the released std 0.02. A
-    departure for training from random weights: with the released initialisation the 30
-    convolutions shrink the signal so that the untrained disparity is flat to 1e-5 (logit
-    std 1e-4), with this one its logits vary with std about 0.8 on street frames."""
-    for m in decoder.modules():
-        if isinstance(m, nn.Conv2d) and m is not decoder.disp_conv:
-            nn.init.kaiming_normal_(m.weight, a=0.25, nonlinearity="leaky_relu")
-            nn.init.zeros_(m.bias)
-    return decoder
