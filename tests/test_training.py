@@ -78,8 +78,8 @@ def _patch_terms(monkeypatch, edit) -> dict:
     real = objective.BDEdepthObjective.__call__
     calls = {"n": 0}
 
-    def patched(self, batch, generator=None):
-        terms = real(self, batch, generator)
+    def patched(self, batch, generator=None, lam_scale=1.0):
+        terms = real(self, batch, generator, lam_scale)
         calls["n"] += 1
         edit(terms, calls["n"])
         return terms
