@@ -265,6 +265,8 @@ def test_prelu_matches_torch_in_values_and_gradients(dtype, autocast):
             y = m(xi)
         y.backward(torch.linspace(-1, 1, y.numel(), dtype=dtype).reshape(y.shape))
         outs.append((y, xi.grad, m.weight.grad))
+        if m is ours:  # the fast backward is the one that ran, not nn.PReLU's
+            assert type(y.grad_fn).__name__ == "_PReLUFunctionBackward", y.grad_fn
     for a, b in zip(*outs, strict=True):
         assert a.dtype == b.dtype
         torch.testing.assert_close(a, b, rtol=1e-12 if dtype == torch.float64 else 1e-6, atol=0)
