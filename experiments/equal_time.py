@@ -30,6 +30,7 @@ from depth.eval_depth import markdown_table  # noqa: E402
 from experiments.ablation import STREET, nan_mean, nan_std  # noqa: E402
 from experiments.common import (  # noqa: E402
     SIMDEPTH,
+    Budget,
     Job,
     collapsed_at,
     eval_job,
@@ -55,13 +56,12 @@ METRICS += tuple(f"band_{lo:g}_{hi:g}" for lo, hi in BANDS)
 
 def train_args(args, seed: int) -> list[str]:
     """The budget every row gets: ``--minutes`` of wall clock, no step limit in practice."""
-    return [
-        "--mode", "M", "--max-steps", "1000000", "--time-budget-min", str(args.minutes),
-        "--height", str(args.height), "--width", str(args.width),
-        "--batch-size", str(args.batch_size), "--precision", args.precision,
-        "--threads", str(args.threads), "--device", args.device, "--seed", str(seed),
-        "--workers", "1", "--val-images", "40", "--checkpoint-every", "50", "--no-progress",
-    ]  # fmt: skip
+    budget = Budget(
+        steps=1_000_000, height=args.height, width=args.width, batch_size=args.batch_size,
+        precision=args.precision, threads=args.threads, device=args.device, seed=seed,
+        train_extra=f"--time-budget-min {args.minutes}",
+    )  # fmt: skip
+    return ["--mode", "M", *budget.train_args()]
 
 
 def timed_train_job(name: str, data: Path, run: Path, opts: list[str], args, seed: int):
