@@ -12,6 +12,9 @@ File layout (``torch.save`` of a plain dict; loaded with ``weights_only=True``):
                   version, backbone, decoder, full_scale, scales, columns, min_depth,
                   max_depth, scale ("metric" | "relative"), depth_scale, pose_predictions,
                   config (the training config, plain data)
+    quantized     optional, for files stored with ``storage="int8"``: per state dict, the
+                  per-output-channel scales of the tensors stored as int8 (``weight = q *
+                  scale``, broadcast over the channel axis 0); read back as float32
     ...           anything else (optimizer state, epoch, ...) is kept as ``extra``
 
 A training run writes two kinds of file with ``save_checkpoint``: ``last.pth`` adds what an
@@ -51,10 +54,16 @@ CHECKPOINT_VERSION = 1
 # so their depth in metres is 5.4 times the network's (Monodepth2, BDEdepth's evaluation).
 KITTI_STEREO_SCALE = 5.4
 _STATE_KEYS = ("encoder", "depth", "pose_encoder", "pose")
-_RESERVED = (*_STATE_KEYS, "height", "width", "use_stereo", "meta")
+_RESERVED = (*_STATE_KEYS, "height", "width", "use_stereo", "meta", "quantized")
+#: How ``save_checkpoint`` stores floating-point weights.
+STORAGES = ("float32", "float16", "int8")
+# Tensors at least this large, with two or more dimensions (convolution and linear weights),
+# are the ones int8 storage quantizes; biases, batch-norm statistics and the like stay float16.
+_QUANTIZE_MIN_NUMEL = 1024
 
 __all__ = [
     "CHECKPOINT_VERSION",
+    "STORAGES",
     "Checkpoint",
     "CheckpointError",
     "CheckpointMeta",
@@ -292,6 +301,8 @@ def load_checkpoint(
         if isinstance(raw.get(key), Mapping):
             # Monodepth2-style files keep height/width/use_stereo among the encoder's tensors.
             states[key] = {k: v for k, v in raw[key].items() if isinstance(v, torch.Tensor)}
+    if isinstance(raw.get("quantized"), Mapping):
+        states = _dequantized(states, raw["quantized"], p)
     extra = {k: v for k, v in raw.items() if k not in _RESERVED}
     if extra:
         log.info("%s: entries not used for inference: %s", p, ", ".join(sorted(extra)))
@@ -349,12 +360,18 @@ def save_checkpoint(
     depth_scale: float = 1.0,
     config: Any = None,
     extra: Mapping[str, Any] | None = None,
+    storage: str = "float32",
 ) -> Path:
     """Write a checkpoint atomically (a temporary file in the same folder, then
     ``os.replace``), state dicts in the released layout plus our ``meta``.
 
     ``config`` (a dataclass or dict) is stored as plain data; ``extra`` adds top-level entries
-    (e.g. ``optimizer``, ``epoch``) that must not clash with the reserved ones."""
+    (e.g. ``optimizer``, ``epoch``) that must not clash with the reserved ones. ``storage``
+    (``STORAGES``) is how floating-point weights are written: as they are, in half precision,
+    or ``int8``: convolution and linear weights quantized per output channel (symmetric, 127
+    levels), everything else in half precision; loading gives float32 networks either way."""
+    if storage not in STORAGES:
+        raise ValueError(f"storage must be one of {STORAGES}, got {storage!r}")
     extra = dict(extra or {})
     clash = sorted(set(extra) & set(_RESERVED))
     if clash:
@@ -377,6 +394,12 @@ def save_checkpoint(
     if pose_net is not None:
         data["pose_encoder"] = _cpu(to_released(pose_net.encoder))
         data["pose"] = _cpu(to_released(pose_net.decoder))
+    if storage != "float32":
+        scales = {}
+        for key in [k for k in _STATE_KEYS if k in data]:
+            data[key], scales[key] = _stored(data[key], storage)
+        if storage == "int8":
+            data["quantized"] = scales
     data.update(height=meta.height, width=meta.width, use_stereo=meta.use_stereo)
     data["meta"] = meta.to_file_dict()
     data.update(_plain(extra, "extra"))
@@ -394,6 +417,45 @@ def save_checkpoint(
         Path(tmp).unlink(missing_ok=True)
         raise
     return p
+
+
+def _stored(
+    state: Mapping[str, torch.Tensor], storage: str
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    """``state`` in ``storage`` ("float16" or "int8"), and the int8 tensors' scales."""
+    out, scales = {}, {}
+    for k, v in state.items():
+        if not v.is_floating_point():
+            out[k] = v
+        elif storage == "int8" and v.dim() >= 2 and v.numel() >= _QUANTIZE_MIN_NUMEL:
+            w = v.float()
+            amax = w.abs().amax(dim=tuple(range(1, w.dim())), keepdim=True)
+            scale = torch.where(amax > 0, amax / 127.0, torch.ones_like(amax))
+            out[k] = torch.round(w / scale).clamp_(-127, 127).to(torch.int8)
+            scales[k] = scale.flatten()
+        else:
+            out[k] = v.half()
+    return out, scales
+
+
+def _dequantized(
+    states: dict[str, dict[str, torch.Tensor]], quantized: Mapping[str, Any], path: Path
+) -> dict[str, dict[str, torch.Tensor]]:
+    """``states`` with the int8 tensors listed in ``quantized`` back in float32."""
+    out = {name: dict(state) for name, state in states.items()}
+    for name, scales in quantized.items():
+        if not isinstance(scales, Mapping) or name not in out:
+            raise CheckpointError(f"{path}: 'quantized' names a state dict {name!r} it lacks")
+        for k, scale in scales.items():
+            q = out[name].get(k)
+            ok = isinstance(scale, torch.Tensor) and q is not None and q.dtype == torch.int8
+            if not ok or scale.numel() != q.shape[0]:
+                raise CheckpointError(
+                    f"{path}: the int8 tensor {name}.{k} and its scales do not match "
+                    "(a damaged file?)"
+                )
+            out[name][k] = q.float() * scale.float().view(-1, *([1] * (q.dim() - 1)))
+    return out
 
 
 def _cpu(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -3,7 +3,8 @@
 >>> from depth import DepthEstimator
 >>> est = DepthEstimator.from_pretrained("indoor")      # or from_checkpoint("indoor")
 
-A shipped model is a checkpoint of the DepthNet alone with its weights in half precision, in
+A shipped model is a checkpoint of the DepthNet alone with its weights stored in 8 bits (its
+convolution weights quantized per output channel, everything else in half precision), in
 ``depth/pretrained/`` (the usual layout, so every loader reads it), listed in
 ``depth/pretrained/MANIFEST.json`` with its size and SHA-256. Both are checked before a model
 is loaded, so a damaged or truncated file is named together with the way to restore it rather
@@ -134,15 +135,21 @@ def export_model(
     name: str,
     model_dir: Path | None = None,
     description: str = "",
+    storage: str = "int8",
 ) -> Path:
-    """Write ``model_dir/{name}.pth`` from a training checkpoint (the DepthNet only, its
-    floating-point tensors in half precision, with the checkpoint's metadata, training config,
-    step and validation numbers) and record it in the manifest. Returns the file.
+    """Write ``model_dir/{name}.pth`` from a training checkpoint (the DepthNet only, with the
+    checkpoint's metadata, training config, step and validation numbers) and record it in the
+    manifest. Returns the file.
 
-    Refuses to replace a file the manifest does not list (simdepth did not write it)."""
-    import torch
+    ``storage`` is how the weights are written (``depth.checkpoint.STORAGES``): ``int8``, the
+    default, keeps a ResNet18 DepthNet with the full-scale branch and the grid decoder at about
+    18 MB (its convolution weights quantized per output channel, the rest in half precision);
+    ``float16`` makes it 36 MB. Refuses to replace a file the manifest does not list (simdepth
+    did not write it)."""
+    from depth.checkpoint import STORAGES, load_checkpoint, save_checkpoint
 
-    from depth.checkpoint import load_checkpoint, save_checkpoint
+    if storage not in STORAGES:
+        raise PretrainedModelError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
 
     if not name.isidentifier():
         raise PretrainedModelError(f"a model name is a Python identifier, got {name!r}")
@@ -156,17 +163,16 @@ def export_model(
         )
     ck = load_checkpoint(checkpoint)
     net = ck.build_depth_net()
-    with torch.no_grad():
-        net = net.half()
     m = ck.meta
     extra = {k: ck.extra[k] for k in ("step", "val") if k in ck.extra}
     save_checkpoint(
         out, net, height=m.height, width=m.width, use_stereo=m.use_stereo,
         min_depth=m.min_depth, max_depth=m.max_depth, depth_scale=m.depth_scale,
-        config=m.config, extra=extra,
+        config=m.config, extra=extra, storage=storage,
     )  # fmt: skip
     models[name] = {
         "file": out.name,
+        "storage": storage,
         "bytes": out.stat().st_size,
         "sha256": _sha256(out),
         "description": description,
@@ -191,6 +197,13 @@ def add_arguments(p) -> None:
         default=None,
         help=f"where shipped models live (default: the package's, {MODEL_DIR})",
     )
+    p.add_argument(
+        "--storage",
+        default="int8",
+        choices=("int8", "float16", "float32"),
+        help="how the weights are stored (int8: convolution weights per output channel, 18 MB "
+        "for the BDEdepth ResNet18 DepthNet; float16: 36 MB)",
+    )
     p.add_argument("--list", action="store_true", help="list the shipped models and stop")
 
 
@@ -211,7 +224,7 @@ def run(args) -> int:
             return 0
         if not args.checkpoint or not args.name:
             raise UserError("give --checkpoint and --name (or --list)")
-        out = export_model(args.checkpoint, args.name, model_dir, args.description)
+        out = export_model(args.checkpoint, args.name, model_dir, args.description, args.storage)
     except CheckpointError as err:
         raise UserError(str(err)) from None
     print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MB); load it as {args.name!r}")

@@ -1,0 +1,59 @@
+"""Every depth model shipped in ``depth/pretrained/`` (issue 12): it loads by name from the
+package with no other file, predicts a depth map with structure on a frame the test renders,
+and scores a loose AbsRel bound on a small scene of its world generated here (scene seeds no
+training split uses). The bound catches a broken, truncated or swapped file; the models' real
+figures are in docs/models.md. With no model shipped there is nothing to collect."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from depth.pretrained import known_models
+
+SHIPPED = sorted(known_models())
+WORLDS = {"street": "street_data", "indoor": "indoor_data"}
+
+
+def test_every_shipped_model_has_a_world_and_a_card():
+    from pathlib import Path
+
+    cards = (Path(__file__).resolve().parents[1] / "docs" / "models.md").read_text()
+    for name in SHIPPED:
+        assert name in WORLDS, f"shipped model {name!r} has no test world; add it to WORLDS"
+        assert f"## `{name}`" in cards, f"docs/models.md has no card for {name!r}"
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_a_shipped_model_predicts_real_depth_on_its_world(name, request, one_torch_thread):
+    from depth.estimator import DepthEstimator
+    from depth.eval_depth import EvalSample, evaluate
+    from depth.protocols import get_protocol
+    from envs.dataset import SimDataset
+
+    est = DepthEstimator.from_pretrained(name)
+    ds = SimDataset(request.getfixturevalue(WORLDS[name]))
+    s, i, side = ds.split("test")[0]
+    depth = est.predict(ds.rgb(s, i, side))[0]
+    assert np.isfinite(depth).all() and depth.min() > 0
+    assert depth.std() / depth.mean() > 0.1, "a flat prediction: the model file is broken"
+
+    protocol = get_protocol("sim", name)
+    config = protocol.metric_config("MS" if est.scale == "metric" else "M")
+    entries = ds.split("test")
+    samples = (
+        EvalSample(f"{s} {i} {side}", ds.rgb(s, i, side), ds.depth(s, i, side))
+        for s, i, side in entries
+    )
+    result = evaluate(
+        samples,
+        lambda image: est.predict(image)[0],
+        protocol,
+        config,
+        input_size=est.input_size,
+        n_examples=0,
+        total=len(entries),
+        progress=False,
+    )
+    abs_rel = result.accumulator.summary()["metrics"]["abs_rel"]
+    assert abs_rel < 0.3, f"{name}: AbsRel {abs_rel:.3f} on a fresh {name} scene"
