@@ -176,7 +176,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         max_steps=100_000,
         time_budget_min=minutes,
         batch_size=4,
-        precision="bf16",
+        precision="auto",  # bf16 where the CPU has it natively, else float32
         workers=0,
         val_images=20,
         checkpoint_every=100,
@@ -205,8 +205,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         "## Depth training",
         "",
         f"BDEdepth (ResNet18, grid decoder, full-scale branch, RC + SP + self-distillation), "
-        f"MS mode (video + stereo pairs: metric scale), {SIZE[1]}x{SIZE[0]}, batch 4, bf16 on "
-        f"the CPU, depth range {tcfg.min_depth:g}-{tcfg.max_depth:g} m, {trained['step']} steps in {timings['train depth']:.0f} s "
+        f"MS mode (video + stereo pairs: metric scale), {SIZE[1]}x{SIZE[0]}, batch 4, "
+        f"{tcfg.precision} on the CPU, depth range {tcfg.min_depth:g}-{tcfg.max_depth:g} m, {trained['step']} steps in {timings['train depth']:.0f} s "
         f"(`simdepth train-depth --data {data} --mode MS --height {SIZE[0]} --width {SIZE[1]} "
         f"--time-budget-min {minutes:g} ...`). Last validation on the val split: abs_rel "
         f"{val.get('abs_rel', float('nan')):.3f}, δ<1.25 {val.get('delta1', float('nan')):.3f}. "

@@ -74,7 +74,7 @@ class ObsConfig:
     device: str = "cpu"
     """torch device of the depth network"""
     depth_fast: bool = True
-    """run the depth network channels-last with bf16 autocast (depth.estimator.FastPath; about 1 % depth difference)"""
+    """run the depth network channels-last, with bf16 autocast where the device has native bf16 (depth.estimator.FastPath.recommended; about 1 % depth difference)"""
 
     def __post_init__(self) -> None:
         problems = []

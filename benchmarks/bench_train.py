@@ -16,12 +16,16 @@ Peak memory is measured apart, one configuration per child process (its peak RSS
 | ``fp32 eager joint`` | one concatenated pass   | float32            | NCHW          | foreach | native  |
 | ``fp32 per-view``    | one pass per view       | float32            | NCHW          | foreach | native  |
 | ``bf16 per-view``    | one pass per view       | bf16 autocast      | NCHW          | foreach | native  |
-| ``default native``   | one pass per view       | bf16 autocast      | channels-last | fused   | native  |
-| ``default``          | one pass per view       | bf16 autocast      | channels-last | fused   | ours    |
+| ``default native``   | one pass per view       | ``auto``           | channels-last | fused   | native  |
+| ``default``          | one pass per view       | ``auto``           | channels-last | fused   | ours    |
+| ``fast fp32``        | one pass per view       | float32            | channels-last | fused   | ours    |
+| ``fast bf16``        | one pass per view       | bf16 autocast      | channels-last | fused   | ours    |
 | ``bf16-encoder``     | one pass per view       | bf16, fp32 decoder | channels-last | fused   | ours    |
 
 ``fp32 eager joint`` is the project's step before issue 11 (the baseline of the ratios);
-``default`` is what ``train-depth`` runs with its default options. Kernels: ``native`` is
+``default`` is what ``train-depth`` runs with its default options: ``--precision auto`` is
+bf16 autocast with the grid decoder on a CPU with native bf16 (AMX or AVX512-BF16) and float32
+elsewhere (``depth.hardware``); the first lines printed say which this machine is. Kernels: ``native`` is
 ``nn.PReLU`` and SSIM's 3x3 means by ``F.avg_pool2d``, as before issue 11; ``ours`` is
 ``depth.networks.blocks.PReLU`` (a two-pass backward) and ``depth.losses.box_mean3``
 (shifted sums): the same values and gradients, faster on this CPU. Targets (issue 11): default
@@ -43,13 +47,16 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# name -> (views_forward, precision, channels_last, fused AdamW, native kernels)
+# name -> (views_forward, precision, channels_last, fused AdamW, native kernels); "auto" is
+# train-depth's default precision on this machine (bf16 only where it is native).
 CONFIGS = {
     "fp32 eager joint": ("joint", "fp32", False, False, True),
     "fp32 per-view": ("separate", "fp32", False, False, True),
     "bf16 per-view": ("separate", "bf16", False, False, True),
-    "default native": ("separate", "bf16", True, True, True),
-    "default": ("separate", "bf16", True, True, False),
+    "default native": ("separate", "auto", True, True, True),
+    "default": ("separate", "auto", True, True, False),
+    "fast fp32": ("separate", "fp32", True, True, False),
+    "fast bf16": ("separate", "bf16", True, True, False),
     "bf16-encoder": ("separate", "bf16-encoder", True, True, False),
 }
 BASELINE = "fp32 eager joint"
@@ -106,6 +113,8 @@ def make_step(name: str, preset: str, batch: dict):
 
     views, precision, channels_last, fused, native = CONFIGS[name]
     cfg = TrainConfig(data="unused", out="unused", preset=preset, views_forward=views)
+    if precision == "auto":
+        precision = cfg.precision
     torch.manual_seed(0)
     depth_net = build_depth_net(cfg.backbone, cfg.decoder, cfg.full_scale)
     if native:
@@ -181,10 +190,14 @@ def main() -> None:
         print(int(hwm.split()[1]) / 1e6)
         return
 
+    from depth.hardware import native_bf16
+    from depth.train import TrainConfig
     from envs.generate import GenerateConfig, generate
 
     names = [BASELINE] + [n for n in a.configs if n != BASELINE]
+    auto = TrainConfig(data="unused", out="unused", preset=a.preset).precision
     print(f"torch {torch.__version__}, {a.threads} threads, batch {a.batch}, {a.preset} {a.mode}")
+    print(f"native bf16 on this CPU: {'yes' if native_bf16('cpu') else 'no'}; default = {auto}")
     with tempfile.TemporaryDirectory() as tmp:
         for size in a.sizes:
             h, w = (int(v) for v in size.split("x"))

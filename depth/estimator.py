@@ -49,17 +49,20 @@ class FastPath:
     took 10 s to 3 min here."""
 
     @classmethod
-    def recommended(cls) -> FastPath:
-        """What ``fast=True`` means: channels-last with bf16 autocast, the fastest option set
-        without a compile step (2.2-2.5x at 640x192 on this project's CPU, see
+    def recommended(cls, device: str | torch.device = "cpu") -> FastPath:
+        """What ``fast=True`` means: channels-last, with bf16 autocast where ``device`` has
+        native bf16 (``depth.hardware.native_bf16``; emulated bf16 is slower than float32): the
+        fastest option set without a compile step (2.2-2.5x at 640x192 on an AMX CPU, see
         docs/benchmarks.md). For long runs at one input size, add ``compile=True``."""
-        return cls(channels_last=True, bf16=True, compile=False)
+        from depth.hardware import native_bf16
+
+        return cls(channels_last=True, bf16=native_bf16(device), compile=False)
 
 
-def _fast_path(fast: FastPath | bool | None) -> FastPath:
+def _fast_path(fast: FastPath | bool | None, device: torch.device) -> FastPath:
     if isinstance(fast, FastPath):
         return fast
-    return FastPath.recommended() if fast else FastPath()
+    return FastPath.recommended(device) if fast else FastPath()
 
 
 def as_image_batch(images: Any) -> tuple[torch.Tensor, bool]:
@@ -111,7 +114,7 @@ class DepthEstimator:
         net: the DepthNet (its weights are used as they are; it is put in eval mode).
         meta: the checkpoint metadata (training size, depth range, scale).
         device: where the network runs.
-        fast: ``True`` for ``FastPath.recommended()``, or a ``FastPath``; default plain float32.
+        fast: ``True`` for ``FastPath.recommended(device)``, or a ``FastPath``; default plain float32.
         batch_size: images per forward pass (bounds memory for long batches).
         input_size: ``(height, width)`` to run the network at instead of the checkpoint's
             training size (resolution adaptation, paper Table VI); each side >= 32.
@@ -136,7 +139,7 @@ class DepthEstimator:
         self._input_size = (int(size[0]), int(size[1]))
         self.device = torch.device(device)
         self.meta = meta
-        self.fast = _fast_path(fast)
+        self.fast = _fast_path(fast, self.device)
         self.batch_size = batch_size
         self.net = net.to(self.device).eval()
         if self.fast.channels_last:

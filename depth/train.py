@@ -115,8 +115,9 @@ class TrainConfig:
     pose_pretrained: str = ""
     """local ImageNet resnet18 weights for the PoseNet"""
     precision: str = "auto"
-    """auto (bf16 with the grid decoder, fp32 with the U-Net: from random weights the U-Net rows
-    collapsed in bf16, docs/training.md), bf16 (autocast: the convolutions in bfloat16, the
+    """auto (bf16 with the grid decoder on a device with native bf16 -- AMX or AVX512-BF16 CPUs,
+    recent GPUs -- else fp32; fp32 with the U-Net: from random weights the U-Net rows collapsed
+    in bf16, docs/training.md), bf16 (autocast: the convolutions in bfloat16, the
     disparity heads and the losses in float32), bf16-encoder (decoder in float32 too) or fp32"""
     channels_last: bool = True
     """networks in channels-last memory format (faster convolutions on CPU and GPU)"""
@@ -174,8 +175,12 @@ class TrainConfig:
             self.decoder = "grid" if full else "unet"
         if self.precision == "auto":
             # Measured (docs/training.md): the Monodepth2 U-Net rows saturated to max depth in
-            # bf16 in 3 of 8 seeded runs and in none of 3 in float32; the 6 grid-decoder runs did not.
-            self.precision = "bf16" if self.decoder == "grid" else "fp32"
+            # bf16 in 3 of 8 seeded runs and in none of 3 in float32; the 6 grid-decoder runs did
+            # not. bf16 only where the device has it natively: emulated, it is slower than fp32.
+            from depth.hardware import native_bf16
+
+            grid_bf16 = self.decoder == "grid" and native_bf16(self.device)
+            self.precision = "bf16" if grid_bf16 else "fp32"
         if self.distill and not (self.resize_crop or self.split_permute):
             if distill_asked is None:
                 self.distill = False  # both views off: nothing left to distil

@@ -131,10 +131,18 @@ def test_fast_path_against_plain_float32(nets, backbone):
     assert _relative_error(cl, ref).max() < 1e-4
     # bf16 autocast: a bound on the depth error of these random networks at this size (it depends
     # on the weights; FastPath.bf16 and docs/benchmarks.md give the measured figures).
-    bf = _estimator(net, fast=True).predict(img)
+    bf = _estimator(net, fast=FastPath(channels_last=True, bf16=True)).predict(img)
     rel = _relative_error(bf, ref)
     assert rel.mean() < 0.02 and np.quantile(rel, 0.99) < 0.10, (rel.mean(), np.quantile(rel, 0.99))
     assert ref.std() > 0.1 * ref.mean()  # the outputs compared are not flat
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_recommended_fast_path_uses_bf16_only_where_it_is_native(monkeypatch, native):
+    from depth import hardware
+
+    monkeypatch.setattr(hardware, "_cpu_has_native_bf16", lambda: native)
+    assert FastPath.recommended("cpu") == FastPath(channels_last=True, bf16=native)
 
 
 @pytest.mark.slow

@@ -164,9 +164,44 @@ def test_distillation_ramp_scales_lambda_from_zero():
     assert distill_scale(_config(), 0) == 1.0
 
 
-def test_auto_precision_is_bf16_for_the_grid_decoder_and_fp32_for_the_unet():
+def test_auto_precision_is_bf16_for_the_grid_decoder_and_fp32_for_the_unet(monkeypatch):
+    from depth import hardware
+
+    monkeypatch.setattr(hardware, "_cpu_has_native_bf16", lambda: True)
     assert _config().precision == "bf16"  # BDEdepth: grid decoder
     assert _config(preset="monodepth2").precision == "fp32"
     assert _config(decoder="unet", full_scale=False).precision == "fp32"  # ours w/o DEDNet
     assert _config(preset="monodepth2", decoder="grid").precision == "bf16"
     assert _config(preset="monodepth2", precision="bf16").precision == "bf16"  # asked for
+
+
+def test_auto_precision_is_fp32_where_bf16_would_be_emulated(monkeypatch):
+    from depth import hardware
+
+    monkeypatch.setattr(hardware, "_cpu_has_native_bf16", lambda: False)
+    assert _config().precision == "fp32"
+    assert _config(preset="monodepth2").precision == "fp32"
+    assert _config(precision="bf16").precision == "bf16"  # asked for: kept
+
+
+@pytest.mark.parametrize(
+    ("flags", "native"),
+    [
+        ("fpu avx2 avx512f avx512bw avx512vl", False),  # AVX-512 alone: bf16 is emulated
+        ("fpu avx512f avx512_bf16", True),
+        ("fpu avx512f amx_tile amx_bf16", True),
+    ],
+)
+def test_native_bf16_is_read_off_the_cpu_flags(tmp_path, monkeypatch, flags, native):
+    from depth import hardware
+
+    info = tmp_path / "cpuinfo"
+    info.write_text(f"processor\t: 0\nmodel name\t: test\nflags\t\t: {flags}\n\n")
+    assert hardware.cpu_flags(info) == set(flags.split())
+    assert hardware.cpu_flags(tmp_path / "missing") == set()
+    monkeypatch.setattr(hardware, "cpu_flags", lambda: set(flags.split()))
+    hardware._cpu_has_native_bf16.cache_clear()
+    try:
+        assert hardware.native_bf16("cpu") is native
+    finally:
+        hardware._cpu_has_native_bf16.cache_clear()

@@ -1,0 +1,50 @@
+"""What the machine computes fast: whether bfloat16 is native on a device.
+
+bf16 autocast pays only where the hardware multiplies in bf16: on a CPU with AMX or AVX512-BF16
+(recent Xeons) it is the largest part of the BDEdepth training step's speed-up, while on an
+AVX-512 CPU without either, oneDNN emulates bf16 and the same step runs far *slower* than in
+float32 (docs/benchmarks.md has both machines). ``train-depth --precision auto`` and
+``FastPath.recommended()`` ask this module rather than assume one machine.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import torch
+
+#: CPU flags (``/proc/cpuinfo``) of native bf16 arithmetic.
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def cpu_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> set[str]:
+    """The CPU's feature flags from a Linux ``cpuinfo`` file (empty where there is none)."""
+    try:
+        text = Path(cpuinfo).read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return set()
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            return set(value.split())
+    return set()
+
+
+@functools.cache
+def _cpu_has_native_bf16() -> bool:
+    flags = cpu_flags()
+    if flags:
+        return any(f in flags for f in BF16_CPU_FLAGS)
+    init_amx = getattr(torch._C._cpu, "_init_amx", None)  # not Linux: ask oneDNN's AMX init
+    return bool(init_amx and init_amx())
+
+
+def native_bf16(device: str | torch.device = "cpu") -> bool:
+    """Whether ``device`` computes in bf16 natively (so bf16 autocast speeds it up)."""
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if dev.type == "cpu":
+        return _cpu_has_native_bf16()
+    return False
