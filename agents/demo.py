@@ -22,7 +22,7 @@ import json
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 
@@ -60,6 +60,18 @@ class Budget:
 FULL = Budget(8, 40, 5.0, 10, 200, 1024, 3)
 QUICK = Budget(3, 12, 0.3, 3, 60, 128, 2)
 SIZE = (64, 192)  # camera and network alike; small, so that minutes of CPU training do something
+SHIPPED = "indoor"  # the shipped model the demo navigates on beside its own
+
+
+def _shipped_model():
+    """The shipped indoor model's estimator, or None where none is shipped."""
+    from depth.estimator import DepthEstimator
+    from depth.pretrained import known_models
+
+    if SHIPPED not in known_models():
+        print(f"no shipped {SHIPPED!r} depth model: its rows are left out", file=sys.stderr)
+        return None
+    return DepthEstimator.from_pretrained(SHIPPED)
 
 
 def _stage(name: str) -> float:
@@ -110,6 +122,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     from envs.show import contact_sheet
 
     b = QUICK if cfg.quick else FULL
+    results_extra: dict[str, dict] = {}
     minutes = b.depth_minutes if cfg.quick else cfg.depth_minutes
     flavour = "quick" if cfg.quick else "full"
     out = Path(cfg.out)
@@ -265,6 +278,59 @@ def run_demo(cfg: DemoConfig) -> Path:
         "",
     ]
 
+    # -- 3b. the shipped indoor model on unseen frames at its input size
+    shipped = _shipped_model()
+    if shipped is not None:
+        from depth.pretrained import model_path
+
+        t0 = _stage(f"evaluate the shipped model {SHIPPED!r}")
+        h, w = shipped.input_size
+        sdata = out / "data" / f"indoor_{flavour}_{w}x{h}"
+        scfg = replace(gcfg, sequences=2, val_sequences=0, test_sequences=1, height=h, width=w,
+                       frames=min(gcfg.frames, 24), seed=cfg.seed + 500)  # fmt: skip
+        try:
+            generate(scfg, sdata, workers=cfg.workers, resume=(sdata / "manifest.json").exists())
+        except ValueError:
+            generate(scfg, sdata, workers=cfg.workers, overwrite=True)
+        sds = SimDataset(sdata)
+        sentries = sds.split("test")
+        sevaluation = evaluate(
+            (EvalSample(f"{s} {i} {side}", sds.rgb(s, i, side), sds.depth(s, i, side))
+             for s, i, side in sentries),
+            lambda image: shipped.predict(image)[0],
+            protocol,
+            protocol.metric_config("MS" if shipped.scale == "metric" else "M"),
+            input_size=shipped.input_size,
+            n_examples=3,
+            total=len(sentries),
+        )  # fmt: skip
+        sdir = out / "eval_shipped"
+        sreport = write_report(
+            sdir,
+            sevaluation,
+            {"checkpoint": checkpoint_info(model_path(SHIPPED), shipped),
+             "eval": {"data": str(sdata), "split": "test", "input_size": list(shipped.input_size)}},
+        )  # fmt: skip
+        sm = sreport["metrics"]
+        timings["eval shipped model"] = time.perf_counter() - t0
+        lines += [
+            f"## The shipped model `{SHIPPED}` against the exact depth",
+            "",
+            f"The indoor model that comes with simdepth (docs/models.md; "
+            f"`DepthEstimator.from_pretrained('{SHIPPED}')`), on {sreport['n_images']} frames of "
+            f"an unseen indoor world rendered at its input size, {w}x{h} (`{_rel(sdata, out)}`), "
+            f"{'metric scale' if shipped.scale == 'metric' else 'median scaling'} "
+            f"(full report: [{_rel(sdir, out)}/report.md]({_rel(sdir, out)}/report.md)).",
+            "",
+            *markdown_table(cols, [[f"{sm[c]:.3f}" for c in cols]]),
+            "",
+            "RGB | true depth | the shipped model's depth | error:",
+            "",
+            f"![shipped model examples]({_rel(sdir, out)}/examples.png)",
+            "",
+        ]
+        results_extra["shipped depth"] = sm
+
     # -- 4. navigation: the baseline on true and on predicted depth
     torch.set_num_threads(1)  # rendering and torch threads fight otherwise
     nav = dict(
@@ -276,19 +342,32 @@ def run_demo(cfg: DemoConfig) -> Path:
     episodes = dict(episodes=b.episodes, seed=1000 + cfg.seed, eval_scene_seeds="100-107")
     rows = []
     results: dict[str, dict] = {}
-    for kind in ("true-depth", "pred-depth"):
-        t0 = _stage(f"navigate: baseline on {kind}")
-        ocfg = ObsConfig(
-            obs=kind, depth_checkpoint=str(ckpt) if kind == "pred-depth" else "", **nav
-        )
-        folder = out / f"nav_baseline_{kind}"
+    # (folder and results key, table row, observation); the shipped model's row runs the
+    # camera at the model's input size, the others at the demo's.
+    nav_rows = [("true-depth", "true depth", ObsConfig(obs="true-depth", **nav))]
+    if shipped is not None:
+        size = dict(nav, height=shipped.input_size[0], width=shipped.input_size[1])
+        nav_rows.append((
+            "shipped-depth",
+            f"shipped model `{SHIPPED}` ({size['width']}x{size['height']} camera)",
+            ObsConfig(obs="pred-depth", depth_checkpoint=SHIPPED, **size),
+        ))  # fmt: skip
+    nav_rows += [
+        ("pred-depth", f"the demo's {minutes:g}-minute model",
+         ObsConfig(obs="pred-depth", depth_checkpoint=str(ckpt), **nav)),
+        ("no-depth", "no depth (every pixel dropped)",
+         ObsConfig(obs="noisy-depth", noise_missing=1.0, **nav)),
+    ]  # fmt: skip
+    for key, title, ocfg in nav_rows:
+        t0 = _stage(f"navigate: baseline on {title}")
+        folder = out / f"nav_baseline_{key}"
         ecfg = EvalConfig(
-            out=str(folder), video_episodes=2 if kind == "pred-depth" else 0, **episodes
+            out=str(folder), video_episodes=2 if key == "pred-depth" else 0, **episodes
         )
         res = evaluate_baseline(ocfg, ecfg, GapFollowerConfig())
-        results[f"baseline {kind}"] = res["summary"]
-        rows.append(_nav_row(f"gap-following baseline, {kind}", res["summary"]))
-        timings[f"baseline {kind}"] = time.perf_counter() - t0
+        results[f"baseline {key}"] = res["summary"]
+        rows.append(_nav_row(f"gap-following baseline, {title}", res["summary"]))
+        timings[f"baseline {key}"] = time.perf_counter() - t0
     video = out / "nav_baseline_pred-depth" / "episodes.mp4"
 
     # -- 5. a short PPO run on predicted depth, the same episodes
@@ -336,7 +415,9 @@ def run_demo(cfg: DemoConfig) -> Path:
         f"PointNav indoors (unseen scenes 100-107, {SIZE[1]}x{SIZE[0]} camera, "
         f"{b.max_episode_steps}-step limit), episodes `reset(seed={1000 + cfg.seed} + i)`, the "
         "same for every row (`simdepth baseline --obs true-depth|pred-depth --episodes "
-        f"{b.episodes} --seed {1000 + cfg.seed} --max-episode-steps {b.max_episode_steps}`).",
+        f"{b.episodes} --seed {1000 + cfg.seed} --max-episode-steps {b.max_episode_steps}`; "
+        f"the shipped model: `--obs pred-depth --depth-model {SHIPPED}`; no depth: `--obs "
+        "noisy-depth --noise-missing 1`).",
         "",
         *markdown_table(NAV_HEADER, rows),
         "",
@@ -362,7 +443,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         out / "timings.json",
         {"flavour": flavour, "stages": timings, "total": total, "config": asdict(cfg)},
     )
-    atomic_write_json(out / "results.json", {"depth": m, "navigation": results})
+    atomic_write_json(out / "results.json", {"depth": m, **results_extra, "navigation": results})
     path = out / "report.md"
     atomic_write_text(path, "\n".join(lines) + "\n")
     return path

@@ -28,6 +28,15 @@ from depth.networks.weights import CheckpointError
 
 MODEL_DIR = Path(__file__).resolve().parent / "pretrained"
 MANIFEST = "MANIFEST.json"
+#: An environment variable naming another folder of models in place of the package's.
+MODEL_DIR_VARIABLE = "SIMDEPTH_MODEL_DIR"
+
+
+def models_folder(model_dir: str | os.PathLike[str] | None = None) -> Path:
+    """``model_dir`` when given, else ``$SIMDEPTH_MODEL_DIR`` when set, else the package's."""
+    if model_dir:
+        return Path(model_dir)
+    return Path(os.environ.get(MODEL_DIR_VARIABLE) or MODEL_DIR)
 
 
 class PretrainedModelError(CheckpointError):
@@ -36,7 +45,7 @@ class PretrainedModelError(CheckpointError):
 
 def known_models(model_dir: Path | None = None) -> dict[str, dict]:
     """The manifest's entries: name -> ``{"file", "bytes", "sha256", "description", ...}``."""
-    path = Path(model_dir or MODEL_DIR) / MANIFEST
+    path = models_folder(model_dir) / MANIFEST
     if not path.is_file():
         return {}
     try:
@@ -81,7 +90,7 @@ def model_path(name: str, model_dir: Path | None = None) -> Path:
             "or give the path of a checkpoint file"
         )
     entry = models[name]
-    path = Path(model_dir or MODEL_DIR) / entry["file"]
+    path = models_folder(model_dir) / entry["file"]
     restore = (
         f"restore it with `git checkout -- {_shown(path)}` in a simdepth clone, or reinstall "
         "simdepth"
@@ -153,7 +162,7 @@ def export_model(
 
     if not name.isidentifier():
         raise PretrainedModelError(f"a model name is a Python identifier, got {name!r}")
-    model_dir = Path(model_dir or MODEL_DIR)
+    model_dir = models_folder(model_dir)
     model_dir.mkdir(parents=True, exist_ok=True)
     out = model_dir / f"{name}.pth"
     models = known_models(model_dir)
@@ -195,7 +204,8 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--model-dir",
         default=None,
-        help=f"where shipped models live (default: the package's, {MODEL_DIR})",
+        help=f"where shipped models live (default: ${MODEL_DIR_VARIABLE}, else the package's, "
+        f"{MODEL_DIR})",
     )
     p.add_argument(
         "--storage",

@@ -187,8 +187,8 @@ def test_baseline_reaches_goals_in_an_open_room(tmp_path):
     assert (tmp_path / "episodes.mp4").is_file()
 
 
-def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+def _cli(*args: str, cwd: Path, **env_extra: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **env_extra}
     return subprocess.run(
         [sys.executable, "-m", "envs.cli", *args],
         cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
@@ -274,17 +274,33 @@ def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ck
 
 @pytest.mark.slow  # about 2-3 minutes on two shared cores
 def test_demo_quick_end_to_end(tmp_path):
-    r = _cli("demo", "--quick", "--out", str(tmp_path / "demo"), cwd=ROOT)
+    # A stand-in for the shipped indoor model (a small random DepthNet at 320x96, exported as
+    # simdepth ships models), so that the demo's rows for it run.
+    from depth.pretrained import export_model
+
+    run = tmp_path / "run" / "best.pth"
+    save_checkpoint(run, build_depth_net("resnet18", "unet", False), height=96, width=320,
+                    use_stereo=True, max_depth=10.0)  # fmt: skip
+    export_model(run, "indoor", model_dir=tmp_path / "models")
+    r = _cli("demo", "--quick", "--out", str(tmp_path / "demo"), cwd=ROOT,
+             SIMDEPTH_MODEL_DIR=str(tmp_path / "models"))  # fmt: skip
     assert r.returncode == 0, r.stderr[-3000:]
     report = Path(r.stdout.strip().splitlines()[-1])
     assert report.is_file()
     text = report.read_text()
-    for heading in ("## Dataset", "## Depth against the exact depth", "## Navigation"):
+    for heading in ("## Dataset", "## Depth against the exact depth", "## Navigation",
+                    "## The shipped model `indoor` against the exact depth"):  # fmt: skip
         assert heading in text
+    for row in ("true depth", "shipped model `indoor` (320x96 camera)", "the demo's 0.3-minute model",
+                "no depth (every pixel dropped)"):  # fmt: skip
+        assert f"| gap-following baseline, {row}" in text, row
     folder = report.parent
     for name in ("contact_sheet.png", "eval_depth/examples.png", "eval_depth/abs_rel_vs_distance.png",
-                 "nav_baseline_pred-depth/episodes.mp4", "video_frame.png", "timings.json"):  # fmt: skip
+                 "eval_shipped/examples.png", "nav_baseline_pred-depth/episodes.mp4",
+                 "video_frame.png", "timings.json"):  # fmt: skip
         assert (folder / name).is_file(), name
+    results = json.loads((folder / "results.json").read_text())
+    assert {"baseline shipped-depth", "baseline no-depth"} <= set(results["navigation"])
     cap = cv2.VideoCapture(str(folder / "nav_baseline_pred-depth" / "episodes.mp4"))
     assert cap.isOpened() and cap.read()[0]
     cap.release()
