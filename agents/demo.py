@@ -87,6 +87,7 @@ NAV_HEADER = [
     "policy",
     "episodes",
     "success rate",
+    "collision-free success",
     "SPL",
     "collisions / episode",
     "path length [m]",
@@ -96,7 +97,8 @@ NAV_HEADER = [
 def _nav_row(name: str, summary: dict) -> list[str]:
     s = summary
     return [
-        name, str(s["episodes"]), f"{s['success_rate']:.2f}", f"{s['spl']:.3f}",
+        name, str(s["episodes"]), f"{s['success_rate']:.2f}",
+        f"{s['collision_free_success']:.2f}", f"{s['spl']:.3f}",
         f"{s['collisions']:.1f}", f"{s['path_length']:.2f}",
     ]  # fmt: skip
 

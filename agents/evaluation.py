@@ -107,8 +107,9 @@ def run_episodes(
     """Drive ``policy`` through the fixed episodes ``seed .. seed + episodes - 1`` of ``cfg``
     (on ``scene_seeds`` instead of ``cfg``'s when given) and measure them.
 
-    Returns ``{"summary": {...}, "episodes": [...]}`` with per-episode ``success``, ``spl``,
-    ``collisions``, ``path_length`` (m), ``steps``, ``start_distance`` and
+    Returns ``{"summary": {...}, "episodes": [...]}`` with per-episode ``success``,
+    ``collision_free`` (a success without a collision), ``collision_ended`` (a collision ended
+    it: ``terminate_on_collision``), ``spl``, ``collisions``, ``path_length`` (m), ``steps``, ``start_distance`` and
     ``final_distance`` (shortest-path, m); with ``out`` and ``video_episodes > 0`` also writes
     ``out/episodes.mp4`` of the first episodes."""
     from tqdm import tqdm
@@ -142,6 +143,8 @@ def run_episodes(
             steps_total += steps
             row.update(
                 success=bool(info["is_success"]),
+                collision_free=bool(info["is_success"]) and int(info["collisions"]) == 0,
+                collision_ended=bool(info.get("collision_ended", False)),
                 spl=float(info["spl"]),
                 collisions=int(info["collisions"]),
                 path_length=float(info["path_length"]),
@@ -156,6 +159,8 @@ def run_episodes(
     summary = {
         "episodes": len(rows),
         "success_rate": mean_or_nan(r["success"] for r in rows),
+        "collision_free_success": mean_or_nan(r["collision_free"] for r in rows),
+        "collision_ended": mean_or_nan(r["collision_ended"] for r in rows),
         "spl": mean_or_nan(r["spl"] for r in rows),
         "collisions": mean_or_nan(r["collisions"] for r in rows),
         "path_length": mean_or_nan(r["path_length"] for r in rows),
@@ -177,18 +182,22 @@ def results_markdown(title: str, result: dict[str, Any], about: dict[str, Any]) 
     lines += [f"- {k}: `{v}`" for k, v in about.items()]
     lines += [
         "",
-        "| episodes | success rate | SPL | collisions / episode | path length [m] | steps |",
-        "|---|---|---|---|---|---|",
-        f"| {s['episodes']} | {s['success_rate']:.2f} | {s['spl']:.3f} | "
-        f"{s['collisions']:.1f} | {s['path_length']:.2f} | {s['steps']:.0f} |",
+        "| episodes | success rate | collision-free success | SPL | collisions / episode | "
+        "ended by a collision | path length [m] | steps |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| {s['episodes']} | {s['success_rate']:.2f} | {s['collision_free_success']:.2f} | "
+        f"{s['spl']:.3f} | {s['collisions']:.1f} | {s['collision_ended']:.2f} | "
+        f"{s['path_length']:.2f} | {s['steps']:.0f} |",
         "",
-        "| episode | seed | scene | start distance [m] | success | SPL | collisions | path [m] | steps |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| episode | seed | scene | start distance [m] | success | SPL | collisions | end | "
+        "path [m] | steps |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["episodes"]:
+        end = "goal" if r["success"] else ("collision" if r["collision_ended"] else "time")
         lines.append(
             f"| {r['episode']} | {r['seed']} | {r['scene_seed']} | {r['start_distance']:.2f} | "
-            f"{'yes' if r['success'] else 'no'} | {r['spl']:.3f} | {r['collisions']} | "
+            f"{'yes' if r['success'] else 'no'} | {r['spl']:.3f} | {r['collisions']} | {end} | "
             f"{r['path_length']:.2f} | {r['steps']} |"
         )
     if "video" in result:

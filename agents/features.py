@@ -71,6 +71,8 @@ class ObsConfig:
     """scene texture side, pixels (smaller renders faster)"""
     max_episode_steps: int = 500
     """time limit of an episode, steps"""
+    terminate_on_collision: bool | None = None
+    """a collision ends the episode as a failure (default: on in evaluation, as in Habitat's, off in training)"""
     device: str = "cpu"
     """torch device of the depth network"""
     depth_fast: bool = True
@@ -293,6 +295,7 @@ class _EnvFactory:
             extra = {"info_depth_true": cfg.pred_scale == "median-true"}
         else:
             keys, extra = cfg.policy_keys, {}
+        extra = {"terminate_on_collision": bool(cfg.terminate_on_collision), **extra}
         env = gym.make(cfg.env_id, **env_kwargs(cfg, keys, **extra))
         if cfg.obs == "noisy-depth":
             env = _noise(env, cfg, self.seed)
@@ -333,6 +336,7 @@ def make_eval_env(cfg: ObsConfig, render: bool = False, estimator=None) -> gym.E
         ("rgb", "depth", "pointgoal"),
         info_depth_true=True,
         render_mode="rgb_array" if render else None,
+        terminate_on_collision=cfg.terminate_on_collision is not False,
     )
     env = gym.make(cfg.env_id, **kwargs)
     if cfg.obs == "noisy-depth":

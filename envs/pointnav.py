@@ -134,8 +134,9 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
 
     ## Episode End
     Termination: continuous, on reaching ``success_distance`` of the goal (shortest-path
-    distance); discrete, on ``stop`` (a success only within ``success_distance``). Truncation
-    is left to ``TimeLimit`` (500 steps for the registered ids).
+    distance); discrete, on ``stop`` (a success only within ``success_distance``); with
+    ``terminate_on_collision``, also on a step that hits an obstacle short of the goal (a
+    failure). Truncation is left to ``TimeLimit`` (500 steps for the registered ids).
 
     ## Info
     | key | meaning |
@@ -145,6 +146,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     | ``spl`` | success weighted by path length, ``S * l / max(p, l)`` with ``l`` the shortest path from the start and ``p`` the path driven |
     | ``collisions`` | steps with a collision so far |
     | ``collided`` | this step hit an obstacle |
+    | ``collision_ended`` | with ``terminate_on_collision``: this step's collision ended the episode |
     | ``path_length`` | distance driven so far, m |
     | ``reward_*`` | the reward terms above |
     | ``scene_seed`` | the seed of the current scene |
@@ -171,6 +173,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     | ``grid_resolution`` | 0.1 | occupancy-grid cell, m |
     | ``texture_size`` | 128 | scene texture side, pixels |
     | ``info_depth_true`` | False | add the exact depth to ``info`` |
+    | ``terminate_on_collision`` | False | a collision ends the episode, unsuccessful (Habitat's evaluations); evaluation turns it on |
     | ``render_mode`` | None | ``"rgb_array"``: a top-down map with the robot, its path, the shortest path and the goal |
 
     ## Version History
@@ -206,6 +209,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         grid_resolution: float = 0.1,
         texture_size: int = 128,
         info_depth_true: bool = False,
+        terminate_on_collision: bool = False,
         render_mode: str | None = None,
     ) -> None:
         if scene not in ("indoor", "street"):
@@ -260,6 +264,8 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             rooms=rooms,
         )
         self.info_depth_true = info_depth_true
+        self.terminate_on_collision = bool(terminate_on_collision)
+        self._collision_ended = False
         self.render_mode = render_mode
 
         if discrete_actions:
@@ -320,6 +326,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self._shortest = self._geodesic
         self._path_length = 0.0
         self._collisions = 0
+        self._collision_ended = False
         self._success = False
         self._planned_path: np.ndarray | None = None
         obs = self._get_obs()
@@ -344,6 +351,9 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             success, terminated = stop and within, stop
         else:
             success = terminated = within
+        # Habitat-style: a collision ends the episode as a failure (unless it reached the goal).
+        self._collision_ended = bool(collided and self.terminate_on_collision and not success)
+        terminated = terminated or self._collision_ended
         self._success = success
         reward, reward_info = self._get_rew(previous - self._geodesic, collided, success)
         obs = self._get_obs()
@@ -452,6 +462,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             "spl": float(spl),
             "collisions": int(self._collisions),
             "collided": bool(collided),
+            "collision_ended": bool(self._collision_ended),
             "path_length": float(self._path_length),
             "scene_seed": self._world_seed,
         }

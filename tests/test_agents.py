@@ -121,6 +121,7 @@ def test_eval_agent_matches_a_hand_run(runs, tmp_path):
         "SimDepth/PointNav-Indoor-v0",
         height=H, width=W, texture_size=16, rooms=(1, 1), scene_seeds=(100,),
         obs_keys=("depth", "pointgoal"), max_episode_steps=obs_cfg.max_episode_steps,
+        terminate_on_collision=True,  # as evaluation runs it
     )  # fmt: skip
     for i, row in enumerate(result["episodes"]):
         obs, info = env.reset(seed=7 + i)
@@ -273,6 +274,38 @@ def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ck
 
 
 @pytest.mark.slow  # about 2-3 minutes on two shared cores
+class _Straight:
+    """Drives straight ahead, whatever it sees."""
+
+    def reset(self, env) -> None:
+        pass
+
+    def __call__(self, obs) -> np.ndarray:
+        return np.array([1.0, 0.0], np.float32)
+
+
+@pytest.mark.parametrize("terminate", [None, False])
+def test_evaluation_ends_episodes_at_a_collision_unless_told_not_to(terminate):
+    from agents.evaluation import run_episodes
+
+    cfg = ObsConfig(height=H, width=W, texture_size=16, max_episode_steps=60,
+                    terminate_on_collision=terminate)  # fmt: skip
+    res = run_episodes(cfg, _Straight(), 3, seed=0, scene_seeds="100", progress=False)
+    rows, s = res["episodes"], res["summary"]
+    failed = [r for r in rows if not r["success"]]
+    assert failed, "driving straight should fail some episodes"
+    if terminate is None:  # evaluation's default, as Habitat's
+        assert all(r["collision_ended"] and r["collisions"] == 1 for r in failed)
+        assert all(r["steps"] < 60 for r in failed)
+    else:  # the previous behaviour: bump along until the time limit
+        assert not any(r["collision_ended"] for r in rows)
+        assert any(r["collisions"] > 1 for r in failed)
+    assert s["collision_free_success"] == np.mean(
+        [r["success"] and r["collisions"] == 0 for r in rows]
+    )
+    assert s["collision_free_success"] <= s["success_rate"]
+
+
 def test_demo_quick_end_to_end(tmp_path):
     # A stand-in for the shipped indoor model (a small random DepthNet at 320x96, exported as
     # simdepth ships models), so that the demo's rows for it run.

@@ -218,6 +218,20 @@ def test_driving_into_a_wall_collides_without_success():
     assert all(i["reward_collision"] < 0 for i in infos if i["collided"])
     # Stuck against the wall, the robot no longer moves forward.
     assert infos[-1]["path_length"] == infos[-2]["path_length"]
+    assert not any(i["collision_ended"] for i in infos)  # collisions end nothing by default
+    env.close()
+
+
+def test_a_collision_ends_the_episode_as_a_failure_when_asked():
+    env = _make(terminate_on_collision=True)
+    env.reset(seed=0)
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated) and steps < 120:
+        _, _, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
+        steps += 1
+    assert terminated and not truncated and steps < 120
+    assert info["collided"] and info["collision_ended"] and info["collisions"] == 1
+    assert not info["is_success"] and info["spl"] == 0.0 and info["reward_collision"] < 0
     env.close()
 
 
