@@ -5,6 +5,10 @@ the same episodes, on true, noisy or predicted depth (``--obs``).
 
     simdepth baseline --obs true-depth --episodes 20 --seed 1000 --out runs/baseline_true
     simdepth baseline --obs pred-depth --depth-checkpoint runs/indoor/best.pth --out runs/b_pred
+    simdepth baseline --policy planner --obs true-depth --out runs/planner_true
+
+``--policy gap`` (the default) is the reactive controller below; ``--policy planner`` the
+mapping planner of ``agents/planner.py``.
 
 The controller (:class:`GapFollower`), each step:
 
@@ -128,15 +132,20 @@ class GapFollower:
             -1,
         ).reshape(-1, 3)
 
-    def obstacles(self, depth_m: np.ndarray) -> np.ndarray:
-        """Obstacle points ``(N, 2)`` (forward, left; m, robot frame) of a depth map ``(H, W)``
-        in metres (0 = no reading; ``max_depth`` and beyond = nothing near)."""
+    def points(self, depth_m: np.ndarray) -> np.ndarray:
+        """The 3-D points ``(N, 3)`` (forward, left, up; m, robot frame) of a depth map
+        ``(H, W)`` in metres (0 = no reading; ``max_depth`` and beyond = nothing near)."""
         from depth.geometry import transform_points
 
         s = self.config.stride
         z = depth_m[::s, ::s].reshape(-1)
         keep = (z > 0) & (z < 0.999 * self.max_depth)
-        pts = transform_points(self.T_robot_cam, self._rays[keep] * z[keep, None])
+        return transform_points(self.T_robot_cam, self._rays[keep] * z[keep, None])
+
+    def obstacles(self, depth_m: np.ndarray) -> np.ndarray:
+        """Obstacle points ``(N, 2)`` (forward, left; m, robot frame) of a depth map: its
+        points between ``min_height`` and ``max_height`` above the floor."""
+        pts = self.points(depth_m)
         c = self.config
         band = (pts[:, 2] > c.min_height) & (pts[:, 2] < c.max_height)
         return pts[band, :2]
@@ -226,20 +235,40 @@ class GapFollower:
         return action
 
 
+#: ``--policy`` names: the reactive gap follower, and the mapping planner (agents/planner.py).
+POLICIES = {"gap": "gap-following baseline", "planner": "mapping planner"}
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from agents.planner import PlannerConfig
     from envs.clitools import add_dataclass_arguments
 
+    p.add_argument(
+        "--policy",
+        default="gap",
+        help=f"the controller: {', '.join(f'{k} ({v})' for k, v in POLICIES.items())}",
+    )
     add_dataclass_arguments(p, ObsConfig)
     add_dataclass_arguments(p, EvalConfig)
     add_dataclass_arguments(p, GapFollowerConfig)
+    add_dataclass_arguments(p, PlannerConfig)
 
 
 def evaluate_baseline(
-    obs_cfg: ObsConfig, eval_cfg: EvalConfig, ctl: GapFollowerConfig, estimator=None
+    obs_cfg: ObsConfig,
+    eval_cfg: EvalConfig,
+    ctl: GapFollowerConfig,
+    estimator=None,
+    policy: str = "gap",
+    planner=None,
 ) -> dict:
-    """Run the baseline on the fixed episodes; writes the results when ``eval_cfg.out``."""
+    """Run a baseline controller (``policy``: ``POLICIES``) on the fixed episodes; writes the
+    results when ``eval_cfg.out``. ``planner``: the ``PlannerConfig`` of ``policy="planner"``."""
     from agents.evaluation import run_episodes, write_results
+    from agents.planner import MappingPlanner, PlannerConfig
 
+    if policy not in POLICIES:
+        raise UserError(f"unknown --policy {policy!r}; the known ones: {', '.join(POLICIES)}")
     if obs_cfg.obs == "rgb":
         raise UserError(
             "the baseline reads depth: choose --obs true-depth, noisy-depth or pred-depth"
@@ -249,9 +278,11 @@ def evaluate_baseline(
         from agents.features import load_estimator
 
         estimator = load_estimator(obs_cfg)  # once, so that a --calibrate runs once
+    planner = planner or PlannerConfig()
+    controller = GapFollower(ctl) if policy == "gap" else MappingPlanner(planner)
     result = run_episodes(
         obs_cfg,
-        GapFollower(ctl),
+        controller,
         eval_cfg.episodes,
         eval_cfg.seed,
         scene_seeds=eval_cfg.eval_scene_seeds,
@@ -262,15 +293,15 @@ def evaluate_baseline(
     )
     if out is not None:
         about = {
-            "policy": "gap-following baseline",
+            "policy": POLICIES[policy],
             "obs": asdict(obs_cfg),
             "eval": asdict(eval_cfg),
-            "controller": asdict(ctl),
+            "controller": asdict(ctl) if policy == "gap" else asdict(planner),
         }
         if estimator is not None:
             about["depth_scale"] = estimator[0].meta.depth_scale  # metres per network unit
             about["pred_scale"] = estimator[1]
-        write_results(out, f"Baseline on {obs_cfg.obs}", result, about)
+        write_results(out, f"{POLICIES[policy].capitalize()} on {obs_cfg.obs}", result, about)
     return result
 
 
@@ -285,7 +316,15 @@ def run(args: argparse.Namespace) -> int:
     eval_cfg = dataclass_from_args(EvalConfig, args)
     if eval_cfg.episodes < 1:
         raise UserError("--episodes must be at least 1")
-    result = evaluate_baseline(obs_cfg, eval_cfg, dataclass_from_args(GapFollowerConfig, args))
+    from agents.planner import PlannerConfig
+
+    result = evaluate_baseline(
+        obs_cfg,
+        eval_cfg,
+        dataclass_from_args(GapFollowerConfig, args),
+        policy=args.policy,
+        planner=dataclass_from_args(PlannerConfig, args),
+    )
     print(json.dumps(result["summary"]))
     if eval_cfg.out:
         print(f"results written to {Path(eval_cfg.out) / 'results.md'}", file=sys.stderr)

@@ -1,0 +1,271 @@
+"""A mapping planner for PointNav: depth into an occupancy map, a shortest path on it, replanned
+every step as the map fills (``simdepth baseline --policy planner``).
+
+Each step, :class:`MappingPlanner`
+
+1. tracks its pose in the episode's start frame: the heading from its own commands (the
+   wheels' kinematics, as odometry would), the position from the heading and the goal vector
+   of ``pointgoal`` (GPS + compass, as in Habitat's PointNav), which leaves no drift;
+2. back-projects the depth image with the camera's calibration (:meth:`GapFollower.obstacles`:
+   points between ``min_height`` and ``max_height`` above the floor) and marks the cells the
+   points fall in, on a grid of ``map_resolution`` around the start, and the cells whose floor
+   it sees; cells never seen are taken as free (an optimistic planner), but cost
+   ``unknown_cost`` times more to cross than seen floor: the camera looks ahead and down and
+   cannot see a low obstacle close in front, so paths over floor it has looked at from
+   further away are the safe ones;
+3. grows the obstacles by the robot's radius plus ``clearance`` and runs A* (8-connected, no
+   corner cutting) from its cell to the goal's;
+4. steers toward the path's point ``path_lookahead`` ahead, turning in place first when it points
+   more than ``turn_in_place`` away from it, so that it looks where it is about to drive.
+
+Before it first drives it turns a full circle on the spot (``scan``): the camera looks ahead
+and down, and what stands beside or close in front of the start would otherwise be unknown,
+hence free, to the planner.
+
+A goal the map blocks off (a wall of false obstacles from noisy depth, or the goal itself
+inside a grown obstacle) is planned around with less clearance, then, failing that, driven
+at straight.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from agents.baseline import GapFollower, GapFollowerConfig
+
+_MOVES = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+          (-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)),
+          (1, 1, math.sqrt(2))]  # fmt: skip
+
+
+@dataclass
+class PlannerConfig:
+    """Knobs of the mapping planner."""
+
+    map_resolution: float = 0.1
+    """map cell, m"""
+    map_margin: float = 8.0
+    """the map reaches this far beyond the start-goal distance around the start, m"""
+    clearance: float = 0.15
+    """clearance added to the robot's radius when obstacles are grown, m"""
+    min_hits: int = 1
+    """depth points a cell needs to count as an obstacle (more: robust to noisy depth)"""
+    unknown_cost: float = 3.0
+    """path cost of a cell never seen, against 1 for one whose floor was seen: the planner
+    keeps to floor it has looked at, where low obstacles would have shown"""
+    path_lookahead: float = 0.6
+    """distance along the path to the point steered at, m"""
+    turn_in_place: float = 0.25
+    """heading error above which the robot turns on the spot, rad"""
+    scan: bool = True
+    """turn a full circle on the spot before driving, mapping the surroundings (turning adds
+    nothing to the path length that SPL counts)"""
+
+
+def astar(
+    blocked: np.ndarray,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    cost_map: np.ndarray | None = None,
+) -> list | None:
+    """Cells of a cheapest 8-connected path from ``start`` to ``goal`` over the cells that are
+    not ``blocked`` (diagonals only between two free side cells), or None. A move costs its
+    length in cells times ``cost_map`` of the cell entered (>= 1; default 1 everywhere).
+    ``start`` may be blocked (the robot stands where the grown map says it cannot)."""
+    h, w = blocked.shape
+    if not (0 <= goal[0] < h and 0 <= goal[1] < w) or blocked[goal]:
+        return None
+    gi, gj = goal
+
+    def heuristic(i: int, j: int) -> float:  # octile distance: admissible and consistent
+        di, dj = abs(i - gi), abs(j - gj)
+        return max(di, dj) + (math.sqrt(2) - 1) * min(di, dj)
+
+    cost = {start: 0.0}
+    parent: dict[tuple[int, int], tuple[int, int]] = {}
+    heap = [(heuristic(*start), 0.0, start)]
+    while heap:
+        _, g, cell = heapq.heappop(heap)
+        if cell == goal:
+            path = [cell]
+            while cell in parent:
+                cell = parent[cell]
+                path.append(cell)
+            return path[::-1]
+        if g > cost[cell]:
+            continue
+        i, j = cell
+        for di, dj, c in _MOVES:
+            a, b = i + di, j + dj
+            if not (0 <= a < h and 0 <= b < w) or blocked[a, b]:
+                continue
+            if di and dj and (blocked[i, b] or blocked[a, j]):
+                continue
+            ng = g + c * (1.0 if cost_map is None else cost_map[a, b])
+            if ng < cost.get((a, b), math.inf):
+                cost[(a, b)] = ng
+                parent[(a, b)] = cell
+                heapq.heappush(heap, (ng + heuristic(a, b), ng, (a, b)))
+    return None
+
+
+class MappingPlanner:
+    """The mapping planner as an episode policy: ``reset(env)`` reads the calibration,
+    ``policy(obs)`` maps ``depth`` (uint8) and ``pointgoal`` to a continuous action."""
+
+    def __init__(
+        self, config: PlannerConfig | None = None, sensing: GapFollowerConfig | None = None
+    ) -> None:
+        self.config = config or PlannerConfig()
+        # The gap follower's camera model and obstacle filter do the sensing; by default with
+        # the heights the environment's collisions count (geoms between 0.05 and 2 m).
+        self._sensor = GapFollower(
+            sensing or GapFollowerConfig(stride=1, min_height=0.06, max_height=2.0)
+        )
+
+    def reset(self, env) -> None:
+        from envs.nav_world import ROBOT_RADIUS
+
+        self._sensor.reset(env)
+        self.inflate = ROBOT_RADIUS + self.config.clearance
+        self.success_distance = self._sensor.success_distance
+        self._yaw = 0.0
+        self._goal_w: np.ndarray | None = None
+        self._hits: np.ndarray | None = None
+        self._last_action: np.ndarray | None = None
+        self.path_w: np.ndarray = np.empty((0, 2))
+        turns = math.ceil(2 * math.pi / self._sensor.step_turn) if self.config.scan else 0
+        self._scan_left = turns
+
+    # -- map frame: the episode's start pose, x forward, y left; cell (i, j) <-> (x, y)
+    def _cell(self, p: np.ndarray) -> tuple[int, int]:
+        return (int(math.floor((p[1] - self._y0) / self.config.map_resolution)),
+                int(math.floor((p[0] - self._x0) / self.config.map_resolution)))  # fmt: skip
+
+    def _world(self, i: int, j: int) -> np.ndarray:
+        r = self.config.map_resolution
+        return np.array([self._x0 + (j + 0.5) * r, self._y0 + (i + 0.5) * r])
+
+    def _start_map(self, goal: np.ndarray) -> None:
+        reach = float(np.linalg.norm(goal)) + self.config.map_margin
+        n = int(math.ceil(2 * reach / self.config.map_resolution))
+        self._x0 = self._y0 = -reach
+        self._hits = np.zeros((n, n), np.uint16)
+        self._floor = np.zeros((n, n), bool)  # cells whose floor a depth ray reached
+        self._goal_w = goal
+
+    def _cells(self, pts: np.ndarray) -> np.ndarray:
+        """The distinct map cells ``(K, 2)`` of robot-frame points ``(N, 2)`` inside the map."""
+        c, s = math.cos(self._yaw), math.sin(self._yaw)
+        world = pts @ np.array([[c, s], [-s, c]]) + self._pos
+        r = self.config.map_resolution
+        ij = np.floor((world[:, ::-1] - [self._y0, self._x0]) / r).astype(int)
+        h, w = self._hits.shape
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < h) & (ij[:, 1] >= 0) & (ij[:, 1] < w)
+        return np.unique(ij[ok], axis=0).reshape(-1, 2)
+
+    def pose(self) -> tuple[np.ndarray, float]:
+        """The estimated position (start frame, m) and heading (rad) after the last ``__call__``."""
+        return self._pos.copy(), self._yaw
+
+    def blocked(self, inflate: float | None = None) -> np.ndarray:
+        """The cells the robot's centre must avoid: obstacle cells grown by ``inflate``."""
+        occupied = (self._hits >= self.config.min_hits).astype(np.uint8)
+        k = int(
+            math.ceil((self.inflate if inflate is None else inflate) / self.config.map_resolution)
+        )
+        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+        return cv2.dilate(occupied, disk).astype(bool)
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        from envs.pointnav import decode_depth
+
+        dist, bearing = float(obs["pointgoal"][0]), float(obs["pointgoal"][1])
+        if self._goal_w is None:
+            self._start_map(dist * np.array([math.cos(bearing), math.sin(bearing)]))
+        elif self._last_action is not None:
+            self._yaw += self._sensor._motion(self._last_action)[1]
+        # Position from the heading and the goal vector: goal = pos + R(yaw) (d cos b, d sin b).
+        ang = self._yaw + bearing
+        self._pos = self._goal_w - dist * np.array([math.cos(ang), math.sin(ang)])
+
+        depth = decode_depth(obs["depth"], "uint8", self._sensor.max_depth)
+        depth[obs["depth"][..., 0] == 0] = 0.0  # level 0: a dropped reading
+        pts = self._sensor.points(depth)
+        low, high = self._sensor.config.min_height, self._sensor.config.max_height
+        floor = self._cells(pts[pts[:, 2] <= low, :2])
+        self._floor[floor[:, 0], floor[:, 1]] = True
+        # One hit per cell and frame: a cell counts as seen by that many frames.
+        hit = self._cells(pts[(pts[:, 2] > low) & (pts[:, 2] < high), :2])
+        self._hits[hit[:, 0], hit[:, 1]] += 1
+
+        if self._scan_left > 0:
+            self._scan_left -= 1
+            action = np.array([0.0, 1.0], np.float32)
+        else:
+            action = self._drive(dist)
+        self._last_action = action
+        return action
+
+    def _plan(self) -> np.ndarray:
+        start, goal = self._cell(self._pos), self._cell(self._goal_w)
+        costs = np.where(self._floor, 1.0, self.config.unknown_cost)
+        for inflate in (self.inflate, self.inflate - self.config.clearance, 0.5 * self.inflate):
+            path = astar(self.blocked(inflate), start, goal, costs)
+            if path is not None:
+                return np.array([self._world(i, j) for i, j in path[1:]] + [self._goal_w])
+        return self._goal_w[None].copy()  # no path on the map: head for the goal
+
+    def _segment_free(self, a: np.ndarray, b: np.ndarray, hard: np.ndarray) -> bool:
+        """Whether the straight segment ``a``-``b`` (m) stays off the ``hard`` cells."""
+        n = max(2, int(np.linalg.norm(b - a) / (0.5 * self.config.map_resolution)) + 1)
+        for t in np.linspace(0.0, 1.0, n)[1:]:
+            i, j = self._cell(a + t * (b - a))
+            h, w = hard.shape
+            if 0 <= i < h and 0 <= j < w and hard[i, j]:
+                return False
+        return True
+
+    def _drive(self, dist: float) -> np.ndarray:
+        from envs.nav_world import ROBOT_RADIUS
+
+        self.path_w = self._plan()
+        cfg = self.config
+        # Steer at the farthest path point within `path_lookahead` that a straight line
+        # reaches without touching an obstacle grown by the robot's radius (plus a cell).
+        hard = self.blocked(ROBOT_RADIUS + cfg.map_resolution)
+        gaps = np.linalg.norm(self.path_w - self._pos, axis=1)
+        target = self.path_w[0]
+        for k in range(len(self.path_w)):
+            if gaps[k] > max(cfg.path_lookahead, gaps[0]):
+                break
+            if self._segment_free(self._pos, self.path_w[k], hard):
+                target = self.path_w[k]
+        d = target - self._pos
+        error = math.atan2(d[1], d[0]) - self._yaw
+        error = math.atan2(math.sin(error), math.cos(error))
+        turn = float(np.clip(error / self._sensor.step_turn, -1.0, 1.0))
+        if abs(error) > cfg.turn_in_place:
+            return np.array([0.0, turn], np.float32)
+        # Success needs the centre within success_distance: no need to go all the way.
+        need = max(dist - 0.5 * self.success_distance, 0.0)
+        speed = min(
+            1.0, need / self._sensor.step_forward, np.linalg.norm(d) / self._sensor.step_forward
+        )
+        speed *= math.cos(error) ** 2
+        # Never drive into a mapped obstacle: where the step would end on one (the robot's
+        # radius grown by half a cell), turn on the spot instead.
+        ahead = self._pos + speed * self._sensor.step_forward * np.array(
+            [math.cos(self._yaw), math.sin(self._yaw)]
+        )
+        touch = self.blocked(ROBOT_RADIUS + 0.5 * cfg.map_resolution)
+        if speed > 0 and not self._segment_free(self._pos, ahead, touch):
+            return np.array(
+                [0.0, turn if abs(turn) > 0.1 else math.copysign(1.0, turn)], np.float32
+            )
+        return np.array([speed, turn], np.float32)

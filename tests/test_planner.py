@@ -1,0 +1,87 @@
+"""The mapping planner: A* on hand-made grids, the map it builds against the scene's exact
+occupancy, and reaching goals with exact depth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.features import ObsConfig, make_eval_env
+from agents.planner import MappingPlanner, PlannerConfig, astar
+
+
+def _length(path) -> float:
+    steps = np.diff(np.array(path), axis=0)
+    return float(np.hypot(*steps.T).sum())
+
+
+def test_astar_goes_around_a_wall_by_the_shortest_way():
+    blocked = np.zeros((7, 9), bool)
+    blocked[1:7, 4] = True  # a wall with a gap at the top row
+    path = astar(blocked, (6, 0), (6, 8))
+    assert path[0] == (6, 0) and path[-1] == (6, 8)
+    assert not any(blocked[c] for c in path)
+    # Through the gap at (0, 4), entered and left straight (no corner cutting past the wall's
+    # top cell): 3 diagonal + 3 straight to (0, 3), 2 straight to (0, 5), then the mirror.
+    assert _length(path) == pytest.approx(8 + 6 * math.sqrt(2))
+    blocked[0, 4] = True  # closed
+    assert astar(blocked, (6, 0), (6, 8)) is None
+
+
+def test_astar_prefers_cheap_cells_and_is_optimal_on_an_open_grid():
+    free = np.zeros((5, 5), bool)
+    assert _length(astar(free, (0, 0), (4, 4))) == pytest.approx(4 * math.sqrt(2))
+    costs = np.ones((5, 5))
+    costs[1:4, 1:4] = 10.0  # an expensive middle: the path keeps to the edge
+    path = astar(free, (0, 0), (4, 4), costs)
+    assert not any(1 <= i <= 3 and 1 <= j <= 3 for i, j in path)
+
+
+def test_the_map_marks_only_true_obstacles_and_the_pose_is_exact():
+    env = make_eval_env(ObsConfig(obs="true-depth", scene_seeds="100", texture_size=16))
+    planner = MappingPlanner()
+    obs, _ = env.reset(seed=1002)
+    planner.reset(env)
+    base = env.unwrapped
+    p0 = base.robot_pose
+    c, s = math.cos(p0.yaw), math.sin(p0.yaw)
+    for _ in range(20):
+        action = planner(obs)
+        truth = base.robot_pose
+        pos, yaw = planner.pose()
+        d = np.array([truth.x - p0.x, truth.y - p0.y])
+        assert np.allclose(pos, [c * d[0] + s * d[1], -s * d[0] + c * d[1]], atol=1e-4)
+        assert math.remainder(truth.yaw - p0.yaw - yaw, 2 * math.pi) == pytest.approx(0, abs=1e-6)
+        obs, *_ = env.step(action)
+    cells = np.argwhere(planner._hits > 0)
+    assert len(cells) > 100
+    grown = base.world.free_space  # the scene's obstacles grown by the robot's radius
+    for i, j in cells:
+        x, y = planner._world(i, j)
+        assert not grown.is_free(p0.x + c * x - s * y, p0.y + s * x + c * y)
+    env.close()
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_planner_reaches_goals_in_an_open_room_with_exact_depth(seed):
+    # Episode seed 1 of this room starts beside a low stool that the camera (1.25 m up,
+    # looking 5 degrees down, floor visible from 2.2 m) cannot see from the start: the planner
+    # drives into it. That is the blind zone docs/environment.md describes, not a planner bug.
+    from agents.evaluation import run_episodes
+
+    cfg = ObsConfig(obs="true-depth", rooms="1x1", texture_size=16, max_episode_steps=150)
+    res = run_episodes(cfg, MappingPlanner(PlannerConfig()), 1, seed=seed, scene_seeds="100",
+                       progress=False)  # fmt: skip
+    (episode,) = res["episodes"]
+    assert episode["success"] and episode["collisions"] == 0, episode
+    assert episode["spl"] > 0.8
+
+
+def test_an_unknown_policy_is_refused_with_the_known_ones():
+    from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
+    from envs.errors import UserError
+
+    with pytest.raises(UserError, match=r"unknown --policy 'astar'.*gap, planner"):
+        evaluate_baseline(ObsConfig(), EvalConfig(), GapFollowerConfig(), policy="astar")
