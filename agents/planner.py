@@ -167,7 +167,8 @@ class MappingPlanner:
         ij = np.floor((world[:, ::-1] - [self._y0, self._x0]) / r).astype(int)
         h, w = self._hits.shape
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < h) & (ij[:, 1] >= 0) & (ij[:, 1] < w)
-        return np.unique(ij[ok], axis=0).reshape(-1, 2)
+        flat = np.unique(ij[ok, 0] * w + ij[ok, 1])  # faster than unique rows
+        return np.stack([flat // w, flat % w], 1)
 
     def pose(self) -> tuple[np.ndarray, float]:
         """The estimated position (start frame, m) and heading (rad) after the last ``__call__``."""
