@@ -62,6 +62,9 @@ class PlannerConfig:
     """distance along the path to the point steered at, m"""
     turn_in_place: float = 0.25
     """heading error above which the robot turns on the spot, rad"""
+    replan_every: int = 8
+    """steps between full replans while the path ahead stays clear (it is replanned at once
+    when the map blocks it)"""
     scan: bool = True
     """turn a full circle on the spot before driving, mapping the surroundings (turning adds
     nothing to the path length that SPL counts)"""
@@ -139,6 +142,8 @@ class MappingPlanner:
         self._hits: np.ndarray | None = None
         self._last_action: np.ndarray | None = None
         self.path_w: np.ndarray = np.empty((0, 2))
+        self._since_plan = 0
+        self._no_path = False
         turns = math.ceil(2 * math.pi / self._sensor.step_turn) if self.config.scan else 0
         self._scan_left = turns
 
@@ -219,8 +224,28 @@ class MappingPlanner:
         for inflate in (self.inflate, self.inflate - self.config.clearance, 0.5 * self.inflate):
             path = astar(self.blocked(inflate), start, goal, costs)
             if path is not None:
+                self._no_path = False
                 return np.array([self._world(i, j) for i, j in path[1:]] + [self._goal_w])
+        self._no_path = True
         return self._goal_w[None].copy()  # no path on the map: head for the goal
+
+    def _current_path(self) -> np.ndarray:
+        """The path still ahead: the last plan from the point nearest the robot on, replanned
+        when the map now blocks it, when the robot strayed from it, and every ``replan_every``
+        steps (A* over the whole map each step cost more than rendering)."""
+        path = self.path_w
+        self._since_plan += 1
+        if self._no_path and self._since_plan < self.config.replan_every:
+            return path  # the goal itself, until the next replan: no full search every step
+        if len(path) and self._since_plan < self.config.replan_every:
+            near = int(np.argmin(np.linalg.norm(path - self._pos, axis=1)))
+            rest = path[near:]
+            if np.linalg.norm(rest[0] - self._pos) < 2 * self.config.map_resolution:
+                cells = np.array([self._cell(p) for p in rest[:-1]]).reshape(-1, 2)
+                if not self.blocked()[cells[:, 0], cells[:, 1]].any():
+                    return rest
+        self._since_plan = 0
+        return self._plan()
 
     def _segment_free(self, a: np.ndarray, b: np.ndarray, hard: np.ndarray) -> bool:
         """Whether the straight segment ``a``-``b`` (m) stays off the ``hard`` cells."""
@@ -235,7 +260,7 @@ class MappingPlanner:
     def _drive(self, dist: float) -> np.ndarray:
         from envs.nav_world import ROBOT_RADIUS
 
-        self.path_w = self._plan()
+        self.path_w = self._current_path()
         cfg = self.config
         # Steer at the farthest path point within `path_lookahead` that a straight line
         # reaches without touching an obstacle grown by the robot's radius (plus a cell).
