@@ -44,7 +44,10 @@ def native_bf16(device: str | torch.device = "cpu") -> bool:
     """Whether ``device`` computes in bf16 natively (so bf16 autocast speeds it up)."""
     dev = torch.device(device)
     if dev.type == "cuda":
-        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+        try:
+            return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+        except (AssertionError, RuntimeError):  # no usable CUDA: the device check says so
+            return False
     if dev.type == "cpu":
         return _cpu_has_native_bf16()
     return False
