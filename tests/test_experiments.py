@@ -12,6 +12,7 @@ from experiments.common import checkpoint_step
 TINY_BUDGET = ["--steps", "2", "--height", "64", "--width", "96", "--batch-size", "2"]
 
 
+@pytest.mark.slow  # the experiment drivers end to end: `make test-slow`
 def test_ablation_rows_train_evaluate_and_tabulate(street_data, tmp_path, capsys):
     out = tmp_path / "ablation"
     rows = ["baseline", "baseline_fs", "ours_no_sd"]
@@ -66,6 +67,7 @@ def test_unknown_ablation_row_is_refused(street_data, tmp_path, capsys):
     assert "unknown row" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # the experiment drivers end to end: `make test-slow`
 def test_generalisation_table_crosses_worlds(street_data, indoor_data, tmp_path, monkeypatch):
     root = tmp_path / "data"
     root.mkdir()
@@ -127,6 +129,7 @@ def test_a_saturated_checkpoint_is_found_collapsed(street_data, tmp_path):
         assert (collapsed_at(run) is not None) == (name == "dead")
 
 
+@pytest.mark.slow  # the experiment drivers end to end: `make test-slow`
 def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, capsys):
     from experiments import equal_time
     from experiments.common import trained_seconds
