@@ -110,10 +110,10 @@ def run_demo(cfg: DemoConfig) -> Path:
     from agents.features import ObsConfig
     from depth.estimator import DepthEstimator
     from depth.eval_depth import (
-        EvalSample,
         checkpoint_info,
         evaluate,
         markdown_table,
+        sim_samples,
         write_report,
     )
     from depth.protocols import get_protocol
@@ -237,10 +237,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     protocol = get_protocol("sim", "indoor")
     config = protocol.metric_config("MS")
     entries = ds.split("test")
-    samples = (
-        EvalSample(f"{s} {i} {side}", ds.rgb(s, i, side), ds.depth(s, i, side))
-        for s, i, side in entries
-    )
+    samples = sim_samples(ds, entries)
     evaluation = evaluate(
         samples,
         lambda image: est.predict(image)[0],
@@ -297,8 +294,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         sds = SimDataset(sdata)
         sentries = sds.split("test")
         sevaluation = evaluate(
-            (EvalSample(f"{s} {i} {side}", sds.rgb(s, i, side), sds.depth(s, i, side))
-             for s, i, side in sentries),
+            sim_samples(sds, sentries),
             lambda image: shipped.predict(image)[0],
             protocol,
             protocol.metric_config("MS" if shipped.scale == "metric" else "M"),

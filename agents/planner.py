@@ -181,12 +181,14 @@ class MappingPlanner:
 
     def blocked(self, inflate: float | None = None) -> np.ndarray:
         """The cells the robot's centre must avoid: obstacle cells grown by ``inflate``."""
-        occupied = (self._hits >= self.config.min_hits).astype(np.uint8)
         k = int(
             math.ceil((self.inflate if inflate is None else inflate) / self.config.map_resolution)
         )
-        disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
-        return cv2.dilate(occupied, disk).astype(bool)
+        if k not in self._grown:  # each growth once per step: the map changes once per step
+            occupied = (self._hits >= self.config.min_hits).astype(np.uint8)
+            disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
+            self._grown[k] = cv2.dilate(occupied, disk).astype(bool)
+        return self._grown[k]
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         from envs.pointnav import decode_depth
@@ -209,6 +211,7 @@ class MappingPlanner:
         # One hit per cell and frame: a cell counts as seen by that many frames.
         hit = self._cells(pts[(pts[:, 2] > low) & (pts[:, 2] < high), :2])
         self._hits[hit[:, 0], hit[:, 1]] += 1
+        self._grown: dict[int, np.ndarray] = {}
 
         if self._scan_left > 0:
             self._scan_left -= 1

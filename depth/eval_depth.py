@@ -79,6 +79,13 @@ class EvalSample:
     depth: np.ndarray
 
 
+def sim_samples(ds: Any, entries: Iterable[tuple[str, int, str]]) -> Iterator[EvalSample]:
+    """The ``(sequence, index, side)`` entries of a generated dataset (``SimDataset``) as
+    samples, read one at a time."""
+    for seq, i, side in entries:
+        yield EvalSample(f"{seq} {i} {side}", ds.rgb(seq, i, side), ds.depth(seq, i, side))
+
+
 @dataclass
 class Evaluation:
     """What :func:`evaluate` measured."""
@@ -496,10 +503,7 @@ def open_data(args: argparse.Namespace) -> DataSource:
             raise UserError(str(err)) from None
         if not entries:
             raise UserError(f"split {split!r} of {root} is empty")
-        samples = (
-            EvalSample(f"{seq} {i} {side}", ds.rgb(seq, i, side), ds.depth(seq, i, side))
-            for seq, i, side in entries
-        )
+        samples = sim_samples(ds, entries)
         return DataSource(protocol, _guarded(samples, str(root)), len(entries), split)
 
     protocol = get_protocol(name)

@@ -278,7 +278,7 @@ class _Straight:
     """Drives straight ahead, whatever it sees."""
 
     def reset(self, env) -> None:
-        pass
+        """Nothing to set up: it reads neither the calibration nor the goal."""
 
     def __call__(self, obs) -> np.ndarray:
         return np.array([1.0, 0.0], np.float32)

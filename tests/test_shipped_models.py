@@ -27,7 +27,7 @@ def test_every_shipped_model_has_a_world_and_a_card():
 @pytest.mark.parametrize("name", SHIPPED)
 def test_a_shipped_model_predicts_real_depth_on_its_world(name, request, one_torch_thread):
     from depth.estimator import DepthEstimator
-    from depth.eval_depth import EvalSample, evaluate
+    from depth.eval_depth import evaluate, sim_samples
     from depth.protocols import get_protocol
     from envs.dataset import SimDataset
 
@@ -41,12 +41,8 @@ def test_a_shipped_model_predicts_real_depth_on_its_world(name, request, one_tor
     protocol = get_protocol("sim", name)
     config = protocol.metric_config("MS" if est.scale == "metric" else "M")
     entries = ds.split("test")
-    samples = (
-        EvalSample(f"{s} {i} {side}", ds.rgb(s, i, side), ds.depth(s, i, side))
-        for s, i, side in entries
-    )
     result = evaluate(
-        samples,
+        sim_samples(ds, entries),
         lambda image: est.predict(image)[0],
         protocol,
         config,
