@@ -39,6 +39,25 @@ class OccupancyGrid:
         i, j = self.to_cell(x, y)
         return self.inside(i, j) and not self.occupied[i, j]
 
+    def segments_blocked(self, starts: np.ndarray, end: tuple[float, float]) -> np.ndarray:
+        """For each start ``(N, 2)`` (m), whether the straight segment from it to ``end`` meets
+        an occupied cell or leaves the grid, sampled every quarter cell along its length (the
+        same answer for a segment alone as in a batch)."""
+        starts = np.asarray(starts, np.float64).reshape(-1, 2)
+        delta = np.asarray(end, np.float64) - starts
+        length = np.linalg.norm(delta, axis=1)
+        step = 0.25 * self.res
+        s = np.arange(int(np.ceil(np.max(length, initial=0.0) / step)) + 1) * step
+        t = np.minimum(s[None, :] / np.maximum(length, 1e-12)[:, None], 1.0)  # the end repeats
+        pts = starts[:, None, :] + t[..., None] * delta[:, None, :]
+        i = np.floor((pts[..., 1] - self.y0) / self.res).astype(np.int64)
+        j = np.floor((pts[..., 0] - self.x0) / self.res).astype(np.int64)
+        h, w = self.occupied.shape
+        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
+        hit = ~inside
+        hit[inside] = self.occupied[i[inside], j[inside]]
+        return hit.any(axis=1)
+
     def inflate(self, radius: float) -> OccupancyGrid:
         """The grid with obstacles grown by ``radius`` metres (free space for a disc robot)."""
         r = int(math.ceil(radius / self.res))

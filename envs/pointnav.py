@@ -174,6 +174,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     | ``texture_size`` | 128 | scene texture side, pixels |
     | ``info_depth_true`` | False | add the exact depth to ``info`` |
     | ``terminate_on_collision`` | False | a collision ends the episode, unsuccessful (Habitat's evaluations); evaluation turns it on |
+    | ``blocked_straight_line`` | None: street on, indoor off | drawn episodes only where the straight segment from start to goal meets an obstacle, so that driving straight at the goal collides (indoors walls already do); a given start and goal are kept as they are |
     | ``render_mode`` | None | ``"rgb_array"``: a top-down map with the robot, its path, the shortest path and the goal |
 
     ## Version History
@@ -210,6 +211,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         texture_size: int = 128,
         info_depth_true: bool = False,
         terminate_on_collision: bool = False,
+        blocked_straight_line: bool | None = None,
         render_mode: str | None = None,
     ) -> None:
         if scene not in ("indoor", "street"):
@@ -265,6 +267,9 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         )
         self.info_depth_true = info_depth_true
         self.terminate_on_collision = bool(terminate_on_collision)
+        self.blocked_straight_line = (
+            scene == "street" if blocked_straight_line is None else bool(blocked_straight_line)
+        )
         self._collision_ended = False
         self.render_mode = render_mode
 
@@ -523,7 +528,10 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             self._goal_field = GoalField(grid, grid.to_world(gi, gj))
             if start is not None:
                 d = self._goal_field.field[grid.to_cell(start_pose.x, start_pose.y)]
-                if self.min_goal_distance <= d <= self.max_goal_distance:
+                if self.min_goal_distance <= d <= self.max_goal_distance and (
+                    not self.blocked_straight_line
+                    or grid.segments_blocked(start_pose.xy, self._goal_field.goal)[0]
+                ):
                     return start_pose, self._goal_field
                 continue
             drawn = self._draw_start(rng)
@@ -544,9 +552,17 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         cells = np.argwhere(ok)
         if len(cells) == 0:
             return None
+        grid = self.world.free_space
+        if self.blocked_straight_line:
+            tries = cells[rng.permutation(len(cells))[:256]]
+            xy = np.stack(grid.to_world(tries[:, 0], tries[:, 1]), axis=1)
+            blocked = grid.segments_blocked(xy, self._goal_field.goal)
+            if not blocked.any():
+                return None
+            cells = tries[blocked]
         i, j = cells[int(rng.integers(len(cells)))]
-        x, y = self.world.free_space.to_world(i, j)
-        return Pose2D(x, y, float(rng.uniform(-math.pi, math.pi)))
+        x, y = grid.to_world(i, j)
+        return Pose2D(float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
 
     # ------------------------------------------------------------------------------------
     # Rendering

@@ -15,6 +15,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs  # noqa: F401  (registers the ids)
 from envs.nav_world import wrap_angle
+from envs.occupancy import OccupancyGrid
 from envs.pointnav import (
     FORWARD_STEP_M,
     MOVE_FORWARD,
@@ -206,6 +207,54 @@ def test_street_shortest_path_policy_succeeds():
     env.reset(seed=3)
     info = _follow_path(env, discrete=False)
     assert info["is_success"] and info["spl"] > 0.9
+    env.close()
+
+
+def test_segments_blocked_against_a_hand_grid():
+    occ = np.zeros((10, 10), bool)
+    occ[4:6, 5] = True  # x in [0.5, 0.6), y in [0.4, 0.6)
+    grid = OccupancyGrid(occ, 0.0, 0.0, 0.1)
+    starts = np.array([[0.05, 0.45], [0.05, 0.85], [0.05, 0.05], [-0.3, 0.45], [0.95, 0.95]])
+    blocked = grid.segments_blocked(starts, (0.95, 0.45))
+    # through the wall; passing above it; passing below it; starting outside; ending beside it
+    assert blocked.tolist() == [True, False, False, True, False]
+    alone = [grid.segments_blocked(s, (0.95, 0.45))[0] for s in starts]
+    assert alone == blocked.tolist()
+
+
+def _drive_at_goal(env: gym.Env, max_steps: int = 300) -> dict:
+    """The blind control: turn towards the goal, then drive straight at it."""
+    u = env.unwrapped
+    info: dict = {}
+    for _ in range(max_steps):
+        pose = u.robot_pose
+        bearing = wrap_angle(math.atan2(u.goal[1] - pose.y, u.goal[0] - pose.x) - pose.yaw)
+        turn = np.clip(bearing / (u.max_turn * u.control_dt), -1, 1)
+        forward = 0.8 if abs(bearing) < 0.1 else 0.0
+        _, _, term, trunc, info = env.step(np.array([forward, turn], np.float32))
+        if term or trunc:
+            break
+    return info
+
+
+def test_street_episodes_put_an_obstacle_on_the_straight_line():
+    env = _make(ENV_IDS[1], terminate_on_collision=True, obs_keys=("pointgoal",))
+    u = env.unwrapped
+    assert u.blocked_straight_line and not _make().unwrapped.blocked_straight_line
+    for seed in range(3):
+        env.reset(seed=seed)
+        start = u.robot_pose
+        assert u.world.free_space.segments_blocked(start.xy, u.goal)[0]
+        assert len(u.shortest_path()) > 1  # and still reachable round the obstacle
+        info = _drive_at_goal(env)
+        assert info["collision_ended"] and not info["is_success"], seed
+    # Off, the same seed can draw a clear straight line (the previous episodes).
+    free = _make(ENV_IDS[1], blocked_straight_line=False).unwrapped
+    clear = 0
+    for seed in range(6):
+        free.reset(seed=seed)
+        clear += not free.world.free_space.segments_blocked(free.robot_pose.xy, free.goal)[0]
+    assert clear > 0
     env.close()
 
 
