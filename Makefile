@@ -22,11 +22,15 @@ demo: install
 # One OpenMP thread per process: tests run several torch processes at once (subprocess CLI
 # runs, DDP, data-loader workers), and on 2 cores OpenMP threads that wait on each other
 # make every step many times slower.
+# Two pytest-xdist workers use both cores of the 2-core machines CI runs on (0: one process).
+TEST_WORKERS ?= 2
+
 test: install
-	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -m "not slow" --durations=15
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -m "not slow" \
+		-n $(TEST_WORKERS) --durations=15
 
 test-slow: install
-	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q
+	OMP_NUM_THREADS=$${OMP_NUM_THREADS:-1} $(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 lint: install
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

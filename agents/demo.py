@@ -58,7 +58,7 @@ class Budget:
 
 
 FULL = Budget(8, 40, 5.0, 10, 200, 1024, 3)
-QUICK = Budget(3, 12, 0.3, 3, 60, 128, 2)
+QUICK = Budget(3, 10, 0.3, 2, 40, 128, 1)
 SIZE = (64, 192)  # camera and network alike; small, so that minutes of CPU training do something
 SHIPPED = "indoor"  # the shipped model the demo navigates on beside its own
 
@@ -193,7 +193,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         batch_size=4,
         precision="auto",  # bf16 where the CPU has it natively, else float32
         workers=0,
-        val_images=20,
+        val_images=8 if cfg.quick else 20,
         checkpoint_every=100,
         seed=cfg.seed,
         # Indoor range (the released NYUv2 setting caps at 10 m). A min depth of 0.5 m, not

@@ -120,7 +120,7 @@ def test_resume_after_kill_gives_identical_files(tmp_path):
         "--sequences",
         "2",
         "--frames",
-        "30",
+        "16",
         "--height",
         "48",
         "--width",
@@ -137,12 +137,12 @@ def test_resume_after_kill_gives_identical_files(tmp_path):
         stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 120
-    while time.time() < deadline and len(list(killed.glob("sequences/*/image_02/data/*.png"))) < 12:
+    while time.time() < deadline and len(list(killed.glob("sequences/*/image_02/data/*.png"))) < 6:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     n_before = len(list(killed.glob("sequences/*/image_02/data/*.png")))
-    assert 0 < n_before < 60, "the kill should land mid-run"
+    assert 0 < n_before < 32, "the kill should land mid-run"
     assert not json.loads((killed / "manifest.json").read_text())["complete"]
     # without --resume the non-empty folder is refused
     r = _cli(*cfg, "--out", str(killed))

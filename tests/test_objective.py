@@ -3,6 +3,7 @@ together, the training precision, the rounded crop box and the coarse-scale rest
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -227,22 +228,36 @@ def test_multi_scale_decoder_trains_every_view_at_every_scale(batch):
 def test_short_training_grows_depth_structure_from_the_flat_start(street_data, tmp_path):
     """The untrained BDEdepth DepthNet predicts an almost flat map (spread std / mean of the
     depth about 2e-5); trained with the default objective and precision its validation
-    prediction gains structure instead of staying flat, while its error falls."""
+    prediction gains structure instead of staying flat, while its error and its loss fall;
+    the run folder is complete and its checkpoint an inference checkpoint."""
     import json
 
+    from depth import DepthEstimator
     from depth.train import TrainConfig, train
+    from envs.dataset import SimDataset
 
+    run = tmp_path / "run"
     cfg = TrainConfig(
-        data=str(street_data), out=str(tmp_path / "run"), height=64, width=96, batch_size=4,
+        data=str(street_data), out=str(run), height=64, width=96, batch_size=4,
         max_steps=24, workers=0, preload=False, progress=False, threads=1, val_images=6,
         checkpoint_every=1000,
     )  # fmt: skip
-    train(cfg)
-    log = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    losses = train(cfg)["losses"]
+    log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
     first, last = log[0], log[-1]
     assert first["spread"] < 0.005  # near-flat after one epoch of two steps
     assert last["spread"] > 0.02, [round(x["spread"], 4) for x in log]
     assert last["abs_rel"] < first["abs_rel"]
+    assert len(losses) == 24 and all(np.isfinite(losses))
+    assert np.mean(losses[-6:]) < np.mean(losses[:6]), losses
+    assert json.loads((run / "config.json").read_text())["max_steps"] == 24
+    assert (run / "last.pth").exists() and (run / "best.pth").exists()
+    assert {"abs_rel", "rmse", "delta1"} <= set(last) and list((run / "tb").glob("events.*"))
+    est = DepthEstimator.from_checkpoint(run / "last.pth")
+    ds = SimDataset(street_data)
+    rgb = ds.rgb(ds.sequences[0], 0)
+    assert est.predict(rgb).shape == (1, *rgb.shape[:2])  # at the image's own size
+    assert est.scale == "relative"
 
 
 def test_native_and_fast_kernels_give_the_same_training_gradients(batch):

@@ -1,5 +1,5 @@
-"""BDEdepth training: Resizing-Cropping against exact ground truth, a tiny run that learns,
-kill-and-resume equality, a 2-process DDP run, and bad input."""
+"""BDEdepth training: Resizing-Cropping against exact ground truth, kill-and-resume equality,
+a 2-process DDP run, and bad input (the short run that learns is in test_objective.py)."""
 
 from __future__ import annotations
 
@@ -127,41 +127,6 @@ def test_resize_crop_with_true_depth_and_pose(street_data):
     assert np.mean(bad) > 1.5 * np.mean(good), (good, bad)
 
 
-def test_tiny_run_lowers_the_loss(tiny, tmp_path):
-    from depth.train import TrainConfig, train
-
-    cfg = TrainConfig(
-        data=str(tiny),
-        out=str(tmp_path / "run"),
-        height=64,
-        width=96,
-        batch_size=2,
-        max_steps=24,
-        workers=0,
-        preload=True,
-        progress=False,
-        val_images=4,
-        lr=3e-4,
-        checkpoint_every=100,
-    )
-    result = train(cfg)
-    losses = result["losses"]
-    assert len(losses) == 24 and all(np.isfinite(losses))
-    assert np.mean(losses[-6:]) < np.mean(losses[:6]), losses
-    run = tmp_path / "run"
-    assert json.loads((run / "config.json").read_text())["max_steps"] == 24
-    assert (run / "last.pth").exists() and (run / "best.pth").exists()
-    log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
-    assert {"abs_rel", "rmse", "delta1"} <= set(log[-1])
-    assert list((run / "tb").glob("events.*"))
-    # the checkpoint is a normal inference checkpoint
-    from depth import DepthEstimator
-
-    est = DepthEstimator.from_checkpoint(run / "last.pth")
-    rgb = SimDataset(tiny).rgb(SimDataset(tiny).sequences[0], 0)
-    assert est.predict(rgb).shape == (1, 64, 96) and est.scale == "relative"
-
-
 def _weights(path: Path) -> dict:
     from depth.checkpoint import load_checkpoint
 
@@ -176,7 +141,7 @@ def test_kill_and_resume_reaches_the_same_weights(tiny, tmp_path):
         str(tiny),
         *TINY_ARGS,
         "--max-steps",
-        "8",
+        "6",
         "--checkpoint-every",
         "2",
         "--mode",
@@ -200,7 +165,7 @@ def test_kill_and_resume_reaches_the_same_weights(tiny, tmp_path):
     from depth.checkpoint import load_checkpoint
 
     step_at_kill = int(load_checkpoint(killed / "last.pth").extra["step"])
-    assert step_at_kill < 8, "the kill should land mid-run"
+    assert step_at_kill < 6, "the kill should land mid-run"
     r = _cli(*args, "--out", str(killed))
     assert r.returncode == 2 and "--resume" in r.stderr
     r = _cli(*args, "--out", str(killed), "--resume")
@@ -315,13 +280,23 @@ def test_clip_grad_bounds_the_gradient_the_optimizer_sees(tiny, tmp_path, monkey
     assert len(norms) == 2 and min(norms) > 1e-2
 
 
-def test_bad_inputs(tiny, tmp_path):
-    r = _cli("train-depth", "--data", str(tiny), "--out", str(tmp_path / "a"), "--height", "100")
-    assert r.returncode == 2 and "multiples of 32" in r.stderr
-    r = _cli("train-depth", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "b"))
-    assert r.returncode == 2 and "not a simdepth dataset" in r.stderr
-    r = _cli("train-depth", "--data", str(tiny), "--out", str(tmp_path / "c"), "--mode", "X")
-    assert r.returncode == 2 and "mode must be M or MS" in r.stderr
+def test_bad_inputs(tiny, tmp_path, capsys):
+    from envs.cli import main
+
+    def refused(*argv: str) -> str:  # in this process: four CLI starts cost a minute
+        try:
+            code = main(["train-depth", *argv])
+        except SystemExit as err:  # argparse's own refusals
+            code = err.code
+        assert code == 2
+        return capsys.readouterr().err
+
+    err = refused("--data", str(tiny), "--out", str(tmp_path / "a"), "--height", "100")
+    assert "multiples of 32" in err
+    err = refused("--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "b"))
+    assert "not a simdepth dataset" in err
+    assert "mode must be M or MS" in refused("--data", str(tiny), "--out", str(tmp_path / "c"),
+                                             "--mode", "X")  # fmt: skip
     lines = (tiny / "splits" / "train_files.txt").read_text().splitlines()
     bad = tmp_path / "bad_split"
     import shutil
@@ -330,8 +305,9 @@ def test_bad_inputs(tiny, tmp_path):
     (bad / "splits" / "train_files.txt").write_text(
         "\n".join(lines + ["street_021_0000 99 l"]) + "\n"
     )
-    r = _cli("train-depth", "--data", str(bad), "--out", str(tmp_path / "d"), *TINY_ARGS)
-    assert r.returncode == 2 and "missing files" in r.stderr and "0000000100.png" in r.stderr
+    err = refused("--data", str(bad), "--out", str(tmp_path / "d"), *TINY_ARGS)
+    assert "missing files" in err and "0000000100.png" in err
+    assert not any((tmp_path / x).exists() for x in "abcd")  # refused before writing
 
 
 def test_objective_ablations_run(tiny):
