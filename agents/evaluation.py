@@ -10,6 +10,7 @@ policy (PPO on any observation kind, the baseline) meets the same episodes.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -25,6 +26,28 @@ VIDEO_FILE = "episodes.mp4"
 NEAR_FRACTION = 0.04
 """Near end of the video's depth colour scale as a fraction of ``max_depth`` (0.4 m indoors,
 3.2 m on the street; the far end is ``max_depth``)."""
+
+
+def delivered_depth_error(
+    depth_obs: np.ndarray, truth: np.ndarray, encoding: str, max_depth: float
+) -> tuple[float, float]:
+    """How far the depth a policy was handed is from the exact depth of the same frame:
+    ``(abs_rel, coverage)``, AbsRel over the pixels whose exact depth is valid (``MIN_DEPTH``
+    to ``max_depth``) and that carry a reading, and the fraction of valid pixels that do (a
+    dropped pixel reads 0). NaN and 0 where no pixel is valid."""
+    from depth.metrics import MIN_DEPTH, valid_mask
+    from envs.pointnav import decode_depth
+
+    delivered = decode_depth(depth_obs, encoding, max_depth)
+    valid = valid_mask(truth, MIN_DEPTH, max_depth)
+    if not valid.any():
+        return math.nan, 0.0
+    reading = valid & (delivered > 0)
+    coverage = float(reading.sum() / valid.sum())
+    if not reading.any():
+        return math.nan, coverage
+    t = truth[reading].astype(np.float64)
+    return float(np.mean(np.abs(delivered[reading] - t) / t)), coverage
 
 
 class EpisodePolicy(Protocol):
@@ -110,7 +133,9 @@ def run_episodes(
     Returns ``{"summary": {...}, "episodes": [...]}`` with per-episode ``success``,
     ``collision_free`` (a success without a collision), ``collision_ended`` (a collision ended
     it: ``terminate_on_collision``), ``spl``, ``collisions``, ``path_length`` (m), ``steps``, ``start_distance`` and
-    ``final_distance`` (shortest-path, m); with ``out`` and ``video_episodes > 0`` also writes
+    ``final_distance`` (shortest-path, m), and ``depth_abs_rel`` and ``depth_coverage``, the
+    delivered depth's error against the exact depth averaged over the episode's frames (see
+    :func:`delivered_depth_error`); with ``out`` and ``video_episodes > 0`` also writes
     ``out/episodes.mp4`` of the first episodes."""
     from tqdm import tqdm
 
@@ -118,6 +143,9 @@ def run_episodes(
         cfg = replace(cfg, scene_seeds=scene_seeds)
     record = out is not None and video_episodes > 0
     env = make_eval_env(cfg, render=record, estimator=estimator)
+    depth_space = env.observation_space["depth"]
+    encoding = "uint8" if depth_space.dtype == np.uint8 else "float"
+    max_depth = float(env.get_wrapper_attr("max_depth"))
     frames: list[np.ndarray] = []
     rows = []
     start = time.perf_counter()
@@ -131,7 +159,10 @@ def run_episodes(
             row["start_distance"] = info["distance_to_goal"]
             filming = record and i < video_episodes
             steps, done = 0, False
+            errors: list[tuple[float, float]] = []
             while not done:
+                errors.append(delivered_depth_error(obs["depth"], info["depth_true"],
+                                                    encoding, max_depth))  # fmt: skip
                 if filming:
                     cap = f"ep {i} step {steps}"
                     frames.append(video_frame(obs, info, env.render(), cfg, cap))
@@ -150,6 +181,8 @@ def run_episodes(
                 path_length=float(info["path_length"]),
                 steps=steps,
                 final_distance=float(info["distance_to_goal"]),
+                depth_abs_rel=mean_or_nan(e[0] for e in errors if math.isfinite(e[0])),
+                depth_coverage=mean_or_nan(e[1] for e in errors),
             )
             rows.append(row)
             bar.set_postfix(success=f"{np.mean([r['success'] for r in rows]):.2f}", refresh=False)
@@ -165,6 +198,10 @@ def run_episodes(
         "collisions": mean_or_nan(r["collisions"] for r in rows),
         "path_length": mean_or_nan(r["path_length"] for r in rows),
         "steps": mean_or_nan(r["steps"] for r in rows),
+        "depth_abs_rel": mean_or_nan(
+            r["depth_abs_rel"] for r in rows if math.isfinite(r["depth_abs_rel"])
+        ),
+        "depth_coverage": mean_or_nan(r["depth_coverage"] for r in rows),
         "seconds": seconds,
         "steps_per_s": steps_total / max(seconds, 1e-9),
     }

@@ -63,6 +63,10 @@ class ObsConfig:
     """noisy-depth: probability of a dropped pixel"""
     noise_edge_dropout: float = 0.5
     """noisy-depth: probability of a dropped pixel on a depth edge"""
+    noise_scale: float = 1.0
+    """noisy-depth: a global scale error, readings times this (1: none)"""
+    noise_blur: float = 0.0
+    """noisy-depth: Gaussian blur of the depth, pixels standard deviation (smears depth across object edges, as predicted depth does; 0: none)"""
     scene_seeds: str = "0-7"
     """scene seeds to draw from, e.g. 0-7 or 1,4,9"""
     rooms: str = ""
@@ -90,6 +94,8 @@ class ObsConfig:
             problems.append(f"unknown --env-id {self.env_id!r}")
         if not self.depth_scale_factor > 0:
             problems.append("--depth-scale-factor must be positive")
+        if not self.noise_scale > 0 or self.noise_blur < 0:
+            problems.append("--noise-scale must be positive and --noise-blur >= 0")
         if self.calibrate and self.depth_scale_factor != 1.0:
             problems.append("give either --calibrate or --depth-scale-factor, not both")
         if self.calibrate and self.obs != "pred-depth":
@@ -205,6 +211,13 @@ def load_estimator(cfg: ObsConfig):
     scale = cfg.pred_scale
     if scale == "auto":
         scale = "metric" if est.scale == "metric" else "none"
+    if scale == "none" and est.scale != "metric" and est.meta.depth_scale == 1.0:
+        raise UserError(
+            f"{path} is a relative-scale (monocular) checkpoint and nothing sets its scale: its "
+            "depth would be in the network's units, not metres. Add --calibrate DATA (a "
+            "generated dataset with exact depth, e.g. data/indoor), or a --depth-scale-factor "
+            "from an earlier calibration, or use the privileged --pred-scale median-true"
+        )
     if scale == "metric" and est.scale != "metric":
         raise UserError(
             f"{path} is a relative-scale (monocular) checkpoint: use --pred-scale none with a "
@@ -275,6 +288,8 @@ def _noise(env: gym.Env, cfg: ObsConfig, seed: int | None) -> gym.Env:
         std_per_m=cfg.noise_std_per_m,
         missing=cfg.noise_missing,
         edge_dropout=cfg.noise_edge_dropout,
+        scale=cfg.noise_scale,
+        blur=cfg.noise_blur,
         seed=seed,
     )
 

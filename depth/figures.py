@@ -268,6 +268,49 @@ def _tick_label(v: float) -> str:
     return f"{v:.10g}" if abs(v) >= 1e-3 or v == 0 else f"{v:.1e}"
 
 
+def _axes(
+    size: tuple[int, int], x_max: float, y_top: float, x_label: str, y_label: str, title: str
+):
+    """A white canvas with grid, ticks, axis labels and title for ``x`` in ``[0, x_max]`` and
+    ``y`` in ``[0, y_top]``; returns the canvas and the data-to-pixel map."""
+    height, width = size
+    left, right, top, bottom = 70, 20, 36, 50
+    canvas = np.full((height, width, 3), 255, np.uint8)
+
+    def px(xv: float, yv: float) -> tuple[int, int]:
+        u = left + (xv / x_max) * (width - left - right)
+        v = height - bottom - (yv / y_top) * (height - top - bottom)
+        return round(u), round(v)
+
+    x0, y0 = px(0.0, 0.0)
+    x1, y1 = px(x_max, y_top)
+    for t in nice_ticks(0.0, y_top):  # grid and y ticks
+        _, v = px(0.0, float(t))
+        cv2.line(canvas, (x0, v), (x1, v), _LIGHT, 1)
+        cv2.line(canvas, (x0 - 4, v), (x0, v), _BLACK, 1)
+        label = _tick_label(float(t))
+        _text(canvas, label, (x0 - 8 - _text_width(label, 0.4), v + 4), 0.4)
+    for t in nice_ticks(0.0, x_max):
+        u, _ = px(float(t), 0.0)
+        cv2.line(canvas, (u, y1), (u, y0), _LIGHT, 1)
+        cv2.line(canvas, (u, y0), (u, y0 + 4), _BLACK, 1)
+        label = _tick_label(float(t))
+        _text(canvas, label, (u - _text_width(label, 0.4) // 2, y0 + 18), 0.4)
+    cv2.line(canvas, (x0, y0), (x1, y0), _BLACK, 1)
+    cv2.line(canvas, (x0, y0), (x0, y1), _BLACK, 1)
+    _text(canvas, x_label, ((x0 + x1 - _text_width(x_label, 0.5)) // 2, height - 12), 0.5)
+    # The y label, written horizontally on its own strip and turned a quarter.
+    strip = np.full((22, _text_width(y_label, 0.5) + 8, 3), 255, np.uint8)
+    _text(strip, y_label, (4, 16), 0.5)
+    strip = cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE)
+    sh, sw = strip.shape[:2]
+    yc = max(0, min(height - sh, (y0 + y1) // 2 - sh // 2))
+    canvas[yc : yc + sh, 4 : 4 + sw] = np.minimum(canvas[yc : yc + sh, 4 : 4 + sw], strip)
+    s = _fit_scale(title, width - 20, 0.55)
+    _text(canvas, title, ((width - _text_width(title, s)) // 2, 22), s)
+    return canvas, px
+
+
 def line_plot(
     x: Sequence[float],
     y: Sequence[float | None],
@@ -282,9 +325,6 @@ def line_plot(
     """A curve through ``(x, y)`` with markers, on axes from 0 to ``x_max`` and from 0 to a
     round value above the largest ``y``. ``None`` values leave a gap. ``hline`` draws a
     labelled dashed reference line at a ``y`` value. Returns RGB ``size = (H, W)``."""
-    height, width = size
-    left, right, top, bottom = 70, 20, 36, 50
-    canvas = np.full((height, width, 3), 255, np.uint8)
     ys = [v for v in y if v is not None and math.isfinite(v)]
     if hline is not None:
         ys.append(hline[0])
@@ -292,30 +332,9 @@ def line_plot(
     y_ticks = nice_ticks(0.0, y_top_raw)
     step = y_ticks[1] - y_ticks[0] if len(y_ticks) > 1 else y_top_raw
     y_top = y_ticks[-1] if y_ticks[-1] >= y_top_raw else y_ticks[-1] + step
-    y_ticks = nice_ticks(0.0, y_top)
-    x_ticks = nice_ticks(0.0, x_max)
-
-    def px(xv: float, yv: float) -> tuple[int, int]:
-        u = left + (xv / x_max) * (width - left - right)
-        v = height - bottom - (yv / y_top) * (height - top - bottom)
-        return round(u), round(v)
-
-    x0, y0 = px(0.0, 0.0)
-    x1, y1 = px(x_max, y_top)
-    for t in y_ticks:  # grid and y ticks
-        _, v = px(0.0, float(t))
-        cv2.line(canvas, (x0, v), (x1, v), _LIGHT, 1)
-        cv2.line(canvas, (x0 - 4, v), (x0, v), _BLACK, 1)
-        label = _tick_label(float(t))
-        _text(canvas, label, (x0 - 8 - _text_width(label, 0.4), v + 4), 0.4)
-    for t in x_ticks:
-        u, _ = px(float(t), 0.0)
-        cv2.line(canvas, (u, y1), (u, y0), _LIGHT, 1)
-        cv2.line(canvas, (u, y0), (u, y0 + 4), _BLACK, 1)
-        label = _tick_label(float(t))
-        _text(canvas, label, (u - _text_width(label, 0.4) // 2, y0 + 18), 0.4)
-    cv2.line(canvas, (x0, y0), (x1, y0), _BLACK, 1)
-    cv2.line(canvas, (x0, y0), (x0, y1), _BLACK, 1)
+    canvas, px = _axes(size, x_max, y_top, x_label, y_label, title)
+    x0, _ = px(0.0, 0.0)
+    x1, _ = px(x_max, y_top)
 
     if hline is not None:
         value, label = hline
@@ -335,15 +354,40 @@ def line_plot(
         p = px(float(xv), float(yv))
         segment.append(p)
         cv2.circle(canvas, p, 3, _CURVE, -1, cv2.LINE_AA)
+    return canvas
 
-    _text(canvas, x_label, ((x0 + x1 - _text_width(x_label, 0.5)) // 2, height - 12), 0.5)
-    # The y label, written horizontally on its own strip and turned a quarter.
-    strip = np.full((22, _text_width(y_label, 0.5) + 8, 3), 255, np.uint8)
-    _text(strip, y_label, (4, 16), 0.5)
-    strip = cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE)
-    sh, sw = strip.shape[:2]
-    yc = max(0, min(height - sh, (y0 + y1) // 2 - sh // 2))
-    canvas[yc : yc + sh, 4 : 4 + sw] = np.minimum(canvas[yc : yc + sh, 4 : 4 + sw], strip)
-    s = _fit_scale(title, width - 20, 0.55)
-    _text(canvas, title, ((width - _text_width(title, s)) // 2, 22), s)
+
+SERIES_COLOURS = ((31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14))
+"""RGB colours of the series of a :func:`scatter_plot`, in order."""
+
+
+def scatter_plot(
+    series: Sequence[tuple[str, Sequence[tuple[float, float, str]]]],
+    *,
+    x_max: float,
+    y_max: float,
+    x_label: str,
+    y_label: str,
+    title: str,
+    size: tuple[int, int] = (440, 720),
+) -> np.ndarray:
+    """Labelled points: ``series`` is ``[(name, [(x, y, label), ...]), ...]``, one colour and
+    a legend entry per series, each point marked and its label written beside it (points
+    beyond ``x_max`` are drawn at the right edge with an arrow). Returns RGB ``size``."""
+    canvas, px = _axes(size, x_max, y_max, x_label, y_label, title)
+    for k, (name, points) in enumerate(series):
+        colour = SERIES_COLOURS[k % len(SERIES_COLOURS)]
+        for xv, yv, label in points:
+            if not (math.isfinite(xv) and math.isfinite(yv)):
+                continue
+            u, v = px(min(float(xv), x_max), float(yv))
+            cv2.circle(canvas, (u, v), 5, colour, -1, cv2.LINE_AA)
+            if xv > x_max:
+                cv2.arrowedLine(canvas, (u - 14, v), (u - 2, v), colour, 1, cv2.LINE_AA)
+            if label:
+                w = _text_width(label, 0.35)
+                at = (u + 7, v - 6) if u + 7 + w < size[1] - 4 else (u - 7 - w, v - 6)
+                _text(canvas, label, at, 0.35, colour)
+        lx, ly = px(0.0, y_max)
+        _text(canvas, f"o {name}", (lx + 10, ly + 18 + 16 * k), 0.45, colour)
     return canvas

@@ -404,10 +404,15 @@ def depth_noise(
     edge_dropout: float = 0.0,
     edge_threshold: float = 0.1,
     quantization: float = 0.0,
+    scale: float = 1.0,
+    blur: float = 0.0,
 ) -> np.ndarray:
-    """A noisy copy of ``depth`` ``(H, W)`` metres (0 = no reading), as a depth sensor sees it.
+    """A noisy copy of ``depth`` ``(H, W)`` metres (0 = no reading), as a depth sensor sees it
+    (or, with ``blur`` and ``scale``, as a depth network's errors look).
 
-    In this order: Gaussian noise of standard deviation ``std + std_per_m * d`` (metres;
+    In this order: a Gaussian blur of ``blur`` pixels standard deviation over the readings
+    (depth smeared across object edges, as predicted depth is); a global ``scale`` error (the
+    readings times ``scale``); Gaussian noise of standard deviation ``std + std_per_m * d`` (metres;
     ``std_per_m`` is the distance-proportional part, as for time-of-flight sensors); dropped
     pixels with probability ``missing`` everywhere and ``edge_dropout`` on depth edges (a
     neighbour differs by more than ``edge_threshold`` relative depth, where stereo and
@@ -417,13 +422,23 @@ def depth_noise(
     d = np.asarray(depth, dtype=np.float64)
     if d.ndim != 2:
         raise ValueError(f"expected a depth map (H, W), got shape {d.shape}")
-    for name, value in (("std", std), ("std_per_m", std_per_m), ("quantization", quantization)):
+    for name, value in (("std", std), ("std_per_m", std_per_m), ("quantization", quantization),
+                        ("blur", blur)):  # fmt: skip
         if value < 0:
             raise ValueError(f"{name} must be >= 0, got {value}")
+    if not scale > 0:
+        raise ValueError(f"scale must be > 0, got {scale}")
     for name, value in (("missing", missing), ("edge_dropout", edge_dropout)):
         if not 0 <= value <= 1:
             raise ValueError(f"{name} must be a probability in [0, 1], got {value}")
     has = d > 0
+    if blur > 0:  # normalised over the readings, so that "no reading" pulls nothing towards 0
+        k = 2 * int(math.ceil(3 * blur)) + 1
+        num = cv2.GaussianBlur(np.where(has, d, 0.0), (k, k), blur, borderType=cv2.BORDER_REFLECT)
+        den = cv2.GaussianBlur(has.astype(np.float64), (k, k), blur, borderType=cv2.BORDER_REFLECT)
+        d = np.where(has, num / np.maximum(den, 1e-12), 0.0)
+    if scale != 1.0:
+        d = d * scale
     out = d.copy()
     if std > 0 or std_per_m > 0:
         sigma = std + std_per_m * d
@@ -460,6 +475,8 @@ class DepthNoise(gym.ObservationWrapper):
         edge_dropout: float = 0.0,
         edge_threshold: float = 0.1,
         quantization: float = 0.0,
+        scale: float = 1.0,
+        blur: float = 0.0,
         key: str = "depth",
         seed: int | None = None,
     ) -> None:
@@ -476,6 +493,8 @@ class DepthNoise(gym.ObservationWrapper):
             edge_dropout=edge_dropout,
             edge_threshold=edge_threshold,
             quantization=quantization,
+            scale=scale,
+            blur=blur,
         )
         depth_noise(np.ones((2, 2)), np.random.default_rng(0), **self.params)  # validate
         self.key = key

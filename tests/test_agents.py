@@ -50,20 +50,20 @@ def _obs(kind: str, ckpt: Path | None = None, **kw) -> ObsConfig:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, depth_ckpt) -> dict[str, Path]:
-    """One 256-step PPO run per observation kind."""
+    """One 128-step PPO run (a rollout and an evaluation) per observation kind."""
     root = tmp_path_factory.mktemp("agents")
     out = {}
     for kind in OBS_KINDS:
         cfg = AgentConfig(
             out=str(root / kind),
-            steps=256,
+            steps=128,
             eval_every=128,
             eval_episodes=1,
             progress=False,
             **TINY_PPO,
         )
         summary = train_agent(_obs(kind, depth_ckpt), cfg)
-        assert summary["steps"] >= 256
+        assert summary["steps"] >= 128
         out[kind] = root / kind
     return out
 
@@ -226,6 +226,20 @@ def test_bad_input_is_a_clear_error(tmp_path):
         ObsConfig(rooms="one")
 
 
+def test_a_relative_scale_model_without_calibration_is_refused(tmp_path):
+    from agents.features import load_estimator
+    from envs.errors import UserError
+
+    net = build_depth_net("resnet18", decoder="unet", full_scale=False)
+    rel = save_checkpoint(tmp_path / "mono.pth", net, height=96, width=128, use_stereo=False)
+    for scale in ("auto", "none"):
+        with pytest.raises(UserError, match="--calibrate"):
+            load_estimator(_obs("pred-depth", rel, pred_scale=scale))
+    # calibrated by a factor, or privileged, it runs
+    assert load_estimator(_obs("pred-depth", rel, depth_scale_factor=2.5))[1] == "none"
+    assert load_estimator(_obs("pred-depth", rel, pred_scale="median-true"))[1] == "median-true"
+
+
 def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ckpt, monkeypatch):
     """The calibration is the median over val images of median(true) / median(predicted);
     applied, it makes a relative-scale estimator's depth match the truth in median."""
@@ -337,3 +351,39 @@ def test_demo_quick_end_to_end(tmp_path):
     cap = cv2.VideoCapture(str(folder / "nav_baseline_pred-depth" / "episodes.mp4"))
     assert cap.isOpened() and cap.read()[0]
     cap.release()
+
+
+def test_delivered_depth_error_against_exact_values():
+    from agents.evaluation import delivered_depth_error
+    from envs.pointnav import encode_depth
+
+    truth = np.full((4, 6), 2.0, np.float32)
+    truth[0, 0] = 0.0  # no surface: not counted
+    delivered = encode_depth(truth * 1.25, "float", 10.0)
+    abs_rel, coverage = delivered_depth_error(delivered, truth, "float", 10.0)
+    assert abs_rel == pytest.approx(0.25) and coverage == 1.0
+    delivered[1, :, 0] = 0.0  # a dropped row: 6 of the 23 valid pixels
+    abs_rel, coverage = delivered_depth_error(delivered, truth, "float", 10.0)
+    assert abs_rel == pytest.approx(0.25) and coverage == pytest.approx(17 / 23)
+    assert np.isnan(delivered_depth_error(delivered * 0, truth, "float", 10.0)[0])
+
+
+def test_depth_vs_task_runs_end_to_end(tmp_path):
+    out = tmp_path / "dvt"
+    argv = [sys.executable, "experiments/depth_vs_task.py", "--quick", "--no-progress",
+            "--episodes", "1", "--out", str(out)]  # fmt: skip
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = {x["condition"]: x for x in json.loads((out / "depth_vs_task.json").read_text())["rows"]}
+    assert set(rows) == {"exact", "noise 30%/m", "blur 6 px", "no depth"}
+    assert rows["exact"]["depth_abs_rel"] < 0.02  # the uint8 encoding's rounding only
+    assert rows["noise 30%/m"]["depth_abs_rel"] > 0.1
+    assert rows["no depth"]["depth_coverage"] == 0.0 and rows["exact"]["depth_coverage"] > 0.99
+    assert (out / "depth_vs_task.png").is_file()
+    assert "| planner | exact |" in (out / "depth_vs_task.md").read_text()
+    # A second run reuses the finished conditions rather than driving them again.
+    done = {p: p.stat().st_mtime_ns for p in (out / "conditions").iterdir()}
+    r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert done == {p: p.stat().st_mtime_ns for p in (out / "conditions").iterdir()}

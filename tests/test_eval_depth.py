@@ -29,10 +29,12 @@ from depth.eval_depth import (
     write_report,
 )
 from depth.figures import (
+    SERIES_COLOURS,
     example_grid_size,
     line_plot,
     nice_ticks,
     panel_size,
+    scatter_plot,
     spread_sparse,
 )
 from depth.metrics import HIGHER_IS_BETTER, METRIC_NAMES, MetricAccumulator, MetricConfig
@@ -412,6 +414,11 @@ def test_figure_helpers():
         [1, 2, 3], [0.1, None, 0.3], x_max=4, x_label="x", y_label="y", title="t", size=(200, 300)
     )
     assert plot.shape == (200, 300, 3) and plot.dtype == np.uint8
+    series = [("a", [(0.1, 0.5, "p"), (9.0, 1.0, "beyond")]), ("b", [(0.2, 0.2, "")])]
+    scatter = scatter_plot(series, x_max=1.0, y_max=1.0, x_label="x", y_label="y", title="t")
+    assert scatter.shape == (440, 720, 3)
+    for colour in SERIES_COLOURS[:2]:  # each series drawn in its colour
+        assert (scatter == colour).all(-1).sum() > 20
     values = np.zeros((7, 7))
     valid = np.zeros((7, 7), bool)
     values[3, 3], valid[3, 3] = 2.0, True

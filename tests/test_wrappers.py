@@ -195,6 +195,24 @@ def test_noise_statistics_match_parameters():
         depth_noise(d, rng, missing=1.5)
 
 
+def test_scale_error_and_edge_blur_against_exact_values():
+    rng = np.random.default_rng(0)
+    step = np.where(np.arange(300)[None] < 150, 2.0, 6.0).repeat(40, 0).astype(np.float32)
+    step[:, 10:20] = 0.0  # no reading there
+    scaled = depth_noise(step, rng, scale=1.25)
+    np.testing.assert_allclose(scaled, step * 1.25, rtol=1e-6)
+    blurred = depth_noise(step, rng, blur=2.0)
+    far = np.abs(np.arange(300) - 149.5) > 8  # beyond 4 sigma of the edge
+    np.testing.assert_allclose(blurred[:, far], step[:, far], rtol=1e-5)  # planes stay
+    assert (blurred[:, 10:20] == 0).all()  # no reading stays none, and pulls nothing to 0
+    np.testing.assert_allclose(blurred[:, 25], 2.0, rtol=1e-5)
+    # Across the edge the depth is smeared: symmetric about the jump's middle (4 m).
+    np.testing.assert_allclose(blurred[0, 149] + blurred[0, 150], 8.0, rtol=1e-5)
+    assert 2.0 < blurred[0, 149] < 4.0 < blurred[0, 150] < 6.0
+    with pytest.raises(ValueError, match="scale"):
+        depth_noise(step, rng, scale=0.0)
+
+
 def test_depth_noise_wrapper_keeps_space_and_reseeds():
     env = DepthNoise(_make(), std=0.05, missing=0.1)
     o1, _ = env.reset(seed=3)

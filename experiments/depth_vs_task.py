@@ -1,0 +1,230 @@
+"""Task success against depth quality: a depth model's error read as a robot's success rate.
+
+The mapping planner (``simdepth baseline --policy planner``; ``--policies planner gap`` adds
+the gap follower) drives the same fixed evaluation episodes, collisions ending them, on
+
+- the exact depth;
+- the exact depth degraded step by step, one kind of error at a time: distance-proportional
+  noise, dropped pixels, a global scale error and blur across object edges (the depth
+  network's typical error), and with every pixel dropped (no depth at all);
+- each predicted-depth model at hand: ``--models`` (checkpoint files or shipped names; a
+  relative-scale one needs ``--calibrate DATA``) and every shipped model of the world.
+
+For every condition it records success, collision-free success and SPL, and the error of the
+depth the policy was handed against the exact depth of the same frames (AbsRel over the
+pixels with a reading, and the fraction of pixels with one), then plots success and SPL
+against AbsRel. On this project's CPU (docs/results.md)::
+
+    python experiments/depth_vs_task.py --episodes 50 --models runs/street_bde/best.pth
+
+``--quick`` is a tiny budget that shows every stage working. A killed run continues where it
+stopped: each finished condition is kept in ``OUT/conditions/``. Writes
+``OUT/depth_vs_task.md``, ``.json`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments.common import write_result  # noqa: E402
+
+# Every degradation starts from the exact depth: the sensor-noise defaults of noisy-depth off.
+CLEAN = dict(noise_std=0.0, noise_std_per_m=0.0, noise_missing=0.0, noise_edge_dropout=0.0)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One depth the policy is handed: a name, its family (a plot series) and the
+    ``ObsConfig`` fields that make it."""
+
+    name: str
+    family: str
+    obs: dict = field(default_factory=dict)
+
+    @property
+    def slug(self) -> str:
+        return re.sub(r"[^a-z0-9]+", "_", self.name.lower()).strip("_")
+
+
+def _degraded(name: str, family: str, **noise: float) -> Condition:
+    return Condition(name, family, {"obs": "noisy-depth", **CLEAN, **noise})
+
+
+DEGRADATIONS = [
+    Condition("exact", "exact", {"obs": "true-depth"}),
+    *(_degraded(f"noise {p}%/m", "noise", noise_std_per_m=p / 100) for p in (5, 15, 30)),
+    *(_degraded(f"dropped {p}%", "dropped pixels", noise_missing=p / 100) for p in (50, 90)),
+    *(_degraded(f"scale x{s:g}", "scale error", noise_scale=s) for s in (0.8, 1.25)),
+    *(_degraded(f"blur {b:g} px", "edge blur", noise_blur=b) for b in (2.0, 6.0)),
+    _degraded("no depth", "no depth", noise_missing=1.0),
+]
+QUICK_NAMES = ("exact", "noise 30%/m", "blur 6 px", "no depth")
+
+
+def world_of(env_id: str) -> str:
+    return "street" if "Street" in env_id else "indoor"
+
+
+def model_conditions(models: list[str], env_id: str, calibrate: str) -> list[Condition]:
+    """A predicted-depth condition per model given and per shipped model of the world."""
+    from depth.pretrained import known_models
+
+    world = world_of(env_id)
+    names = list(models)
+    names += [n for n in known_models() if world in n and n not in names]
+    out = []
+    for m in names:
+        obs = {"obs": "pred-depth", "depth_checkpoint": m}
+        if calibrate:
+            obs["calibrate"] = calibrate
+        shown = f"{Path(m).parent.name}/{Path(m).name}" if Path(m).suffix else m
+        out.append(Condition(f"model {shown}", "predicted", obs))
+    return out
+
+
+def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
+    """The summary of ``policy`` on ``cond``, from ``folder`` when already run."""
+    from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
+    from agents.features import ObsConfig, load_estimator
+    from envs.errors import UserError
+    from envs.io import atomic_write_json
+
+    done = folder / f"{policy}__{cond.slug}.json"
+    if done.is_file():
+        return json.loads(done.read_text(encoding="utf-8"))
+    obs = ObsConfig(env_id=args.env_id, height=args.height, width=args.width,
+                    max_episode_steps=args.max_episode_steps, texture_size=args.texture_size,
+                    terminate_on_collision=True, **cond.obs)  # fmt: skip
+    estimator = None
+    if obs.obs == "pred-depth":
+        try:
+            estimator = load_estimator(obs)
+        except UserError as err:
+            raise SystemExit(f"{cond.name}: {err}") from None
+    ev = EvalConfig(episodes=args.episodes, seed=args.seed, eval_scene_seeds=args.scene_seeds,
+                    video_episodes=0, progress=args.progress)  # fmt: skip
+    result = evaluate_baseline(obs, ev, GapFollowerConfig(), estimator=estimator, policy=policy)
+    row = {"condition": cond.name, "family": cond.family, "policy": policy,
+           **{k: result["summary"][k] for k in SUMMARY}}  # fmt: skip
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(done, row)
+    return row
+
+
+SUMMARY = ("episodes", "success_rate", "collision_free_success", "spl", "collisions",
+           "depth_abs_rel", "depth_coverage", "steps_per_s")  # fmt: skip
+
+
+def _fmt(v: float, digits: int = 2) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def table(rows: list[dict]) -> str:
+    head = ["policy", "depth handed to it", "AbsRel", "pixels with a reading", "success",
+            "collision-free success", "SPL", "collisions / ep."]  # fmt: skip
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["policy"], r["condition"], _fmt(r["depth_abs_rel"], 3),
+                 _fmt(r["depth_coverage"]), _fmt(r["success_rate"]),
+                 _fmt(r["collision_free_success"]), _fmt(r["spl"], 3), _fmt(r["collisions"])]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+X_LABEL = "AbsRel of the depth handed to the policy"
+
+
+def figure(rows: list[dict], title: str):
+    """Success (left) and SPL (right) against the handed depth's AbsRel, a series per family."""
+    import numpy as np
+
+    from depth.figures import scatter_plot
+
+    families = list(dict.fromkeys(r["family"] for r in rows if r["family"] != "no depth"))
+    finite = [r["depth_abs_rel"] for r in rows if math.isfinite(r["depth_abs_rel"])]
+    x_max = max(0.05, 1.1 * max(finite, default=0.05))
+    panels = []
+    for key, label in (("success_rate", "success rate"), ("spl", "SPL")):
+        series = []
+        for fam in families:
+            points = [(r["depth_abs_rel"], r[key], f"{r['condition']} ({r['policy']})")
+                      for r in rows if r["family"] == fam]  # fmt: skip
+            series.append((fam, points))
+        blind = [f"{r['policy']} {r[key]:.2f}" for r in rows if r["family"] == "no depth"]
+        sub = f"; no depth: {', '.join(blind)}" if blind else ""
+        panels.append(scatter_plot(series, x_max=x_max, y_max=1.0, x_label=X_LABEL,
+                                   y_label=label, title=f"{title}: {label}{sub}"))  # fmt: skip
+    return np.concatenate(panels, axis=1)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--env-id", default="SimDepth/PointNav-Indoor-v0", help="environment id")
+    p.add_argument("--policies", nargs="+", default=["planner"], help="planner and/or gap")
+    p.add_argument("--episodes", type=int, default=50, help="fixed episodes per condition")
+    p.add_argument("--seed", type=int, default=1000, help="episode i is reset(seed=seed + i)")
+    p.add_argument("--scene-seeds", default="100-107", help="unseen scenes of the episodes")
+    p.add_argument("--models", nargs="*", default=[], help="depth checkpoints or shipped names")
+    p.add_argument("--calibrate", default="", help="data set calibrating relative-scale models")
+    p.add_argument("--height", type=int, default=96, help="camera height, pixels")
+    p.add_argument("--width", type=int, default=320, help="camera width, pixels")
+    p.add_argument("--max-episode-steps", type=int, default=500, help="time limit, steps")
+    p.add_argument("--texture-size", type=int, default=128, help="scene texture side, pixels")
+    p.add_argument("--out", type=Path, default=Path("runs/depth_vs_task"), help="output folder")
+    p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
+    args = p.parse_args(argv)
+    from agents.baseline import POLICIES
+
+    unknown = [x for x in args.policies if x not in POLICIES]
+    if unknown:
+        p.error(f"unknown policy {unknown}; the known ones: {', '.join(POLICIES)}")
+    if args.episodes < 1:
+        p.error("--episodes must be >= 1")
+    conditions = DEGRADATIONS
+    if args.quick:
+        conditions = [c for c in DEGRADATIONS if c.name in QUICK_NAMES]
+        args = replace_args(args, episodes=min(args.episodes, 2), max_episode_steps=30,
+                            height=48, width=160, texture_size=16)  # fmt: skip
+    conditions = conditions + model_conditions(args.models, args.env_id, args.calibrate)
+
+    import torch
+
+    torch.set_num_threads(1)  # rendering and torch threads fight otherwise
+    folder = args.out / "conditions"
+    rows = []
+    for policy in args.policies:
+        for cond in conditions:
+            print(f"[{policy}] {cond.name}", file=sys.stderr, flush=True)
+            rows.append(run_condition(cond, policy, args, folder))
+    title = f"{world_of(args.env_id)}, {args.episodes} episodes"
+    text = (
+        f"Depth against task success: {args.env_id}, {args.episodes} fixed episodes (seed "
+        f"{args.seed}, scenes {args.scene_seeds}), collisions end an episode, camera "
+        f"{args.width}x{args.height}.\n\n{table(rows)}\n\n![depth vs task](depth_vs_task.png)\n"
+    )
+    from depth.figures import write_png
+
+    write_png(args.out / "depth_vs_task.png", figure(rows, title))
+    write_result(args.out, "depth_vs_task", text, {"args": vars_json(args), "rows": rows})
+    return 0
+
+
+def replace_args(args: argparse.Namespace, **changes) -> argparse.Namespace:
+    return argparse.Namespace(**{**vars(args), **changes})
+
+
+def vars_json(args: argparse.Namespace) -> dict:
+    return {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
