@@ -173,6 +173,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=1000, help="episode i is reset(seed=seed + i)")
     p.add_argument("--scene-seeds", default="100-107", help="unseen scenes of the episodes")
     p.add_argument("--models", nargs="*", default=[], help="depth checkpoints or shipped names")
+    p.add_argument("--conditions", nargs="+", default=None, help="only these degradations")
     p.add_argument("--calibrate", default="", help="data set calibrating relative-scale models")
     p.add_argument("--height", type=int, default=96, help="camera height, pixels")
     p.add_argument("--width", type=int, default=320, help="camera width, pixels")
@@ -190,8 +191,13 @@ def main(argv=None) -> int:
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
     conditions = DEGRADATIONS
+    if args.conditions:
+        conditions = [c for c in DEGRADATIONS if c.name in args.conditions]
+        if len(conditions) != len(set(args.conditions)):
+            known = ", ".join(repr(c.name) for c in DEGRADATIONS)
+            p.error(f"unknown condition in {args.conditions}; the known ones: {known}")
     if args.quick:
-        conditions = [c for c in DEGRADATIONS if c.name in QUICK_NAMES]
+        conditions = [c for c in conditions if c.name in QUICK_NAMES]
         args = replace_args(args, episodes=min(args.episodes, 2), max_episode_steps=30,
                             height=48, width=160, texture_size=16)  # fmt: skip
     conditions = conditions + model_conditions(args.models, args.env_id, args.calibrate)
