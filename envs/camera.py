@@ -7,7 +7,6 @@ pixels (OpenCV pixel centres), ``T_world_cam`` camera-to-world in the OpenCV cam
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass
 
@@ -185,9 +184,12 @@ class CameraRenderer:
         self.close()
 
     def __del__(self) -> None:
-        # At interpreter shutdown the GL library may already be gone: nothing to report then.
-        with contextlib.suppress(Exception):
+        # At interpreter shutdown the GL library, and module globals such as contextlib, may
+        # already be gone: nothing to report then (a bare try needs no global).
+        try:
             self.close()
+        except Exception:  # noqa: BLE001
+            pass
 
 
 def fovy_for_fx(fx: float, height: int) -> float:

@@ -362,3 +362,19 @@ def test_render_top_down_shows_robot_path_and_goal():
     assert (40, 170, 60) in colours  # goal
     assert (30, 60, 200) in colours  # robot
     env.close()
+
+
+def test_an_env_left_open_at_exit_prints_nothing():
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from envs.pointnav import PointNavEnv\n"
+        "env = PointNavEnv(height=16, width=32, texture_size=16, rooms=(1, 1))\n"
+        "env.reset(seed=0)\n"  # never closed: the renderer goes at interpreter exit
+    )
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=300)  # fmt: skip
+    assert r.returncode == 0 and r.stderr == "", r.stderr
