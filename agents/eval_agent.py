@@ -42,8 +42,11 @@ class SB3Policy:
 
 
 def load_agent(run: str | Path, which: str = "final"):
-    """``(model, obs_config)`` of a ``train-agent`` run folder."""
-    from stable_baselines3 import PPO
+    """``(model, obs_config)`` of a ``train-agent`` run folder: the network its config.json
+    describes, with the tensors of its agent file (nothing in the file is unpickled:
+    :mod:`agents.agent_io`)."""
+    from agents.agent_io import load_into, new_model, policy_spaces_env
+    from agents.train_agent import AgentConfig
 
     run = Path(run)
     config = run / "config.json"
@@ -52,8 +55,12 @@ def load_agent(run: str | Path, which: str = "final"):
     path = run / MODEL_FILES[which]
     if not path.is_file():
         raise UserError(f"--agent {run}: no {path.name} (has the run finished?)")
-    obs = ObsConfig(**json.loads(config.read_text())["obs"])
-    return PPO.load(path, device="cpu"), obs
+    try:
+        saved = json.loads(config.read_text())
+        obs, agent = ObsConfig(**saved["obs"]), AgentConfig(**saved["agent"])
+    except (json.JSONDecodeError, KeyError, TypeError) as err:
+        raise UserError(f"--agent {run}: config.json is not a train-agent config ({err})") from None
+    return load_into(new_model(agent, policy_spaces_env(obs)), path), obs
 
 
 def evaluate_agent(run: str | Path, cfg: EvalConfig, which: str = "final") -> dict:

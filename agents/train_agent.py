@@ -10,7 +10,7 @@ callbacks, the loop. The run folder (default ``runs/agents/{env}__{obs}__{seed}_
 | file | what |
 |---|---|
 | ``config.json`` | the observation and training configs (what ``eval-agent`` rebuilds from) |
-| ``model.zip`` | the final agent (``PPO.load``) |
+| ``model.zip`` | the final agent (stable-baselines3's format; simdepth loads only its tensors: :mod:`agents.agent_io`) |
 | ``last.zip`` | the latest agent, every ``--checkpoint-every`` steps (``--resume`` continues it) |
 | ``best_model.zip``, ``eval/evaluations.npz`` | ``EvalCallback``: best mean reward, success rates |
 | ``tb/`` | TensorBoard: SB3's scalars, ``eval/success_rate``, the hyper-parameters |
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.features import DepthGoalExtractor, ObsConfig, make_train_env, parse_seeds
+from agents.features import ObsConfig, make_train_env, parse_seeds
 from envs.errors import UserError
 
 
@@ -174,11 +174,11 @@ def _flat_hparams(obs: ObsConfig, cfg: AgentConfig) -> dict:
 def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
     """Train (or resume) a PPO agent; returns the run's summary."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
 
+    from agents.agent_io import load_into, new_model
     from agents.features import _EnvFactory
     from envs.io import atomic_write_json
 
@@ -210,30 +210,10 @@ def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
 
     # -- the model, or the one to resume
     last = out / "last.zip"
-    if resume and last.exists():
-        model = PPO.load(last, env=venv, device="cpu")
+    model = new_model(cfg, venv, tensorboard_log=str(out / "tb"))
+    if resume and last.exists():  # its tensors and progress; nothing in it is unpickled
+        load_into(model, last, with_optimizer=True)
         print(f"resumed {last} at step {model.num_timesteps}", file=sys.stderr)
-    else:
-        model = PPO(
-            "MultiInputPolicy",
-            venv,
-            n_steps=cfg.n_steps,
-            batch_size=cfg.batch_size,
-            n_epochs=cfg.n_epochs,
-            learning_rate=cfg.lr,
-            gamma=cfg.gamma,
-            gae_lambda=cfg.gae_lambda,
-            clip_range=cfg.clip_range,
-            ent_coef=cfg.ent_coef,
-            policy_kwargs=dict(
-                features_extractor_class=DepthGoalExtractor,
-                features_extractor_kwargs=dict(cnn_dim=cfg.cnn_dim),
-            ),
-            tensorboard_log=str(out / "tb"),
-            seed=cfg.seed,
-            device="cpu",
-            verbose=0,
-        )
 
     # -- callbacks
     saver = SaveLast(last, cfg.checkpoint_every)

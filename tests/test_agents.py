@@ -387,3 +387,63 @@ def test_depth_vs_task_runs_end_to_end(tmp_path):
     r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     assert done == {p: p.stat().st_mtime_ns for p in (out / "conditions").iterdir()}
+
+
+class _Marker:
+    """Unpickled, it creates the file ``path``: the stand-in for code hidden in a file."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+def _rewrite_zip(src: Path, dst: Path, replace: dict[str, bytes]) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(src) as a, zipfile.ZipFile(dst, "w") as b:
+        for name in a.namelist():
+            b.writestr(name, replace.get(name, a.read(name)))
+
+
+def test_agent_files_are_loaded_without_running_code_from_them(runs, tmp_path):
+    import base64
+    import contextlib
+    import pickle
+    import shutil
+    import zipfile
+
+    from stable_baselines3 import PPO
+
+    from envs.errors import UserError
+
+    run = tmp_path / "run"
+    shutil.copytree(runs["true-depth"], run)
+    marker = tmp_path / "ran"
+    with zipfile.ZipFile(run / "model.zip") as z:
+        data = json.loads(z.read("data"))
+    blob = base64.b64encode(pickle.dumps(_Marker(marker))).decode()
+    data["observation_space"] = {":type:": "<class 'x'>", ":serialized:": blob}
+    _rewrite_zip(runs["true-depth"] / "model.zip", run / "model.zip",
+                 {"data": json.dumps(data).encode()})  # fmt: skip
+    with contextlib.suppress(Exception):  # stable-baselines3's own loader runs the payload
+        PPO.load(run / "model.zip", device="cpu")
+    assert marker.exists()
+    marker.unlink()
+    model, _ = load_agent(run)  # ours does not, and gives the same agent
+    assert not marker.exists()
+    reference, _ = load_agent(runs["true-depth"])
+    for k, v in reference.policy.state_dict().items():
+        torch.testing.assert_close(model.policy.state_dict()[k], v)
+    # A payload where the tensors belong is refused by torch's weights_only loader.
+    evil = tmp_path / "evil.pth"
+    torch.save({"w": _Marker(marker)}, evil)
+    _rewrite_zip(runs["true-depth"] / "model.zip", run / "model.zip",
+                 {"policy.pth": evil.read_bytes()})  # fmt: skip
+    with pytest.raises(UserError, match="more than tensors"):
+        load_agent(run)
+    assert not marker.exists()
+    (run / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(UserError, match="not a readable agent file"):
+        load_agent(run)
