@@ -18,7 +18,8 @@ against AbsRel. On this project's CPU (docs/results.md)::
     python experiments/depth_vs_task.py --episodes 50 --models runs/street_bde/best.pth
 
 ``--quick`` is a tiny budget that shows every stage working. A killed run continues where it
-stopped: each finished condition is kept in ``OUT/conditions/``. Writes
+stopped: each finished condition is kept in ``OUT/conditions/`` and reused by a later run of
+the same episodes (the same ``--episodes``, ``--seed``, scenes, camera and time limit). Writes
 ``OUT/depth_vs_task.md``, ``.json`` and ``.png``.
 """
 
@@ -98,8 +99,11 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     from envs.io import atomic_write_json
 
     done = folder / f"{policy}__{cond.slug}.json"
-    if done.is_file():
-        return json.loads(done.read_text(encoding="utf-8"))
+    settings = {k: getattr(args, k) for k in SETTINGS} | {"obs": cond.obs}
+    if done.is_file():  # kept from an earlier run, if that ran these very episodes
+        row = json.loads(done.read_text(encoding="utf-8"))
+        if row.get("settings") == settings:
+            return row
     obs = ObsConfig(env_id=args.env_id, height=args.height, width=args.width,
                     max_episode_steps=args.max_episode_steps, texture_size=args.texture_size,
                     terminate_on_collision=True, **cond.obs)  # fmt: skip
@@ -113,12 +117,15 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
                     video_episodes=0, progress=args.progress)  # fmt: skip
     result = evaluate_baseline(obs, ev, GapFollowerConfig(), estimator=estimator, policy=policy)
     row = {"condition": cond.name, "family": cond.family, "policy": policy,
-           **{k: result["summary"][k] for k in SUMMARY}}  # fmt: skip
+           **{k: result["summary"][k] for k in SUMMARY}, "settings": settings}  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_json(done, row)
     return row
 
 
+SETTINGS = ("env_id", "episodes", "seed", "scene_seeds", "height", "width",
+            "max_episode_steps", "texture_size")  # fmt: skip
+"""What makes a condition's episodes: a kept result is reused only where these agree."""
 SUMMARY = ("episodes", "success_rate", "collision_free_success", "spl", "collisions",
            "depth_abs_rel", "depth_coverage", "steps_per_s")  # fmt: skip
 

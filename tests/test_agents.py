@@ -387,6 +387,13 @@ def test_depth_vs_task_runs_end_to_end(tmp_path):
     r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     assert done == {p: p.stat().st_mtime_ns for p in (out / "conditions").iterdir()}
+    # Other episodes (here two, not one) are driven afresh.
+    r = subprocess.run([*argv, "--conditions", "exact", "--episodes", "2"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600, env=env)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    exact = out / "conditions" / "planner__exact.json"
+    assert exact.stat().st_mtime_ns != done[exact]
+    assert json.loads(exact.read_text())["episodes"] == 2
 
 
 class _Marker:
