@@ -75,6 +75,8 @@ class ObsConfig:
     """scene texture side, pixels (smaller renders faster)"""
     max_episode_steps: int = 500
     """time limit of an episode, steps"""
+    start_clearance: float = 0.0
+    """episodes start at least this far from any obstacle, m (0: anywhere; the camera cannot see a low obstacle close to it)"""
     terminate_on_collision: bool | None = None
     """a collision ends the episode as a failure (default: on in evaluation, as in Habitat's, off in training)"""
     device: str = "cpu"
@@ -94,6 +96,8 @@ class ObsConfig:
             problems.append(f"unknown --env-id {self.env_id!r}")
         if not self.depth_scale_factor > 0:
             problems.append("--depth-scale-factor must be positive")
+        if self.start_clearance < 0:
+            problems.append("--start-clearance must be >= 0")
         if not self.noise_scale > 0 or self.noise_blur < 0:
             problems.append("--noise-scale must be positive and --noise-blur >= 0")
         if self.calibrate and self.depth_scale_factor != 1.0:
@@ -158,6 +162,8 @@ def env_kwargs(cfg: ObsConfig, obs_keys: tuple[str, ...], **extra: Any) -> dict[
         texture_size=cfg.texture_size,
         max_episode_steps=cfg.max_episode_steps,
     )
+    if cfg.start_clearance:
+        kwargs["start_clearance"] = cfg.start_clearance
     if "Indoor" in cfg.env_id:
         kwargs["rooms"] = parse_rooms(cfg.rooms)
     kwargs.update(extra)

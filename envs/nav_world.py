@@ -214,6 +214,15 @@ class NavWorld:
             area &= road > 0
         return area
 
+    def obstacle_distance(self) -> np.ndarray:
+        """Distance (m) from each cell centre of :attr:`free_space` to the nearest obstacle
+        cell of :attr:`occupancy` (computed once per scene)."""
+        if getattr(self, "_obstacle_distance", None) is None:
+            free = (~self.occupancy.occupied).astype(np.uint8)
+            d = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            self._obstacle_distance = d * self.occupancy.res
+        return self._obstacle_distance
+
     # ------------------------------------------------------------------------------------
     # Robot pose and motion
 

@@ -174,6 +174,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     | ``texture_size`` | 128 | scene texture side, pixels |
     | ``info_depth_true`` | False | add the exact depth to ``info`` |
     | ``terminate_on_collision`` | False | a collision ends the episode, unsuccessful (Habitat's evaluations); evaluation turns it on |
+    | ``start_clearance`` | 0 | drawn starts at least this far (m) from any obstacle: the camera cannot see a low obstacle close to it (docs/environment.md) |
     | ``blocked_straight_line`` | None: street on, indoor off | drawn episodes only where the straight segment from start to goal meets an obstacle, so that driving straight at the goal collides (indoors walls already do); a given start and goal are kept as they are |
     | ``render_mode`` | None | ``"rgb_array"``: a top-down map with the robot, its path, the shortest path and the goal |
 
@@ -212,6 +213,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         info_depth_true: bool = False,
         terminate_on_collision: bool = False,
         blocked_straight_line: bool | None = None,
+        start_clearance: float = 0.0,
         render_mode: str | None = None,
     ) -> None:
         if scene not in ("indoor", "street"):
@@ -270,6 +272,9 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self.blocked_straight_line = (
             scene == "street" if blocked_straight_line is None else bool(blocked_straight_line)
         )
+        if start_clearance < 0:
+            raise ValueError(f"start_clearance must be >= 0, got {start_clearance}")
+        self.start_clearance = float(start_clearance)
         self._collision_ended = False
         self.render_mode = render_mode
 
@@ -549,6 +554,8 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             & (field >= self.min_goal_distance)
             & (field <= self.max_goal_distance)
         )
+        if self.start_clearance > 0:
+            ok &= self.world.obstacle_distance() >= self.start_clearance
         cells = np.argwhere(ok)
         if len(cells) == 0:
             return None

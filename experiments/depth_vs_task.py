@@ -106,7 +106,8 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
             return row
     obs = ObsConfig(env_id=args.env_id, height=args.height, width=args.width,
                     max_episode_steps=args.max_episode_steps, texture_size=args.texture_size,
-                    terminate_on_collision=True, **cond.obs)  # fmt: skip
+                    start_clearance=args.start_clearance, terminate_on_collision=True,
+                    **cond.obs)  # fmt: skip
     estimator = None
     if obs.obs == "pred-depth":
         try:
@@ -124,7 +125,7 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
 
 
 SETTINGS = ("env_id", "episodes", "seed", "scene_seeds", "height", "width",
-            "max_episode_steps", "texture_size")  # fmt: skip
+            "max_episode_steps", "texture_size", "start_clearance")  # fmt: skip
 """What makes a condition's episodes: a kept result is reused only where these agree."""
 SUMMARY = ("episodes", "success_rate", "collision_free_success", "spl", "collisions",
            "depth_abs_rel", "depth_coverage", "steps_per_s")  # fmt: skip
@@ -186,6 +187,9 @@ def main(argv=None) -> int:
     p.add_argument("--width", type=int, default=320, help="camera width, pixels")
     p.add_argument("--max-episode-steps", type=int, default=500, help="time limit, steps")
     p.add_argument("--texture-size", type=int, default=128, help="scene texture side, pixels")
+    p.add_argument(
+        "--start-clearance", type=float, default=0.0, help="starts this far from obstacles, m"
+    )
     p.add_argument("--out", type=Path, default=Path("runs/depth_vs_task"), help="output folder")
     p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")

@@ -258,6 +258,20 @@ def test_street_episodes_put_an_obstacle_on_the_straight_line():
     env.close()
 
 
+def test_start_clearance_keeps_drawn_starts_away_from_obstacles():
+    env = _make(start_clearance=0.8, obs_keys=("pointgoal",))
+    u = env.unwrapped
+    for seed in range(4):
+        env.reset(seed=seed)
+        p = u.robot_pose
+        occupied = np.argwhere(u.world.occupancy.occupied)
+        centres = np.stack(u.world.occupancy.to_world(occupied[:, 0], occupied[:, 1]), 1)
+        assert np.hypot(*(centres - p.xy).T).min() >= 0.8 - 0.05  # to the cells' centres
+    with pytest.raises(ValueError, match="start_clearance"):
+        _make(start_clearance=-1.0)
+    env.close()
+
+
 def test_driving_into_a_wall_collides_without_success():
     env = _make()
     env.reset(seed=0)
