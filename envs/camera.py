@@ -189,7 +189,7 @@ class CameraRenderer:
         try:
             self.close()
         except Exception:  # noqa: BLE001
-            pass
+            return  # at shutdown there is no one left to tell
 
 
 def fovy_for_fx(fx: float, height: int) -> float:
