@@ -145,7 +145,7 @@ def run_episodes(
     env = make_eval_env(cfg, render=record, estimator=estimator)
     depth_space = env.observation_space["depth"]
     encoding = "uint8" if depth_space.dtype == np.uint8 else "float"
-    max_depth = float(env.get_wrapper_attr("max_depth"))
+    max_depth = max_depth_of(cfg)
     frames: list[np.ndarray] = []
     rows = []
     start = time.perf_counter()
