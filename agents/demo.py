@@ -156,6 +156,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         height=SIZE[0],
         width=SIZE[1],
         stereo=True,
+        camera="robot",  # the view the navigating robot has
         seed=cfg.seed,
         texture_size=128,
     )

@@ -49,6 +49,9 @@ class GenerateConfig:
     """image width in pixels"""
     stereo: bool = False
     """also render the right camera (image_03, depth_03, poses_03)"""
+    camera: str = "dataset"
+    """camera rig: ``dataset`` (KITTI-like street, NYUv2-like indoor) or ``robot`` (the
+    navigation robot's, lower and pitched down: data for the depth models agents use)"""
     seed: int = 0
     """run seed; sequence k uses scene seed 1000 * seed + k"""
     fps: float = 10.0
@@ -72,8 +75,12 @@ class GenerateConfig:
         from envs.scenes import SCENES
 
         problems = []
+        from envs.scenes.config import CAMERAS
+
         if self.scene not in SCENES:
             problems.append(f"unknown scene {self.scene!r} (choose from {', '.join(SCENES)})")
+        if self.camera not in CAMERAS:
+            problems.append(f"unknown --camera {self.camera!r} (choose from {', '.join(CAMERAS)})")
         for name in ("sequences", "height", "width"):
             if getattr(self, name) <= 0:
                 problems.append(f"--{name} must be positive, got {getattr(self, name)}")
@@ -147,6 +154,7 @@ def plan_sequence(cfg: GenerateConfig, k: int) -> SequencePlan:
         scene=cfg.scene,
         seed=seed,
         stereo=cfg.stereo,
+        camera=cfg.camera,
         baseline=cfg.baseline,
         shadows=cfg.shadows,
         texture_size=cfg.texture_size,
@@ -554,6 +562,12 @@ def add_arguments(p) -> None:
     p.add_argument("--width", type=int, default=d.width, help="image width, pixels")
     p.add_argument("--stereo", action="store_true", help="also render the right camera")
     p.add_argument(
+        "--camera",
+        default=d.camera,
+        choices=["dataset", "robot"],
+        help="camera rig: dataset (KITTI/NYUv2-like) or robot (the navigation robot's)",
+    )
+    p.add_argument(
         "--baseline",
         type=float,
         default=None,
@@ -599,6 +613,7 @@ def run(args) -> int:
         height=args.height,
         width=args.width,
         stereo=args.stereo,
+        camera=args.camera,
         seed=args.seed,
         fps=args.fps,
         val_sequences=args.val_sequences,

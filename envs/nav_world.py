@@ -147,7 +147,12 @@ class NavWorld:
     ) -> None:
         kwargs = {"length": street_length} if scene == "street" else {"rooms": rooms}
         config = SceneConfig(
-            scene=scene, seed=seed, stereo=False, texture_size=texture_size, **kwargs
+            scene=scene,
+            seed=seed,
+            stereo=False,
+            camera="robot",
+            texture_size=texture_size,
+            **kwargs,
         )
         self.scene: Scene = build_scene(config)
         spec = self.scene.spec

@@ -21,8 +21,11 @@ def load_robot_spec(rig: RigConfig | None = None) -> mujoco.MjSpec:
     spec = mujoco.MjSpec.from_file(str(asset_path("robot.xml")))
     if rig is not None:
         mount = spec.body("camera_mount")
-        mount.pos = [0.12, 0.0, rig.height]
         p = math.radians(rig.pitch_deg)
+        # The lenses sit 0.035 m ahead of the mount along its pitched axis; the mount is placed
+        # so that they are at (0.155, +-baseline / 2, height) in the base frame for any pitch,
+        # where the controllers' calibration puts them.
+        mount.pos = [0.155 - 0.035 * math.cos(p), 0.0, rig.height + 0.035 * math.sin(p)]
         mount.quat = [math.cos(p / 2), 0.0, math.sin(p / 2), 0.0]
         for cam, y in (("cam2", rig.baseline / 2), ("cam3", -rig.baseline / 2)):
             c = spec.camera(cam)

@@ -45,7 +45,8 @@ from experiments.common import (  # noqa: E402
     trained_seconds,
 )
 
-#: Per world: the scene and the environments' camera size (envs/pointnav.py: 320x96).
+#: Per world: the scene and the environments' camera size (envs/pointnav.py: 320x96); the data
+#: is rendered from the navigation robot's camera rig (``--camera robot``).
 WORLDS = {"street": ("street", 96, 320), "indoor": ("indoor", 96, 320)}
 
 
@@ -82,7 +83,9 @@ def main(argv=None) -> int:
     scene, h, w = WORLDS[args.world]
     data = args.out / "data" / args.world
     unseen = args.out / "data" / f"{args.world}_unseen"
-    size = ["--height", str(h), "--width", str(w), "--stereo", "--workers", str(args.gen_workers)]
+    # The robot's camera rig (envs/scenes/config.py ROBOT_RIGS): the view the agents see.
+    size = ["--height", str(h), "--width", str(w), "--stereo", "--camera", "robot",
+            "--workers", str(args.gen_workers)]  # fmt: skip
     gen = ["--scene", scene, "--sequences", str(args.sequences), "--frames", str(args.frames),
            "--seed", str(args.data_seed), *size]  # fmt: skip
     gen_unseen = ["--scene", scene, "--sequences", str(args.unseen_sequences + 1),

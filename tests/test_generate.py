@@ -112,6 +112,23 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path):
     assert frames <= dc.keys() and all(da[k] != dc[k] for k in frames if "/image_02/" in k)
 
 
+def test_robot_camera_rig_is_the_navigation_robots(tmp_path):
+    """``--camera robot`` renders from the rig the PointNav robot carries, scene by scene."""
+    from envs.nav_world import NavWorld
+
+    cfg = GenerateConfig(**{**SMALL, "sequences": 1, "frames": 3, "camera": "robot"})
+    generate(cfg, tmp_path / "r", progress=False)
+    calib = json.loads(next((tmp_path / "r").rglob("calib.json")).read_text())
+    world = NavWorld("indoor", cfg.scene_seed(0), texture_size=16)
+    rig = world.scene.rig
+    assert calib["camera_height"] == pytest.approx(rig.height, abs=1e-9)
+    assert calib["pitch_deg"] == pytest.approx(rig.pitch_deg, abs=1e-9)
+    assert calib["fovy_deg"] == pytest.approx(rig.fovy_deg, abs=1e-9)
+    assert abs(rig.height - 1.0) <= 0.05 and abs(rig.pitch_deg - 15.0) <= 2.0
+    with pytest.raises(ValueError, match="--camera"):
+        GenerateConfig(camera="drone").validate()
+
+
 def test_resume_after_kill_gives_identical_files(tmp_path):
     cfg = [
         "generate",

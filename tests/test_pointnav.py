@@ -392,3 +392,50 @@ def test_an_env_left_open_at_exit_prints_nothing():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                        timeout=300)  # fmt: skip
     assert r.returncode == 0 and r.stderr == "", r.stderr
+
+
+@pytest.mark.parametrize(
+    "env_id, nearest_floor", [(ENV_IDS[0], 1.5), (ENV_IDS[1], 2.0)], ids=["indoor", "street"]
+)
+def test_robot_camera_sees_the_floor_just_ahead(env_id, nearest_floor):
+    """The robot rig, not the dataset rig: with free floor ahead, the bottom image row is the
+    ray-floor intersection of the rig's height, pitch and field of view, and it lies within
+    ``nearest_floor`` metres of the base (the KITTI-like rig sees the road only from 6.4 m)."""
+    from depth.geometry import intrinsics_from_fovy
+    from envs.scenes.config import ROBOT_RIGS
+
+    env = _make(env_id, obs_keys=("depth",), depth_encoding="float")
+    u = env.unwrapped
+    env.reset(seed=0)
+    rig, grid = u.world.scene.rig, u.world.occupancy
+    default = ROBOT_RIGS["street" if "Street" in env_id else "indoor"]
+    assert abs(rig.height - default.height) <= 0.05 and abs(rig.pitch_deg - default.pitch_deg) <= 2
+    # A start facing 3 m of free floor, 0.6 m to either side.
+    ahead = np.stack(np.meshgrid(np.linspace(0.3, 3.0, 28), np.linspace(-0.6, 0.6, 13)), -1)
+    found = None
+    free = u.world.free_space  # cells the robot's centre may take
+    for i, j in np.argwhere(~free.occupied)[::7]:
+        x, y = free.to_world(i, j)
+        for yaw in np.linspace(-math.pi, math.pi, 8, endpoint=False):
+            c, s = math.cos(yaw), math.sin(yaw)
+            px = x + c * ahead[..., 0] - s * ahead[..., 1]
+            py = y + s * ahead[..., 0] + c * ahead[..., 1]
+            if all(grid.is_free(a, b) for a, b in zip(px.ravel(), py.ravel())):
+                found = (x, y, yaw)
+                break
+        if found:
+            break
+    assert found is not None
+    obs, _ = env.reset(seed=0, options={"start": found})
+    depth = obs["depth"][..., 0]
+    H, W = depth.shape
+    K = intrinsics_from_fovy(rig.fovy_deg, H, W)
+    p = math.radians(rig.pitch_deg)
+    ray_down = (H - 1 - K[1, 2]) / K[1, 1]
+    floor_z = rig.height / (math.sin(p) + ray_down * math.cos(p))  # planar depth of the floor
+    centre = depth[H - 1, W // 4 : 3 * W // 4]
+    # Painted road markings stand a few millimetres proud of the road: most pixels, not all.
+    assert np.mean(np.abs(centre / floor_z - 1) < 1e-3) >= 0.9
+    forward = 0.155 + floor_z * (math.cos(p) - ray_down * math.sin(p))  # from the base centre
+    assert forward < nearest_floor
+    env.close()

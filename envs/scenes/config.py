@@ -20,6 +20,16 @@ RIG_DEFAULTS = {
     "indoor": RigConfig(height=1.25, pitch_deg=5.0, fovy_deg=50.0, baseline=0.20),
 }
 
+# The navigation robot's cameras (``camera="robot"``): lower and pitched down so that the
+# ground and a 0.5-0.7 m obstacle are in view from about 0.6 m (indoor) and 0.7 m (street) in
+# front of the lens, where the dataset rigs above see them only from 1.3 m and 3.7 m. The
+# baselines stay the dataset rigs', so that MS training on robot-rig data keeps its scale.
+ROBOT_RIGS = {
+    "street": RigConfig(height=1.2, pitch_deg=15.0, fovy_deg=40.0, baseline=0.54),
+    "indoor": RigConfig(height=1.0, pitch_deg=15.0, fovy_deg=50.0, baseline=0.20),
+}
+CAMERAS = ("dataset", "robot")
+
 
 @dataclass
 class SceneConfig:
@@ -31,16 +41,20 @@ class SceneConfig:
     """scene seed: layout, textures, lights and trajectory all follow from it"""
     stereo: bool = True
     """add the right camera ``cam3``"""
+    camera: str = "dataset"
+    """whose camera rig: ``dataset`` (KITTI-like street, NYUv2-like indoor) or ``robot`` (the
+    navigation robot's, ``ROBOT_RIGS``: lower and pitched down)"""
     camera_height: float | None = None
-    """camera height in metres (None: 1.65 street, 1.25 indoor)"""
+    """camera height in metres (None: the rig's, dataset 1.65 street / 1.25 indoor)"""
     camera_height_jitter: float | None = None
-    """uniform +- jitter of the camera height per scene (None: 0.05 street, 0.25 indoor)"""
+    """uniform +- jitter of the camera height per scene (None: dataset 0.05 street / 0.25
+    indoor, robot 0.05)"""
     pitch_deg: float | None = None
-    """downward camera pitch in degrees (None: 0 street, 5 indoor)"""
+    """downward camera pitch in degrees (None: the rig's, dataset 0 street / 5 indoor)"""
     pitch_jitter_deg: float = 2.0
     """uniform +- jitter of the pitch per scene, degrees"""
     fovy_deg: float | None = None
-    """vertical field of view in degrees (None: 29 street, 50 indoor)"""
+    """vertical field of view in degrees (None: the rig's, dataset 29 street / 50 indoor)"""
     fovy_jitter_deg: float = 1.0
     """uniform +- jitter of the field of view per scene, degrees"""
     baseline: float | None = None
@@ -63,15 +77,20 @@ class SceneConfig:
     def __post_init__(self) -> None:
         if self.scene not in SCENES:
             raise ValueError(f"unknown scene {self.scene!r}; choose one of {', '.join(SCENES)}")
+        if self.camera not in CAMERAS:
+            raise ValueError(
+                f"unknown camera rig {self.camera!r}; choose one of {', '.join(CAMERAS)}"
+            )
         if self.texture_size < 16:
             raise ValueError(f"texture_size must be >= 16, got {self.texture_size}")
 
     def rig(self, rng: np.random.Generator) -> RigConfig:
         """The rig of this scene, with the jitter drawn from ``rng``."""
-        d = RIG_DEFAULTS[self.scene]
+        d = (ROBOT_RIGS if self.camera == "robot" else RIG_DEFAULTS)[self.scene]
         height = d.height if self.camera_height is None else self.camera_height
         hj = self.camera_height_jitter
-        hj = (0.05 if self.scene == "street" else 0.25) if hj is None else hj
+        if hj is None:
+            hj = 0.25 if (self.scene, self.camera) == ("indoor", "dataset") else 0.05
         pitch = d.pitch_deg if self.pitch_deg is None else self.pitch_deg
         fovy = d.fovy_deg if self.fovy_deg is None else self.fovy_deg
         return RigConfig(
