@@ -131,23 +131,35 @@ class GapFollower:
             ],
             -1,
         ).reshape(-1, 3)
+        # How far a point's height moves per metre of planar depth along each ray: half a
+        # level of the uint8 depth encoding (max_depth / 255 m) moves it by half that much.
+        self._rise = np.abs(self._rays @ R[2])
+        self.half_level = 0.5 * self.max_depth / 255.0
 
     def points(self, depth_m: np.ndarray) -> np.ndarray:
         """The 3-D points ``(N, 3)`` (forward, left, up; m, robot frame) of a depth map
         ``(H, W)`` in metres (0 = no reading; ``max_depth`` and beyond = nothing near)."""
+        return self.points_and_tolerance(depth_m)[0]
+
+    def points_and_tolerance(self, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`points`, and per point ``(N,)`` the height by which the depth encoding's
+        rounding (half a level) can lift or lower it, m: a floor point on a ray that dips
+        steeply, near the robot, moves more than one far off."""
         from depth.geometry import transform_points
 
         s = self.config.stride
         z = depth_m[::s, ::s].reshape(-1)
         keep = (z > 0) & (z < 0.999 * self.max_depth)
-        return transform_points(self.T_robot_cam, self._rays[keep] * z[keep, None])
+        pts = transform_points(self.T_robot_cam, self._rays[keep] * z[keep, None])
+        return pts, self.half_level * self._rise[keep]
 
     def obstacles(self, depth_m: np.ndarray) -> np.ndarray:
         """Obstacle points ``(N, 2)`` (forward, left; m, robot frame) of a depth map: its
-        points between ``min_height`` and ``max_height`` above the floor."""
-        pts = self.points(depth_m)
+        points between ``min_height`` and ``max_height`` above the floor, the floor taken
+        as reaching ``min_height`` plus what the encoding's rounding can lift it by."""
+        pts, tol = self.points_and_tolerance(depth_m)
         c = self.config
-        band = (pts[:, 2] > c.min_height) & (pts[:, 2] < c.max_height)
+        band = (pts[:, 2] > c.min_height + tol) & (pts[:, 2] < c.max_height)
         return pts[band, :2]
 
     def clearance(self, points: np.ndarray, headings: np.ndarray) -> np.ndarray:

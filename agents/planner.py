@@ -7,9 +7,12 @@ Each step, :class:`MappingPlanner`
    wheels' kinematics, as odometry would), the position from the heading and the goal vector
    of ``pointgoal`` (GPS + compass, as in Habitat's PointNav), which leaves no drift;
 2. back-projects the depth image with the camera's calibration (:meth:`GapFollower.obstacles`:
-   points between ``min_height`` and ``max_height`` above the floor) and marks the cells the
-   points fall in, on a grid of ``map_resolution`` around the start, and the cells whose floor
-   it sees; cells never seen are taken as free (an optimistic planner), but cost
+   points between ``min_height`` and ``max_height`` above the floor, the rest below it floor)
+   onto a grid of ``map_resolution`` around the start; each cell the frame sees votes
+   occupied when more of its points stand above the floor than lie on it, floor otherwise,
+   and a cell is an obstacle while its votes sum to ``min_hits`` or more (``votes``: what
+   keeps noisy depth from paving the floor with false obstacles); cells never seen are taken
+   as free (an optimistic planner), but cost
    ``unknown_cost`` times more to cross than seen floor: the camera looks ahead and down and
    cannot see a low obstacle close in front, so paths over floor it has looked at from
    further away are the safe ones;
@@ -54,7 +57,16 @@ class PlannerConfig:
     clearance: float = 0.15
     """clearance added to the robot's radius when obstacles are grown, m"""
     min_hits: int = 1
-    """depth points a cell needs to count as an obstacle (more: robust to noisy depth)"""
+    """evidence a cell needs to count as an obstacle: frames that voted it occupied, less
+    (with ``votes``) those that voted it floor"""
+    votes: bool = True
+    """each frame, a cell votes occupied when more of its depth points stand above the floor
+    than lie on it, floor otherwise, and its evidence is the running sum, held within
+    ``[-max_evidence, max_evidence]``: a floor point that noise lifts above ``min_height`` is
+    outvoted by its neighbours and by the next frames. False: every frame with one point
+    above the floor adds one, and nothing takes it away (exact depth only)"""
+    max_evidence: int = 3
+    """bound of a cell's evidence, either way (with ``votes``)"""
     unknown_cost: float = 3.0
     """path cost of a cell never seen, against 1 for one whose floor was seen: the planner
     keeps to floor it has looked at, where low obstacles would have shown"""
@@ -160,20 +172,46 @@ class MappingPlanner:
         reach = float(np.linalg.norm(goal)) + self.config.map_margin
         n = int(math.ceil(2 * reach / self.config.map_resolution))
         self._x0 = self._y0 = -reach
-        self._hits = np.zeros((n, n), np.uint16)
+        self._hits = np.zeros((n, n), np.int16)  # evidence: frames that saw an obstacle
         self._floor = np.zeros((n, n), bool)  # cells whose floor a depth ray reached
         self._goal_w = goal
 
-    def _cells(self, pts: np.ndarray) -> np.ndarray:
-        """The distinct map cells ``(K, 2)`` of robot-frame points ``(N, 2)`` inside the map."""
+    def _flat(self, pts: np.ndarray) -> np.ndarray:
+        """The flat map-cell index of each robot-frame point ``(N, 2)`` inside the map."""
         c, s = math.cos(self._yaw), math.sin(self._yaw)
         world = pts @ np.array([[c, s], [-s, c]]) + self._pos
         r = self.config.map_resolution
         ij = np.floor((world[:, ::-1] - [self._y0, self._x0]) / r).astype(int)
         h, w = self._hits.shape
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < h) & (ij[:, 1] >= 0) & (ij[:, 1] < w)
-        flat = np.unique(ij[ok, 0] * w + ij[ok, 1])  # faster than unique rows
+        return ij[ok, 0] * w + ij[ok, 1]
+
+    def _cells(self, pts: np.ndarray) -> np.ndarray:
+        """The distinct map cells ``(K, 2)`` of robot-frame points ``(N, 2)`` inside the map."""
+        w = self._hits.shape[1]
+        flat = np.unique(self._flat(pts))  # faster than unique rows
         return np.stack([flat // w, flat % w], 1)
+
+    def _update_map(self, pts: np.ndarray, tolerance: np.ndarray | float = 0.0) -> None:
+        """Add one frame's points (robot frame, m) to the floor and evidence maps; a point
+        within ``min_height`` plus its ``tolerance`` (the depth encoding's rounding) of the
+        floor is floor."""
+        low = self._sensor.config.min_height + tolerance
+        high = self._sensor.config.max_height
+        on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
+        if not self.config.votes:
+            floor = self._cells(pts[on_floor, :2])
+            self._floor[floor[:, 0], floor[:, 1]] = True
+            hit = self._cells(pts[above, :2])  # one hit per cell and frame
+            self._hits[hit[:, 0], hit[:, 1]] += 1
+            return
+        n = self._hits.size
+        floor_n = np.bincount(self._flat(pts[on_floor, :2]), minlength=n).reshape(self._hits.shape)
+        above_n = np.bincount(self._flat(pts[above, :2]), minlength=n).reshape(self._hits.shape)
+        self._floor |= floor_n > 0
+        vote = (above_n > floor_n).astype(np.int16) - ((floor_n >= above_n) & (floor_n > 0))
+        bound = self.config.max_evidence
+        np.clip(self._hits + vote, -bound, bound, out=self._hits)
 
     def pose(self) -> tuple[np.ndarray, float]:
         """The estimated position (start frame, m) and heading (rad) after the last ``__call__``."""
@@ -204,13 +242,7 @@ class MappingPlanner:
 
         depth = decode_depth(obs["depth"], "uint8", self._sensor.max_depth)
         depth[obs["depth"][..., 0] == 0] = 0.0  # level 0: a dropped reading
-        pts = self._sensor.points(depth)
-        low, high = self._sensor.config.min_height, self._sensor.config.max_height
-        floor = self._cells(pts[pts[:, 2] <= low, :2])
-        self._floor[floor[:, 0], floor[:, 1]] = True
-        # One hit per cell and frame: a cell counts as seen by that many frames.
-        hit = self._cells(pts[(pts[:, 2] > low) & (pts[:, 2] < high), :2])
-        self._hits[hit[:, 0], hit[:, 1]] += 1
+        self._update_map(*self._sensor.points_and_tolerance(depth))
         self._grown: dict[int, np.ndarray] = {}
 
         if self._scan_left > 0:

@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -41,6 +42,24 @@ FLAT_SPREAD = 0.05
 
 class TrainingCollapsed(RuntimeError):
     """The disparity saturated at 0 everywhere; the run cannot recover."""
+
+
+class Interrupted(RuntimeError):
+    """SIGINT or SIGTERM stopped the run after saving ``last.pth``; ``signum`` says which."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
+#: Options a resumed run may change: they do not change what it trains (``threads`` may change
+#: float rounding, as any change of thread count does). Every other field must match.
+RESUME_MAY_CHANGE = (
+    "out", "progress", "workers", "threads", "preload", "log_every", "checkpoint_every",
+)  # fmt: skip
+_PATH_FIELDS = ("data", "pretrained", "pose_pretrained")
+#: Files of a run folder written atomically, whose temporaries a kill can leave.
+_RUN_FILES = ("last.pth", "best.pth", "config.json")
 
 
 @dataclass
@@ -438,8 +457,141 @@ def save_run_checkpoint(
 # The run
 
 
+def resume_conflicts(old: dict, cfg: TrainConfig) -> dict[str, tuple]:
+    """The fields of ``cfg`` that differ from a run's saved ``config.json`` (``old``) and would
+    change its result, as ``{field: (saved, given)}``. Fields a run was made before had their
+    defaults then; paths are compared resolved."""
+    saved = {**asdict(TrainConfig()), **old}
+    diff = {}
+    for key, given in asdict(cfg).items():
+        if key in RESUME_MAY_CHANGE:
+            continue
+        was = saved.get(key)
+        if key in _PATH_FIELDS and was and given:
+            same = Path(was).resolve() == Path(given).resolve()
+        else:
+            same = was == given
+        if not same:
+            diff[key] = (was, given)
+    return diff
+
+
+def check_run_folder(cfg: TrainConfig, resume: bool) -> None:
+    """Refuse, before anything is written, a start or resume the folder cannot honour."""
+    out = Path(cfg.out)
+    config = out / "config.json"
+    if not resume:
+        if out.exists() and any(out.iterdir()):
+            raise FileExistsError(
+                f"run folder {out} is not empty: pass --resume to continue it "
+                "or choose another --out"
+            )
+        return
+    if not config.is_file():
+        raise FileNotFoundError(
+            f"--resume: {out} is not a train-depth run (no config.json); drop --resume to "
+            "start a new run in an empty folder"
+        )
+    try:
+        old = json.loads(config.read_text())
+    except ValueError as err:
+        raise ValueError(f"--resume: {config} is not valid JSON ({err})") from None
+    if not isinstance(old, dict) or not {"preset", "backbone", "mode"} <= old.keys():
+        raise ValueError(
+            f"--resume: {out} is not a train-depth run ({config} is another command's); "
+            "choose the run's own folder"
+        )
+    if not (out / "last.pth").is_file():
+        raise FileNotFoundError(
+            f"--resume: {out} has no last.pth (it was stopped before its first checkpoint); "
+            f"nothing to resume: delete the folder's contents, or use another --out, and "
+            "start without --resume"
+        )
+    diff = resume_conflicts(old, cfg)
+    if diff:
+        raise ValueError(
+            f"--resume with options that change the run in {out}: "
+            + ", ".join(f"--{k.replace('_', '-')} {a!r} -> {b!r}" for k, (a, b) in diff.items())
+            + "; resume with the run's own options (config.json) or start a new run "
+            f"(options a resume may change: {', '.join(RESUME_MAY_CHANGE)})"
+        )
+
+
+def truncate_log(path: Path, step: int) -> None:
+    """Drop the validation lines of ``log.jsonl`` after ``step``: a kill after a validation
+    but before the next checkpoint would otherwise give them twice once the run resumes."""
+    from envs.io import atomic_write_text
+
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines()
+    keep = []
+    for line in lines:
+        try:
+            if int(json.loads(line).get("step", 0)) <= step:
+                keep.append(line)
+        except (ValueError, AttributeError):
+            continue  # a line cut short by the kill
+    if keep != lines:
+        atomic_write_text(path, "".join(f"{line}\n" for line in keep))
+
+
+class _StopSignals:
+    """While active, SIGINT and SIGTERM only set ``signum``: the loop saves and stops at the
+    end of the step. A second signal acts at once (the default handlers are back)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = signum
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def __enter__(self) -> _StopSignals:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old = {}
+
+
 def train(cfg: TrainConfig, resume: bool = False) -> dict:
-    """Run (or resume) training; returns the last validation numbers."""
+    """Run (or resume) training; returns the last validation numbers.
+
+    The run folder is locked (``.lock``) while it runs; SIGINT / SIGTERM save ``last.pth``
+    and raise :class:`Interrupted`."""
+    from envs.io import RunLock
+
+    out = Path(cfg.out)
+    rank = int(os.environ.get("RANK", "0"))
+    if rank != 0:
+        return _train(cfg, resume)
+    check_run_folder(cfg, resume)  # before the folder exists: a refusal writes nothing
+    lock = RunLock(out, "train-depth")
+    made = not out.exists()
+    try:
+        lock.acquire()
+    except BaseException:
+        if made and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        raise
+    try:
+        return _train(cfg, resume)
+    finally:
+        lock.release()
+        if made and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # refused after the lock: leave no empty folder of ours behind
+
+
+def _train(cfg: TrainConfig, resume: bool) -> dict:
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 
@@ -461,12 +613,10 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     torch.manual_seed(cfg.seed)
     out = Path(cfg.out)
     last_path = out / "last.pth"
-    if rank == 0:
-        if out.exists() and any(out.iterdir()) and not resume:
-            raise FileExistsError(
-                f"run folder {out} is not empty: pass --resume to continue it "
-                "or choose another --out"
-            )
+    if rank == 0 and resume:  # the folder is ours (locked): what a kill left is stale
+        from envs.io import remove_stale_temporaries
+
+        remove_stale_temporaries(out, _RUN_FILES)
 
     # -- data
     train_ds, val_ds = build_datasets(cfg)
@@ -525,6 +675,18 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
         trained_s = float(ck.extra.get("train_seconds", 0.0))
         if rank == 0:
             print(f"resumed {last_path} at step {step}", file=sys.stderr)
+            # Validations up to the checkpoint stay, later ones are run again; the best of
+            # those kept counts (best.pth may have been written after the checkpoint).
+            truncate_log(out / "log.jsonl", step)
+            for line in (
+                (out / "log.jsonl").read_text().splitlines()
+                if (out / "log.jsonl").is_file()
+                else []
+            ):
+                row = json.loads(line)
+                best = min(best, float(row.get("abs_rel", math.inf)))
+                if int(row.get("step", -1)) == step:
+                    last_val = row
     if world > 1:
         if cfg.sync_bn:
             depth_net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(depth_net)
@@ -569,139 +731,159 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     out_of_time = False
     losses: list[float] = []
     dead_steps = 0  # consecutive steps with a saturated (collapsed) disparity
+
+    def validate_epoch(epoch: int) -> None:
+        """Validation against the exact depth, its log line, and the best checkpoint."""
+        nonlocal last_val, best
+        net = depth_net.module if hasattr(depth_net, "module") else depth_net
+        last_val = validate(cfg, net, val_ds, device, scene) | {"step": step, "epoch": epoch}
+        if writer is not None:
+            for k in ("abs_rel", "rmse", "delta1", "spread"):
+                writer.add_scalar(f"val/{k}", last_val[k], step)
+        with open(out / "log.jsonl", "a") as f:
+            f.write(json.dumps(last_val) + "\n")
+        if last_val["abs_rel"] < best:
+            best = last_val["abs_rel"]
+            save_run_checkpoint(
+                out / "best.pth", cfg, depth_net, pose_net, optimizer, step, epoch, best,
+                last_val, resume_state=False,
+            )  # fmt: skip
+
+    # A kill between an epoch's last checkpoint and its validation: validate it now.
+    pending = step > 0 and step % per_epoch == 0 and (last_val or {}).get("step") != step
+    if val_ds is not None and rank == 0 and pending:
+        validate_epoch(step // per_epoch - 1)
     depth_net.train()
     pose_net.train()
-    for epoch in range(step // per_epoch, epochs):
-        train_ds.set_epoch(epoch)
-        skip = step - epoch * per_epoch
-        sampler = EpochSampler(
-            len(train_ds),
-            cfg.seed,
-            epoch,
-            rank,
-            world,
-            per_epoch * cfg.batch_size,
-            skip * cfg.batch_size,
-        )
-        loader = torch.utils.data.DataLoader(
-            train_ds,
-            batch_size=cfg.batch_size,
-            sampler=sampler,
-            num_workers=cfg.workers,
-            collate_fn=collate,
-            drop_last=True,
-            persistent_workers=False,
-        )
-        t0 = time.perf_counter()
-        for batch in loader:
-            if step >= total:
-                break
-            if (
-                cfg.time_budget_min > 0
-                and time.perf_counter() - t_start >= cfg.time_budget_min * 60.0
-            ):
-                out_of_time = True
-                break
-            t1 = time.perf_counter()
-            batch = {
-                k: (
-                    {f: v.to(device) for f, v in b.items()} if isinstance(b, dict) else b.to(device)
-                )
-                for k, b in batch.items()
-            }
-            lr = learning_rate(cfg, step, total, time.perf_counter() - t_start)
-            for g in optimizer.param_groups:
-                g["lr"] = lr
-            with autocast:
-                terms = objective(batch, step_generator(cfg, step, rank), distill_scale(cfg, step))
-            loss = terms["loss"]
-            if not torch.isfinite(loss):
-                if rank == 0:
-                    print(
-                        f"\nloss is {loss.item()} at step {step}: stopping; the last good checkpoint "
-                        f"{last_path} is kept (resume with a lower --lr or fp32)",
-                        file=sys.stderr,
-                    )
-                raise FloatingPointError(f"non-finite loss at step {step}")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            # The norm is only worked out when it is clipped or logged (pre-clip in both).
-            logging_now = writer is not None and (step + 1) % cfg.log_every == 0
-            grad_norm = None
-            if cfg.clip_grad > 0:
-                grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.clip_grad)
-            elif logging_now:
-                grad_norm = torch.nn.utils.get_total_norm(
-                    [p.grad for p in params if p.grad is not None]
-                )
-            optimizer.step()
-            step += 1
-            # A disparity saturated at 0 everywhere (depth = max_depth) has no gradient left:
-            # such a run never recovers, so stop it instead of burning the budget.
-            saturated = float(terms["disp"].max()) < SATURATED_DISP
-            dead_steps = dead_steps + 1 if saturated else 0
-            if dead_steps >= COLLAPSE_STEPS:
-                if rank == 0:
-                    print(
-                        f"\ntraining collapsed: the disparity has been saturated at 0 (depth = "
-                        f"--max-depth everywhere) for {dead_steps} steps, since step "
-                        f"{step - dead_steps + 1}; it cannot recover. Start again with another "
-                        "--seed, a lower --lr, --clip-grad 1, or --pretrained ImageNet weights.",
-                        file=sys.stderr,
-                    )
-                raise TrainingCollapsed(f"disparity saturated since step {step - dead_steps + 1}")
-            losses.append(float(loss.detach()))
-            t2 = time.perf_counter()
-            t_data, t_step = t_data + (t1 - t0), t_step + (t2 - t1)
-            if timed:
-                bar.n = min(time.perf_counter() - t_start, bar.total)
-            else:
-                bar.update(1)
-            bar.set_postfix(
-                step=step,
-                loss=f"{loss.item():.4f}",
-                samples_s=f"{cfg.batch_size * world / max(t2 - t0, 1e-9):.1f}",
+    with _StopSignals() as stop:  # Ctrl-C / SIGTERM: save at the end of the step
+        for epoch in range(step // per_epoch, epochs):
+            train_ds.set_epoch(epoch)
+            skip = step - epoch * per_epoch
+            sampler = EpochSampler(
+                len(train_ds),
+                cfg.seed,
+                epoch,
+                rank,
+                world,
+                per_epoch * cfg.batch_size,
+                skip * cfg.batch_size,
             )
-            if logging_now:
-                for k, v in terms.items():
-                    if v.dim() == 0:
-                        writer.add_scalar(f"loss/{k}", float(v.detach()), step)
-                writer.add_scalar("lr", lr, step)
-                writer.add_scalar("grad_norm", float(grad_norm), step)
-                writer.add_scalar("time/data_fraction", t_data / max(t_data + t_step, 1e-9), step)
-                writer.add_image("disp", (terms["disp"][0] / terms["disp"][0].max()).cpu(), step)
-            if step % cfg.checkpoint_every == 0:
-                checkpoint(epoch)
+            loader = torch.utils.data.DataLoader(
+                train_ds,
+                batch_size=cfg.batch_size,
+                sampler=sampler,
+                num_workers=cfg.workers,
+                collate_fn=collate,
+                drop_last=True,
+                persistent_workers=False,
+            )
             t0 = time.perf_counter()
-        # -- end of epoch: validation against the exact depth, best checkpoint
-        if (
-            val_ds is not None
-            and rank == 0
-            and (step % per_epoch == 0 or step >= total or out_of_time)
-        ):
-            net = depth_net.module if hasattr(depth_net, "module") else depth_net
-            last_val = validate(cfg, net, val_ds, device, scene) | {"step": step, "epoch": epoch}
-            if writer is not None:
-                for k in ("abs_rel", "rmse", "delta1", "spread"):
-                    writer.add_scalar(f"val/{k}", last_val[k], step)
-            with open(out / "log.jsonl", "a") as f:
-                f.write(json.dumps(last_val) + "\n")
-            if last_val["abs_rel"] < best:
-                best = last_val["abs_rel"]
-                save_run_checkpoint(
-                    out / "best.pth",
-                    cfg,
-                    depth_net,
-                    pose_net,
-                    optimizer,
-                    step,
-                    epoch,
-                    best,
-                    last_val,
-                    resume_state=False,
+            for batch in loader:
+                if step >= total:
+                    break
+                if (
+                    cfg.time_budget_min > 0
+                    and time.perf_counter() - t_start >= cfg.time_budget_min * 60.0
+                ):
+                    out_of_time = True
+                    break
+                t1 = time.perf_counter()
+                batch = {
+                    k: (
+                        {f: v.to(device) for f, v in b.items()}
+                        if isinstance(b, dict)
+                        else b.to(device)
+                    )
+                    for k, b in batch.items()
+                }
+                lr = learning_rate(cfg, step, total, time.perf_counter() - t_start)
+                for g in optimizer.param_groups:
+                    g["lr"] = lr
+                with autocast:
+                    terms = objective(
+                        batch, step_generator(cfg, step, rank), distill_scale(cfg, step)
+                    )
+                loss = terms["loss"]
+                if not torch.isfinite(loss):
+                    if rank == 0:
+                        print(
+                            f"\nloss is {loss.item()} at step {step}: stopping; the last good checkpoint "
+                            f"{last_path} is kept (resume with a lower --lr or fp32)",
+                            file=sys.stderr,
+                        )
+                    raise FloatingPointError(f"non-finite loss at step {step}")
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                # The norm is only worked out when it is clipped or logged (pre-clip in both).
+                logging_now = writer is not None and (step + 1) % cfg.log_every == 0
+                grad_norm = None
+                if cfg.clip_grad > 0:
+                    grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.clip_grad)
+                elif logging_now:
+                    grad_norm = torch.nn.utils.get_total_norm(
+                        [p.grad for p in params if p.grad is not None]
+                    )
+                optimizer.step()
+                step += 1
+                # A disparity saturated at 0 everywhere (depth = max_depth) has no gradient left:
+                # such a run never recovers, so stop it instead of burning the budget.
+                saturated = float(terms["disp"].max()) < SATURATED_DISP
+                dead_steps = dead_steps + 1 if saturated else 0
+                if dead_steps >= COLLAPSE_STEPS:
+                    if rank == 0:
+                        print(
+                            f"\ntraining collapsed: the disparity has been saturated at 0 (depth = "
+                            f"--max-depth everywhere) for {dead_steps} steps, since step "
+                            f"{step - dead_steps + 1}; it cannot recover. Start again with another "
+                            "--seed, a lower --lr, --clip-grad 1, or --pretrained ImageNet weights.",
+                            file=sys.stderr,
+                        )
+                    raise TrainingCollapsed(
+                        f"disparity saturated since step {step - dead_steps + 1}"
+                    )
+                losses.append(float(loss.detach()))
+                t2 = time.perf_counter()
+                t_data, t_step = t_data + (t1 - t0), t_step + (t2 - t1)
+                if timed:
+                    bar.n = min(time.perf_counter() - t_start, bar.total)
+                else:
+                    bar.update(1)
+                bar.set_postfix(
+                    step=step,
+                    loss=f"{loss.item():.4f}",
+                    samples_s=f"{cfg.batch_size * world / max(t2 - t0, 1e-9):.1f}",
                 )
-        if step >= total or out_of_time:
-            break
+                if logging_now:
+                    for k, v in terms.items():
+                        if v.dim() == 0:
+                            writer.add_scalar(f"loss/{k}", float(v.detach()), step)
+                    writer.add_scalar("lr", lr, step)
+                    writer.add_scalar("grad_norm", float(grad_norm), step)
+                    writer.add_scalar(
+                        "time/data_fraction", t_data / max(t_data + t_step, 1e-9), step
+                    )
+                    writer.add_image(
+                        "disp", (terms["disp"][0] / terms["disp"][0].max()).cpu(), step
+                    )
+                if step % cfg.checkpoint_every == 0 or stop.signum is not None:
+                    checkpoint(epoch)
+                if stop.signum is not None:
+                    name = signal.Signals(stop.signum).name
+                    raise Interrupted(
+                        f"stopped by {name} after step {step}: saved {last_path}; run the same "
+                        "command with --resume to continue",
+                        stop.signum,
+                    )
+                t0 = time.perf_counter()
+            # -- end of epoch: validation against the exact depth, best checkpoint
+            if (
+                val_ds is not None
+                and rank == 0
+                and (step % per_epoch == 0 or step >= total or out_of_time)
+            ):
+                validate_epoch(epoch)
+            if step >= total or out_of_time:
+                break
     checkpoint(epochs - 1)
     bar.close()
     if writer is not None:
@@ -737,6 +919,7 @@ def config_from_args(args) -> TrainConfig:
 
 def run(args) -> int:
     from envs.errors import UserError
+    from envs.io import FolderLocked
 
     if not args.data:
         raise UserError("--data is required (a `simdepth generate` folder or KITTI raw root)")
@@ -747,6 +930,11 @@ def run(args) -> int:
         raise UserError(str(err)) from None
     except (FloatingPointError, TrainingCollapsed) as err:
         raise UserError(str(err)) from None
+    except FolderLocked as err:
+        raise UserError(str(err)) from None
+    except Interrupted as err:
+        print(f"\ntrain-depth: {err}", file=sys.stderr)
+        return 128 + err.signum  # 130 for SIGINT, 143 for SIGTERM, as the shell reports
     if int(os.environ.get("RANK", "0")) == 0:
         result.pop("losses")
         print(json.dumps(result))

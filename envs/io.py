@@ -59,3 +59,97 @@ def read_rgb(path: str | Path) -> np.ndarray:
     if img is None:
         raise OSError(f"cannot read image {path} (missing or corrupt)")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+class FolderLocked(RuntimeError):
+    """Another live process holds the lock of a run folder."""
+
+
+class RunLock:
+    """An exclusive lock on a run folder: the file ``.lock`` holding the holder's pid and host,
+    created atomically (``O_EXCL``) and removed on exit. A lock whose process is gone (a kill,
+    a crash) is stale and taken over; one held by a live process on this host is refused.
+
+        with RunLock(out, "train-depth"):
+            ...  # the only writer of ``out``
+    """
+
+    def __init__(self, folder: str | Path, command: str) -> None:
+        self.path = Path(folder) / ".lock"
+        self.command = command
+        self._held = False
+
+    def _holder(self) -> dict | None:
+        try:
+            return json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return None
+
+    def acquire(self) -> None:
+        import socket
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "command": self.command}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                holder = self._holder() or {}
+                if _alive(holder, me["host"]):
+                    raise FolderLocked(
+                        f"{self.path.parent} is in use by {holder.get('command', 'simdepth')} "
+                        f"(pid {holder.get('pid')} on {holder.get('host')}): wait for it to "
+                        "finish or stop it, or choose another --out"
+                    ) from None
+                self.path.unlink(missing_ok=True)  # stale: its process is gone
+                continue
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            self._held = True
+            return
+        raise FolderLocked(f"could not lock {self.path.parent}: another process keeps taking it")
+
+    def release(self) -> None:
+        if self._held:
+            holder = self._holder() or {}
+            if holder.get("pid") == os.getpid():
+                self.path.unlink(missing_ok=True)
+            self._held = False
+
+    def __enter__(self) -> RunLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _alive(holder: dict, host: str) -> bool:
+    """Whether a lock's holder still runs: a pid on another host counts as alive (it cannot
+    be checked from here); a missing or unreadable lock body as gone."""
+    pid = holder.get("pid")
+    if not isinstance(pid, int):
+        return False
+    if holder.get("host") != host:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(folder: str | Path, names: tuple[str, ...]) -> list[Path]:
+    """Delete the temporary files the atomic writers above leave when killed mid-write
+    (``.NAME.<random>.tmp`` beside ``NAME``), for the given file ``names`` only; returns them.
+
+    Call it only while holding the folder's :class:`RunLock`: a live writer's temporary file
+    would otherwise go."""
+    removed = []
+    for name in names:
+        for tmp in Path(folder).glob(f".{name}.*.tmp"):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed

@@ -64,11 +64,44 @@ def test_the_map_marks_only_true_obstacles_and_the_pose_is_exact():
     env.close()
 
 
-@pytest.mark.parametrize("seed", [0, 2])
+def test_votes_outweigh_noise_and_keep_what_was_seen():
+    planner = MappingPlanner()
+    planner._start_map(np.array([3.0, 0.0]))
+    planner._pos, planner._yaw = np.zeros(2), 0.0
+
+    def frame(*cells):  # (x, y, points on the floor, points above it) per 0.1 m cell
+        pts = [
+            (x + 0.05, y + 0.05, z)
+            for x, y, n_floor, n_above in cells
+            for z in [0.0] * n_floor + [0.5] * n_above
+        ]
+        planner._update_map(np.array(pts, float).reshape(-1, 3))
+
+    def occupied(x, y):
+        return planner._hits[planner._cell(np.array([x + 0.05, y + 0.05]))] >= 1
+
+    frame((1.0, 0.0, 10, 1), (2.0, 0.0, 0, 10))  # one lifted floor point; a box face
+    assert not occupied(1.0, 0.0) and occupied(2.0, 0.0)
+    frame()  # the box out of view (below the camera's lowest ray): it stays on the map
+    assert occupied(2.0, 0.0)
+    # Noise wins one frame's vote in the floor cell, which the earlier floor vote cancels; the
+    # box cell seen as floor once is cleared, and the next sight of the box puts it back.
+    frame((1.0, 0.0, 2, 3), (2.0, 0.0, 8, 0))
+    assert not occupied(1.0, 0.0) and not occupied(2.0, 0.0)
+    frame((1.0, 0.0, 2, 3), (2.0, 0.0, 0, 9))
+    assert occupied(1.0, 0.0) and occupied(2.0, 0.0)
+    for _ in range(5):
+        frame((2.0, 0.0, 0, 9))
+    assert planner._hits[planner._cell(np.array([2.05, 0.05]))] == planner.config.max_evidence
+    assert planner._hits.max() <= planner.config.max_evidence
+    assert planner._floor[planner._cell(np.array([1.05, 0.05]))]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
 def test_planner_reaches_goals_in_an_open_room_with_exact_depth(seed):
-    # Episode seed 1 of this room starts beside a low stool that the camera (1.25 m up,
-    # looking 5 degrees down, floor visible from 2.2 m) cannot see from the start: the planner
-    # drives into it. That is the blind zone docs/environment.md describes, not a planner bug.
+    # Episode seed 1 of this room starts beside a low stool that the dataset rig (1.25 m up,
+    # looking 5 degrees down, floor visible from 2.2 m) could not see from the start; the
+    # robot's own camera (1.0 m, 15 degrees down) sees it.
     from agents.evaluation import run_episodes
 
     cfg = ObsConfig(obs="true-depth", rooms="1x1", texture_size=16, max_episode_steps=150)

@@ -177,6 +177,84 @@ def test_kill_and_resume_reaches_the_same_weights(tiny, tmp_path):
     assert not list(killed.glob(".*.tmp"))
 
 
+def test_sigterm_saves_and_the_resume_is_bit_identical(tiny, tmp_path, monkeypatch):
+    """SIGTERM at the end of an epoch's last step: last.pth is saved, the CLI exits 143, and
+    the resume (which first runs the validation the stop skipped, and clears what a kill
+    left: temporary files, log lines after the checkpoint) ends where an unbroken run ends."""
+    from envs.cli import main
+
+    run = tmp_path / "stopped"
+    # Batches of 4: 3 steps an epoch, so the stop at step 3 lands on the epoch's end.
+    argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "6", "--seed", "4",
+            "--checkpoint-every", "100", "--val-images", "2", "--batch-size", "4"]  # fmt: skip
+    assert main([*argv, "--out", str(tmp_path / "clean")]) == 0
+
+    def terminate(terms, n):
+        if n == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    _patch_terms(monkeypatch, terminate)
+    argv += ["--out", str(run)]
+    assert main(argv) == 143
+    from depth.checkpoint import load_checkpoint
+
+    assert int(load_checkpoint(run / "last.pth").extra["step"]) == 3
+    assert not (run / "log.jsonl").exists()  # stopped before the epoch's validation
+    assert not (run / ".lock").exists()
+    monkeypatch.undo()
+    # What a kill can leave: a half-written checkpoint and a validation after the checkpoint.
+    (run / ".last.pth.x1y2.tmp").write_bytes(b"partial")
+    (run / "log.jsonl").write_text(json.dumps({"step": 6, "abs_rel": 0.0}) + "\n")
+    assert main([*argv, "--resume"]) == 0
+    a, b = _weights(tmp_path / "clean" / "last.pth"), _weights(run / "last.pth")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    logs = [(run / "log.jsonl"), (tmp_path / "clean" / "log.jsonl")]
+    rows = [[json.loads(x) for x in f.read_text().splitlines()] for f in logs]
+    assert [r["step"] for r in rows[0]] == [r["step"] for r in rows[1]] == [3, 6]
+    assert [r["abs_rel"] for r in rows[0]] == [r["abs_rel"] for r in rows[1]]
+    assert not list(run.glob(".*.tmp")) and not (run / ".lock").exists()
+
+
+def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
+    from depth.train import train
+    from envs.io import FolderLocked
+
+    cfg = _tiny_config(tiny, tmp_path, max_steps=2, checkpoint_every=1, val_split="")
+    train(cfg)
+    run = Path(cfg.out)
+    before = (run / "config.json").read_bytes()
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match=r"--lr 0.0001 -> 0.001.*--seed 0 -> 5"):
+        train(replace(cfg, lr=1e-3, seed=5), resume=True)
+    assert (run / "config.json").read_bytes() == before  # untouched by the refusal
+    train(replace(cfg, progress=False, workers=0, threads=1), resume=True)  # allowed changes
+    # A second writer: the lock of a live process refuses it; a stale one is taken over.
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (run / ".lock").write_text(json.dumps({"pid": holder.pid, "host": os.uname().nodename,
+                                               "command": "train-depth"}))  # fmt: skip
+        with pytest.raises(FolderLocked, match=f"pid {holder.pid}"):
+            train(cfg, resume=True)
+    finally:
+        holder.kill()
+        holder.wait()
+    train(cfg, resume=True)  # the holder is gone: its lock is stale
+    assert not (run / ".lock").exists()
+    # --resume without a checkpoint, or on another command's folder.
+    (tmp_path / "fresh").mkdir()
+    (tmp_path / "fresh" / "config.json").write_text(before.decode())
+    with pytest.raises(FileNotFoundError, match="no last.pth"):
+        train(replace(cfg, out=str(tmp_path / "fresh")), resume=True)
+    (tmp_path / "agent").mkdir()
+    (tmp_path / "agent" / "config.json").write_text(json.dumps({"algo": "ppo"}))
+    with pytest.raises(ValueError, match="not a train-depth run"):
+        train(replace(cfg, out=str(tmp_path / "agent")), resume=True)
+    with pytest.raises(FileNotFoundError, match="no config.json"):
+        train(replace(cfg, out=str(tmp_path / "nothing")), resume=True)
+    assert not (tmp_path / "nothing").exists()
+
+
 def test_two_process_ddp(tiny, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = [
