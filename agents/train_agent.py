@@ -171,25 +171,84 @@ def _flat_hparams(obs: ObsConfig, cfg: AgentConfig) -> dict:
     return out
 
 
-def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
-    """Train (or resume) a PPO agent; returns the run's summary."""
-    import torch
-    from stable_baselines3.common.callbacks import EvalCallback
-    from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
+#: Options a resumed ``train-agent`` run may change: they do not change what it trains
+#: (``steps`` only moves where it ends: PPO's learning rate here is constant).
+RESUME_MAY_CHANGE = ("out", "steps", "vec", "threads", "checkpoint_every", "progress")
 
-    from agents.agent_io import load_into, new_model
-    from agents.features import _EnvFactory
-    from envs.io import atomic_write_json
+
+def check_agent_folder(out: Path, obs: ObsConfig, cfg: AgentConfig, resume: bool) -> None:
+    """Refuse a start in a non-empty folder, and a ``--resume`` of a folder that is not a
+    train-agent run with a ``last.zip``, or with options that would change the run."""
+    config = out / "config.json"
+    if not resume:
+        if out.exists() and any(out.iterdir()):
+            raise UserError(f"run folder {out} is not empty: pass --resume or choose another --out")
+        return
+    try:
+        old = json.loads(config.read_text())
+    except FileNotFoundError:
+        raise UserError(
+            f"--resume: {out} is not a train-agent run (no config.json); drop --resume to "
+            "start a new run in an empty folder"
+        ) from None
+    except (OSError, ValueError) as err:
+        raise UserError(f"--resume: cannot read {config}: {err}") from None
+    if not isinstance(old, dict) or set(old) != {"obs", "agent"}:
+        raise UserError(
+            f"--resume: {out} is not a train-agent run ({config} is another command's); "
+            "choose the agent run's own folder"
+        )
+    if not (out / "last.zip").is_file():
+        raise UserError(
+            f"--resume: {out} has no last.zip (stopped before its first checkpoint); nothing "
+            "to resume: start afresh in an empty folder, without --resume"
+        )
+    diff = [
+        f"--{k.replace('_', '-')} {a!r} -> {b!r}"
+        for part, given in (("obs", asdict(obs)), ("agent", asdict(cfg)))
+        for k, b in given.items()
+        if (a := old[part].get(k, b)) != b and not (part == "agent" and k in RESUME_MAY_CHANGE)
+    ]
+    if diff:
+        raise UserError(
+            f"--resume with options that change the run in {out}: {', '.join(diff)}; resume "
+            "with the run's own options (config.json) or start a new run (options a resume "
+            f"may change: {', '.join(RESUME_MAY_CHANGE)})"
+        )
+
+
+def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
+    """Train (or resume) a PPO agent; returns the run's summary. The run folder is locked
+    (``.lock``) while it trains."""
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+
+    from envs.io import FolderLocked, RunLock, atomic_write_json
 
     # -- seeding first
     set_random_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     out = Path(cfg.out or Path("runs/agents") / run_name(obs, cfg))
-    if out.exists() and any(out.iterdir()) and not resume:
-        raise UserError(f"run folder {out} is not empty: pass --resume or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", {"obs": asdict(obs), "agent": asdict(cfg)})
+    check_agent_folder(out, obs, cfg, resume)  # before anything is written
+    lock = RunLock(out, "train-agent")
+    try:
+        lock.acquire()
+    except FolderLocked as err:
+        raise UserError(str(err)) from None
+    try:
+        atomic_write_json(out / "config.json", {"obs": asdict(obs), "agent": asdict(cfg)})
+        return _train_agent(obs, cfg, out, resume)
+    finally:
+        lock.release()
+
+
+def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> dict:
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
+
+    from agents.agent_io import load_into, new_model
+    from agents.features import _EnvFactory
+    from envs.io import atomic_write_json
 
     # -- environments
     subprocess = cfg.vec == "subproc" or (

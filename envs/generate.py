@@ -395,12 +395,32 @@ def parse_shard(text: str | None) -> tuple[int, int]:
 
 
 def _clear_dataset(out: Path) -> None:
-    for name in ("sequences", "splits", "manifest.json", "contact_sheet.png"):
-        p = out / name
-        if p.is_dir():
-            shutil.rmtree(p)
-        elif p.exists():
-            p.unlink()
+    """Delete the simdepth dataset in ``out`` for ``--overwrite``: the sequence folders its
+    manifest lists, its split files, manifest and contact sheet, nothing else. A folder
+    without a simdepth manifest is refused (``FileExistsError``): its files are not ours."""
+    import json
+
+    manifest_path = out / "manifest.json"
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except (OSError, ValueError):
+        manifest = None
+    if not isinstance(manifest, dict) or manifest.get("format") != "simdepth-sequences":
+        raise FileExistsError(
+            f"--overwrite: {out} is not a simdepth dataset (no simdepth manifest.json), and "
+            "simdepth replaces only what it wrote; choose an empty or new --out"
+        )
+    for name in manifest.get("sequences", {}):
+        seq = out / "sequences" / str(name)
+        if seq.is_dir() and seq.parent == out / "sequences":  # a plain name, not a path
+            shutil.rmtree(seq)
+    for split in SPLITS:
+        (out / "splits" / f"{split}_files.txt").unlink(missing_ok=True)
+    for folder in (out / "sequences", out / "splits"):
+        if folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
+    (out / "contact_sheet.png").unlink(missing_ok=True)
+    manifest_path.unlink()
 
 
 def generate(

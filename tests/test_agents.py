@@ -215,6 +215,34 @@ def test_train_agent_cli_subprocess_envs_and_resume(tmp_path):
     assert json.loads(resumed.stdout.strip().splitlines()[-1])["steps"] == 128
 
 
+def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path):
+    from dataclasses import asdict, replace
+
+    from agents.train_agent import AgentConfig, check_agent_folder
+    from envs.errors import UserError
+
+    obs, cfg = ObsConfig(), AgentConfig(out=str(tmp_path / "depth_run"))
+    depth_run = tmp_path / "depth_run"
+    depth_run.mkdir()
+    (depth_run / "config.json").write_text('{"preset": "bdedepth", "backbone": "resnet18"}')
+    with pytest.raises(UserError, match="not a train-agent run"):
+        check_agent_folder(depth_run, obs, cfg, resume=True)
+    assert "bdedepth" in (depth_run / "config.json").read_text()  # untouched
+    with pytest.raises(UserError, match="no config.json"):
+        check_agent_folder(tmp_path / "none", obs, cfg, resume=True)
+    run = tmp_path / "agent"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"obs": asdict(obs), "agent": asdict(cfg)}))
+    with pytest.raises(UserError, match="no last.zip"):
+        check_agent_folder(run, obs, cfg, resume=True)
+    (run / "last.zip").write_bytes(b"")
+    check_agent_folder(run, obs, replace(cfg, steps=99_999, threads=2), resume=True)
+    with pytest.raises(UserError, match=r"--height 96 -> 64, --lr 0.0003 -> 0.001"):
+        check_agent_folder(run, replace(obs, height=64), replace(cfg, lr=1e-3), resume=True)
+    with pytest.raises(UserError, match="not empty"):
+        check_agent_folder(run, obs, cfg, resume=False)
+
+
 def test_bad_input_is_a_clear_error(tmp_path):
     r = _cli("train-agent", "--obs", "pred-depth", "--out", str(tmp_path / "x"), cwd=ROOT)
     assert r.returncode == 2 and "--depth-checkpoint" in r.stderr

@@ -227,6 +227,17 @@ def test_overwrite_replaces_dataset_but_keeps_foreign_files(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     generate(GenerateConfig(**{**SMALL, "sequences": 1}), tmp_path, overwrite=True, progress=False)
     assert len(SimDataset(tmp_path).sequences) == 1 and (tmp_path / "notes.txt").exists()
+    # A user file inside the dataset's sequences/ survives too; a folder that is not a
+    # simdepth dataset is refused and left as it was.
+    (tmp_path / "sequences" / "mine.txt").write_text("mine")
+    generate(GenerateConfig(**SMALL), tmp_path, overwrite=True, progress=False)
+    assert (tmp_path / "sequences" / "mine.txt").read_text() == "mine"
+    other = tmp_path / "other"
+    (other / "sequences").mkdir(parents=True)
+    (other / "sequences" / "keep.txt").write_text("keep")
+    with pytest.raises(FileExistsError, match="not a simdepth dataset"):
+        generate(GenerateConfig(**SMALL), other, overwrite=True, progress=False)
+    assert (other / "sequences" / "keep.txt").read_text() == "keep"
 
 
 def test_disk_space_is_checked_first(tmp_path, monkeypatch):

@@ -420,7 +420,7 @@ def test_robot_camera_sees_the_floor_just_ahead(env_id, nearest_floor):
             c, s = math.cos(yaw), math.sin(yaw)
             px = x + c * ahead[..., 0] - s * ahead[..., 1]
             py = y + s * ahead[..., 0] + c * ahead[..., 1]
-            if all(grid.is_free(a, b) for a, b in zip(px.ravel(), py.ravel())):
+            if all(grid.is_free(a, b) for a, b in zip(px.ravel(), py.ravel(), strict=True)):
                 found = (x, y, yaw)
                 break
         if found:
