@@ -296,6 +296,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self.observation_space = spaces.Dict({k: obs[k] for k in self.obs_keys})
 
         self.world: NavWorld | None = None
+        self._ready = False  # an episode was reset and can be stepped
         self._planned_path: np.ndarray | None = None
         self._renderer: CameraRenderer | None = None
         self._world_seed: int | None = None
@@ -316,18 +317,27 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             raise ValueError(
                 f"unknown reset options {sorted(unknown)}; use scene_seed, start, goal"
             )
+        if "scene_seed" in options:
+            scene_seed = options["scene_seed"]
+            if isinstance(scene_seed, bool) or not isinstance(scene_seed, (int, np.integer)):
+                raise ValueError(f"scene_seed must be an integer >= 0, got {scene_seed!r}")
+            if scene_seed < 0:
+                raise ValueError(f"scene_seed must be >= 0, got {scene_seed}")
+            scene_seed = int(scene_seed)
         if seed is not None:
             self._episodes_in_scene = 0  # a reseeded env starts a fresh scene sequence
-        if "scene_seed" in options:
-            scene_seed = int(options["scene_seed"])
-        elif self._world_seed is None or self._episodes_in_scene % self.episodes_per_scene == 0:
-            scene_seed = self.scene_seeds[int(self.np_random.integers(len(self.scene_seeds)))]
-        else:
-            scene_seed = self._world_seed
+        if "scene_seed" not in options:
+            if self._world_seed is None or self._episodes_in_scene % self.episodes_per_scene == 0:
+                scene_seed = self.scene_seeds[int(self.np_random.integers(len(self.scene_seeds)))]
+            else:
+                scene_seed = self._world_seed
+        # A refused reset (bad start or goal) leaves no episode to step, and does not count
+        # toward the scene's episodes_per_scene.
+        self._ready = False
         self._load_scene(scene_seed)
-        self._episodes_in_scene += 1
-
         start, goal = self._draw_episode(options.get("start"), options.get("goal"))
+        self._episodes_in_scene += 1
+        self._ready = True
         assert self.world is not None and self._goal_field is not None
         self.world.set_pose(start)
         self._start = start
@@ -345,8 +355,8 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     def step(
         self, action: np.ndarray | int
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        if self.world is None:
-            raise RuntimeError("call reset() before step()")
+        if self.world is None or not self._ready:
+            raise RuntimeError("call reset() before step() (the last reset was refused)")
         forward, turn, stop = self._decode_action(action)
         travelled, collided = self.world.move(forward, turn)
         pose = self.world.pose
@@ -411,10 +421,17 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     def _decode_action(self, action: np.ndarray | int) -> tuple[float, float, bool]:
         """``(forward metres, turn radians, stop)`` of one action."""
         if self.discrete_actions:
+            # An int, a NumPy integer, or a one-element integer array (shape () or (1,), as
+            # vectorised policies hand them out).
             a = np.asarray(action)
-            if a.size != 1 or not np.issubdtype(a.dtype, np.integer) or not 0 <= int(a) < 4:
+            if a.size != 1 or not np.issubdtype(a.dtype, np.integer) or a.dtype == bool:
+                raise ValueError(
+                    f"discrete action must be one integer in 0..3 (an int, a NumPy integer or "
+                    f"a one-element integer array), got {action!r}"
+                )
+            a = int(a.reshape(-1)[0])
+            if not 0 <= a < 4:
                 raise ValueError(f"discrete action must be an integer in 0..3, got {action!r}")
-            a = int(a)
             forward = FORWARD_STEP_M if a == MOVE_FORWARD else 0.0
             turn = {TURN_LEFT: TURN_STEP_RAD, TURN_RIGHT: -TURN_STEP_RAD}.get(a, 0.0)
             return forward, turn, a == STOP
@@ -488,10 +505,11 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     def _load_scene(self, seed: int) -> None:
         if self.world is not None and seed == self._world_seed:
             return
+        world = NavWorld(self.scene_name, seed, **self._world_kwargs)  # may raise: keep the old
+        renderer = CameraRenderer(world.model, self.height, self.width)
         if self._renderer is not None:
             self._renderer.close()
-        self.world = NavWorld(self.scene_name, seed, **self._world_kwargs)
-        self._renderer = CameraRenderer(self.world.model, self.height, self.width)
+        self.world, self._renderer = world, renderer
         self._world_seed = seed
         self._episodes_in_scene = 0
         self._map_base: np.ndarray | None = None

@@ -215,7 +215,7 @@ def _max_depth(given: float | None, lookup) -> float | None:
         return None
 
 
-class PredictedDepth(gym.Wrapper):
+class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Replace (or add beside) the ``depth`` observation with the BDEdepth prediction from the
     ``rgb`` observation, one image per forward pass. Arguments as :class:`DepthPrediction`;
     ``max_depth`` defaults to the environment's.
@@ -235,7 +235,13 @@ class PredictedDepth(gym.Wrapper):
         check_aspect: bool = True,
         threads: int | None = None,
     ) -> None:
-        super().__init__(env)
+        # What env.spec records to rebuild this wrapper (as Gymnasium's own wrappers do).
+        gym.utils.RecordConstructorArgs.__init__(
+            self, estimator=estimator, scale=scale, mode=mode, encoding=encoding,
+            max_depth=max_depth, depth_error=depth_error, check_aspect=check_aspect,
+            threads=threads,
+        )  # fmt: skip
+        gym.Wrapper.__init__(self, env)
         self.prediction = DepthPrediction(
             estimator,
             env.observation_space,
@@ -458,7 +464,7 @@ def depth_noise(
     return out.astype(np.float32)
 
 
-class DepthNoise(gym.ObservationWrapper):
+class DepthNoise(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Depth-sensor noise on the ``depth`` observation (see :func:`depth_noise` for the
     models and their order). Works in either encoding: uint8 levels are decoded to metres,
     noised and encoded again; dropped pixels become level 0 ("no reading", which a true
@@ -480,7 +486,12 @@ class DepthNoise(gym.ObservationWrapper):
         key: str = "depth",
         seed: int | None = None,
     ) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, std=std, std_per_m=std_per_m, missing=missing, edge_dropout=edge_dropout,
+            edge_threshold=edge_threshold, quantization=quantization, scale=scale, blur=blur,
+            key=key, seed=seed,
+        )  # fmt: skip
+        gym.ObservationWrapper.__init__(self, env)
         if (
             not isinstance(env.observation_space, spaces.Dict)
             or key not in env.observation_space.spaces
@@ -530,7 +541,7 @@ class DepthNoise(gym.ObservationWrapper):
 # Video
 
 
-class RecordDepthVideo(gym.Wrapper):
+class RecordDepthVideo(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Write each episode to ``folder/episode-NNNN.mp4`` (OpenCV, ``mp4v``): three panels side
     by side, the ``rgb`` observation, the predicted depth (``depth_pred``, else ``depth``) and
     the exact depth (``info["depth_true"]``, needs ``info_depth_true=True``), both depths
@@ -546,7 +557,10 @@ class RecordDepthVideo(gym.Wrapper):
         min_depth: float = 0.3,
         max_depth: float | None = None,
     ) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, folder=str(folder), fps=fps, min_depth=min_depth, max_depth=max_depth
+        )
+        gym.Wrapper.__init__(self, env)
         space = env.observation_space
         if not isinstance(space, spaces.Dict) or "rgb" not in space.spaces:
             raise ValueError("RecordDepthVideo needs a Dict observation with an 'rgb' key")

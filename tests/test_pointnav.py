@@ -335,6 +335,43 @@ def test_options_fix_start_and_goal_and_bad_ones_raise():
     env.close()
 
 
+def test_refused_resets_leave_the_env_usable_and_uncounted():
+    env = _make(episodes_per_scene=2, obs_keys=("pointgoal",))
+    u = env.unwrapped
+    env.reset(seed=0)
+    scene, count = u._world_seed, u._episodes_in_scene
+    for bad in (-1, 2.5, "3", True):
+        with pytest.raises(ValueError, match="scene_seed"):
+            env.reset(options={"scene_seed": bad})
+    occupied = np.argwhere(u.world.occupancy.occupied)[0]
+    with pytest.raises(ValueError, match="free space"):
+        env.reset(options={"start": (*u.world.occupancy.to_world(*occupied), 0.0)})
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2, np.float32))  # no episode after a refused reset
+    assert (u._world_seed, u._episodes_in_scene) == (scene, count)
+    env.reset()  # the scene's second episode: still the same scene
+    assert u._world_seed == scene and u._episodes_in_scene == 2
+    env.step(np.zeros(2, np.float32))
+    env.reset(options={"scene_seed": np.int64(5)})
+    assert u._world_seed == 5
+    env.close()
+
+
+def test_discrete_actions_in_every_accepted_form():
+    env = _make(discrete_actions=True, obs_keys=("pointgoal",))
+    for action in (MOVE_FORWARD, np.int64(MOVE_FORWARD), np.array(MOVE_FORWARD),
+                   np.array([MOVE_FORWARD]), np.array([MOVE_FORWARD], np.int32)):  # fmt: skip
+        env.reset(seed=1)
+        x0 = env.unwrapped.robot_pose.xy
+        env.step(action)
+        assert np.linalg.norm(env.unwrapped.robot_pose.xy - x0) == pytest.approx(FORWARD_STEP_M)
+    for bad, message in ((np.array([1, 2]), "one integer"), (1.0, "one integer"),
+                         (np.array([True]), "one integer"), (7, "0..3")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            env.step(bad)
+    env.close()
+
+
 def test_bad_actions_and_arguments():
     env = _make()
     env.reset(seed=0)

@@ -223,6 +223,28 @@ def test_depth_noise_wrapper_keeps_space_and_reseeds():
     env.close()
 
 
+@pytest.mark.parametrize("kind", ["predicted", "noise", "video"])
+def test_wrapped_envs_pass_the_gymnasium_checker(kind, checkpoint, tmp_path):
+    """Each wrapper records its arguments (env.spec rebuilds it) and the wrapped env passes
+    ``check_env``; the one warning left is Gymnasium's own for checking any wrapped env."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    base = _make(info_depth_true=True)
+    env = {
+        "predicted": lambda: PredictedDepth(base, checkpoint, mode="add"),
+        "noise": lambda: DepthNoise(base, std=0.05, missing=0.1),
+        "video": lambda: RecordDepthVideo(base, tmp_path / "video"),
+    }[kind]()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", message=".*is different from the unwrapped version")
+        check_env(env, skip_render_check=True)
+    assert env.spec.additional_wrappers[-1].name == type(env).__name__
+    env.close()
+
+
 def test_record_video_writes_three_panels(estimator, tmp_path):
     env = RecordDepthVideo(
         PredictedDepth(_make(info_depth_true=True, max_episode_steps=4), estimator, mode="add"),
