@@ -22,6 +22,7 @@ import numpy as np
 from agents.baseline import EvalConfig
 from agents.features import ObsConfig
 from envs.errors import UserError
+from envs.io import check_writable
 
 MODEL_FILES = {"final": "model.zip", "best": "best_model.zip", "last": "last.zip"}
 
@@ -73,6 +74,10 @@ def evaluate_agent(run: str | Path, cfg: EvalConfig, which: str = "final") -> di
     torch.set_num_threads(1)  # rendering and torch threads fight otherwise
     model, obs = load_agent(run, which)
     out = Path(cfg.out) if cfg.out else Path(run) / f"eval_seed{cfg.seed}"
+    try:  # before the episodes: their results must have somewhere to go
+        check_writable(out)
+    except OSError as err:
+        raise UserError(str(err)) from None
     result = run_episodes(
         obs,
         SB3Policy(model, obs.policy_keys),

@@ -106,6 +106,15 @@ class ObsConfig:
             problems.append("--calibrate is for --obs pred-depth")
         if self.max_episode_steps < 1 or self.height < 8 or self.width < 8:
             problems.append("--max-episode-steps must be >= 1 and the camera at least 8x8")
+        if self.device not in ("cpu", "cuda"):
+            problems.append(f"--device must be cpu or cuda, got {self.device!r}")
+        elif self.device == "cuda" and self.obs == "pred-depth":
+            import torch
+
+            if not torch.cuda.is_available():
+                problems.append(
+                    "--device cuda: PyTorch sees no CUDA device here; use --device cpu"
+                )
         if problems:
             raise UserError("; ".join(problems))
         parse_seeds(self.scene_seeds)

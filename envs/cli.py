@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from pathlib import Path
 
 from envs.errors import UserError
 
@@ -81,6 +82,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
+        out = getattr(args, "out", None)
+        if isinstance(out, (str, Path)) and str(out):
+            from envs.io import check_writable
+
+            try:  # before any work: a command must not fail only when it writes its results
+                target = Path(out)
+                check_writable(target.parent if target.suffix else target)  # file or folder
+            except OSError as err:
+                raise UserError(str(err)) from None
         return int(importlib.import_module(args._module).run(args) or 0)
     except KeyboardInterrupt:
         print("interrupted; run again with --resume to continue", file=sys.stderr)

@@ -153,3 +153,25 @@ def remove_stale_temporaries(folder: str | Path, names: tuple[str, ...]) -> list
             tmp.unlink(missing_ok=True)
             removed.append(tmp)
     return removed
+
+
+def check_writable(folder: str | Path, option: str = "--out") -> None:
+    """Raise ``OSError`` naming ``option`` unless files can be created in ``folder`` (or, when
+    it does not exist yet, in its nearest existing parent): checked before a command works,
+    so that it does not fail only when it writes its results. Nothing is left behind."""
+    path = Path(folder)
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise OSError(f"{option} {folder}: {probe} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe, prefix=".simdepth-write-test-"):
+            pass
+    except OSError as err:
+        raise OSError(
+            f"{option} {folder}: cannot write in {probe} ({err.strerror or err}); choose a "
+            "writable folder"
+        ) from None

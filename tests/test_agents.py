@@ -252,6 +252,10 @@ def test_bad_input_is_a_clear_error(tmp_path):
     assert r.returncode == 2 and "config.json" in r.stderr
     with pytest.raises(Exception, match="rooms"):
         ObsConfig(rooms="one")
+    from envs.errors import UserError
+
+    with pytest.raises(UserError, match="--device must be cpu or cuda, got 'tpu'"):
+        ObsConfig(device="tpu")
 
 
 def test_a_relative_scale_model_without_calibration_is_refused(tmp_path):

@@ -293,6 +293,35 @@ def test_every_command_prints_its_help(capsys):
         assert "usage: simdepth " + name in capsys.readouterr().out
 
 
+def test_unwritable_out_is_refused_before_any_work(tmp_path, capsys):
+    """Every command with an ``--out`` checks it first: a path under a file, and one under a
+    read-only file system (sysfs), are refused with the path named, before any work."""
+    from envs.cli import main
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    ckpt, data = str(tmp_path / "none.pth"), str(tmp_path / "nodata")
+    commands = [
+        ["generate", "--sequences", "1"],
+        ["train-depth", "--data", data],
+        ["eval-depth", "--checkpoint", str(blocker), "--data", str(tmp_path), "--protocol", "sim"],
+        ["predict", str(tmp_path), "--checkpoint", ckpt],
+        ["baseline", "--episodes", "1"],
+        ["train-agent", "--steps", "8"],
+        ["eval-agent", "--agent", str(tmp_path)],
+        ["demo", "--quick"],
+    ]
+    for out, why in (
+        (blocker / "run", "is a file, not a folder"),
+        (Path("/sys/simdepth"), "cannot write"),
+    ):
+        for argv in commands:
+            assert main([*argv, "--out", str(out)]) == 2, argv
+            err = capsys.readouterr().err
+            assert why in err and str(out) in err, (argv, err)
+    assert blocker.read_text() == ""
+
+
 def test_robot_drives_and_turns():
     from envs.robot import add_robot, wheel_speeds
     from envs.scenes.builder import RigConfig
