@@ -422,10 +422,11 @@ class DepthGoalExtractor(BaseFeaturesExtractor):
 
 
 def max_depth_of(cfg: ObsConfig) -> float:
-    """Depth of uint8 level 255 in ``cfg``'s environment, metres."""
-    from depth.metrics import MAX_DEPTH_INDOOR, MAX_DEPTH_STREET
+    """Depth of uint8 level 255 in ``cfg``'s environment, metres (its ``max_depth``)."""
+    from envs.pointnav import NAV_MAX_DEPTH
 
-    return MAX_DEPTH_INDOOR if "Indoor" in cfg.env_id else MAX_DEPTH_STREET
+    kwargs = gym.spec(cfg.env_id).kwargs
+    return float(kwargs.get("max_depth") or NAV_MAX_DEPTH[kwargs.get("scene", "indoor")])
 
 
 def mean_or_nan(values) -> float:

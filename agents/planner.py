@@ -9,7 +9,7 @@ Each step, :class:`MappingPlanner`
 2. back-projects the depth image with the camera's calibration (:meth:`GapFollower.obstacles`:
    points between ``min_height`` and ``max_height`` above the floor, the rest below it floor)
    onto a grid of ``map_resolution`` around the start; each cell the frame sees votes
-   occupied when more of its points stand above the floor than lie on it, floor otherwise,
+   occupied when ``vote_share`` of its points stand above the floor, floor otherwise,
    and a cell is an obstacle while its votes sum to ``min_hits`` or more (``votes``: what
    keeps noisy depth from paving the floor with false obstacles); cells never seen are taken
    as free (an optimistic planner), but cost
@@ -60,11 +60,15 @@ class PlannerConfig:
     """evidence a cell needs to count as an obstacle: frames that voted it occupied, less
     (with ``votes``) those that voted it floor"""
     votes: bool = True
-    """each frame, a cell votes occupied when more of its depth points stand above the floor
-    than lie on it, floor otherwise, and its evidence is the running sum, held within
+    """each frame, a cell votes occupied when at least ``vote_share`` of its depth points
+    stand above the floor, floor otherwise, and its evidence is the running sum, held within
     ``[-max_evidence, max_evidence]``: a floor point that noise lifts above ``min_height`` is
     outvoted by its neighbours and by the next frames. False: every frame with one point
     above the floor adds one, and nothing takes it away (exact depth only)"""
+    vote_share: float = 0.2
+    """share of a cell's points in a frame that must stand above the floor for it to vote
+    occupied: a thin pole in a cell of floor has few of them, a lifted floor point alone
+    fewer still"""
     max_evidence: int = 3
     """bound of a cell's evidence, either way (with ``votes``)"""
     unknown_cost: float = 3.0
@@ -77,6 +81,9 @@ class PlannerConfig:
     replan_every: int = 8
     """steps between full replans while the path ahead stays clear (it is replanned at once
     when the map blocks it)"""
+    held_steps: int = 4
+    """refusals in a row of a step into the mapped obstacles grown by the robot's radius and
+    half a cell, after which they are grown by the radius alone"""
     scan: bool = True
     """turn a full circle on the spot before driving, mapping the surroundings (turning adds
     nothing to the path length that SPL counts)"""
@@ -156,6 +163,7 @@ class MappingPlanner:
         self.path_w: np.ndarray = np.empty((0, 2))
         self._since_plan = 0
         self._no_path = False
+        self._held = 0  # steps in a row the obstacle check refused to drive
         turns = math.ceil(2 * math.pi / self._sensor.step_turn) if self.config.scan else 0
         self._scan_left = turns
 
@@ -209,7 +217,8 @@ class MappingPlanner:
         floor_n = np.bincount(self._flat(pts[on_floor, :2]), minlength=n).reshape(self._hits.shape)
         above_n = np.bincount(self._flat(pts[above, :2]), minlength=n).reshape(self._hits.shape)
         self._floor |= floor_n > 0
-        vote = (above_n > floor_n).astype(np.int16) - ((floor_n >= above_n) & (floor_n > 0))
+        occupied = (above_n > 0) & (above_n >= self.config.vote_share * (above_n + floor_n))
+        vote = occupied.astype(np.int16) - (~occupied & (floor_n > 0))
         bound = self.config.max_evidence
         np.clip(self._hits + vote, -bound, bound, out=self._hits)
 
@@ -282,6 +291,20 @@ class MappingPlanner:
         self._since_plan = 0
         return self._plan()
 
+    def _clearance(self, p: np.ndarray, reach: float = 1.0) -> float:
+        """Distance from ``p`` (m) to the nearest obstacle cell's centre, up to ``reach``."""
+        r = self.config.map_resolution
+        i, j = self._cell(p)
+        k = int(math.ceil(reach / r))
+        i0, j0 = max(i - k, 0), max(j - k, 0)
+        window = self._hits[i0 : i + k + 1, j0 : j + k + 1]
+        cells = np.argwhere(window >= self.config.min_hits)
+        if len(cells) == 0:
+            return reach
+        x = self._x0 + (cells[:, 1] + j0 + 0.5) * r
+        y = self._y0 + (cells[:, 0] + i0 + 0.5) * r
+        return float(min(reach, np.hypot(x - p[0], y - p[1]).min()))
+
     def _segment_free(self, a: np.ndarray, b: np.ndarray, hard: np.ndarray) -> bool:
         """Whether the straight segment ``a``-``b`` (m) stays off the ``hard`` cells."""
         n = max(2, int(np.linalg.norm(b - a) / (0.5 * self.config.map_resolution)) + 1)
@@ -324,9 +347,17 @@ class MappingPlanner:
         ahead = self._pos + speed * self._sensor.step_forward * np.array(
             [math.cos(self._yaw), math.sin(self._yaw)]
         )
-        touch = self.blocked(ROBOT_RADIUS + 0.5 * cfg.map_resolution)
-        if speed > 0 and not self._segment_free(self._pos, ahead, touch):
+        # A map cell stands for a point anywhere in it: after `held_steps` refusals in a row
+        # (a gap that the cells make narrower than it is), the robot's radius alone counts.
+        margin = 0.0 if self._held >= cfg.held_steps else 0.5 * cfg.map_resolution
+        touch = self.blocked(ROBOT_RADIUS + margin)
+        # A robot already that close (an obstacle seen late, beside it) may still step away.
+        closer = self._clearance(ahead) < self._clearance(self._pos)
+        if speed > 0 and closer and not self._segment_free(self._pos, ahead, touch):
+            self._held += 1
             return np.array(
                 [0.0, turn if abs(turn) > 0.1 else math.copysign(1.0, turn)], np.float32
             )
+        if speed > 0:
+            self._held = 0
         return np.array([speed, turn], np.float32)

@@ -14,7 +14,13 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from depth.metrics import MAX_DEPTH_INDOOR, MAX_DEPTH_STREET
+from depth.metrics import MAX_DEPTH_INDOOR
+
+#: Depth of the uint8 encoding's level 255 per scene, m: the range a robot navigates by.
+#: Indoor: the 10 m evaluation cap (levels of 3.9 cm). Street: 20 m, not the 80 m evaluation
+#: cap, whose 31 cm levels lift the near road by up to 9 cm under the robot's pitched camera
+#: and hide a 15 cm kerb from a depth-based controller (levels here: 7.8 cm).
+NAV_MAX_DEPTH = {"indoor": MAX_DEPTH_INDOOR, "street": 20.0}
 from envs.camera import FAR_M, CameraRenderer
 from envs.nav_world import MAX_BODY_SPEED, GoalField, NavWorld, Pose2D, body_velocity, wrap_angle
 from envs.occupancy import shortest_path
@@ -159,7 +165,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     | ``height``, ``width`` | 96, 320 | camera image size (the datasets' 10:3 aspect) |
     | ``obs_keys`` | ``("rgb", "depth", "pointgoal")`` | any of ``rgb``, ``depth``, ``pointgoal``, ``stereo_rgb`` |
     | ``depth_encoding`` | ``"uint8"`` | ``"uint8"`` or ``"float"`` (metres) |
-    | ``max_depth`` | 10 indoor, 80 street | depth of uint8 level 255, m |
+    | ``max_depth`` | 10 indoor, 20 street (``NAV_MAX_DEPTH``) | depth of uint8 level 255, m |
     | ``discrete_actions`` | False | Habitat's four actions instead of ``Box(2)`` |
     | ``max_forward``, ``max_turn`` | 1.0 m/s, pi/2 rad/s | continuous action scale |
     | ``control_dt`` | 0.25 | seconds per continuous action |
@@ -243,8 +249,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self.height, self.width = int(height), int(width)
         self.obs_keys = tuple(dict.fromkeys(obs_keys))
         self.depth_encoding: DepthEncoding = depth_encoding
-        default_far = MAX_DEPTH_INDOOR if scene == "indoor" else MAX_DEPTH_STREET
-        self.max_depth = float(default_far if max_depth is None else max_depth)
+        self.max_depth = float(NAV_MAX_DEPTH[scene] if max_depth is None else max_depth)
         self.discrete_actions = discrete_actions
         self.max_forward = float(min(max_forward, MAX_BODY_SPEED))
         self.max_turn, self.control_dt = float(max_turn), float(control_dt)
