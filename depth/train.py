@@ -926,7 +926,7 @@ def run(args) -> int:
     try:
         cfg = config_from_args(args)
         result = train(cfg, resume=args.resume)
-    except (ValueError, FileExistsError, FileNotFoundError) as err:
+    except (ValueError, OSError) as err:  # bad options, folders, or data files
         raise UserError(str(err)) from None
     except (FloatingPointError, TrainingCollapsed) as err:
         raise UserError(str(err)) from None

@@ -84,16 +84,30 @@ class SimDataset:
         return self._dir(seq) / f"depth_{self._side(side)}/data/{i:010d}.npy"
 
     def rgb(self, seq: str, i: int, side: str = "l") -> np.ndarray:
-        """RGB uint8 ``(H, W, 3)``."""
-        return read_rgb(self.image_path(seq, i, side))
+        """RGB uint8 ``(H, W, 3)``; a file of another size than calib.json's is refused."""
+        path = self.image_path(seq, i, side)
+        return self._checked(path, read_rgb(path), seq)
 
     def depth(self, seq: str, i: int, side: str = "l") -> np.ndarray:
-        """Exact planar depth, float32 metres ``(H, W)``, 0 where there is no surface."""
+        """Exact planar depth, float32 metres ``(H, W)``, 0 where there is no surface; a file
+        of another shape than calib.json's image size is refused."""
         path = self.depth_path(seq, i, side)
         try:
-            return np.load(path, allow_pickle=False)
+            depth = np.load(path, allow_pickle=False)
         except (OSError, ValueError) as err:
             raise OSError(f"cannot read depth {path}: {err}") from err
+        return self._checked(path, depth, seq)
+
+    def _checked(self, path: Path, array: np.ndarray, seq: str) -> np.ndarray:
+        calib = self.calib(seq)
+        size = (int(calib["height"]), int(calib["width"]))
+        if array.shape[:2] != size or array.ndim != (3 if path.suffix == ".png" else 2):
+            raise OSError(
+                f"{path} has shape {array.shape}, but {self._dir(seq) / 'calib.json'} says the "
+                f"images are {size[0]}x{size[1]}: the file is not this dataset's; restore it, "
+                "or generate the dataset again"
+            )
+        return array
 
     @lru_cache(maxsize=256)  # noqa: B019 - a dataset object lives as long as its users
     def poses(self, seq: str, side: str = "l") -> np.ndarray:

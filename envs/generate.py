@@ -257,7 +257,34 @@ def write_sequence_metadata(cfg: GenerateConfig, plan: SequencePlan, seq_dir: Pa
 _worker_state: dict = {}
 
 
+def _exit_with_parent() -> None:
+    """Make this worker process end when the process that started it dies (a SIGKILL of
+    ``generate`` would otherwise leave its workers rendering): Linux's parent-death signal,
+    and elsewhere a thread that watches the parent's pid."""
+    import signal
+    import threading
+
+    parent = os.getppid()
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.prctl(1, int(signal.SIGTERM)) == 0 and os.getppid() == parent:  # PR_SET_PDEATHSIG
+            return
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
 def _worker_init(cfg_dict: dict, out: str, queue, render_threads: int | None = None) -> None:
+    if queue is not None:  # a pool worker, not the in-process single worker
+        _exit_with_parent()
     if render_threads:
         # Mesa's llvmpipe rasterises with one thread per core by default; with one process
         # per core, extra threads only contend.

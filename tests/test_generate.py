@@ -171,6 +171,41 @@ def test_resume_after_kill_gives_identical_files(tmp_path):
     assert not list(killed.rglob("*.tmp"))
 
 
+def _children(pid: int) -> set[int]:
+    kids = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.add(int(stat.parent.name))
+    return kids
+
+
+def test_workers_exit_when_generate_is_killed(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "envs.cli", "generate", "--scene", "indoor", "--sequences", "4",
+         "--frames", "400", "--height", "48", "--width", "64", "--workers", "2",
+         "--no-progress", "--out", str(tmp_path / "o")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    deadline, workers = time.time() + 120, set()
+    while time.time() < deadline and not any((tmp_path / "o").rglob("*.png")):
+        time.sleep(0.1)
+    workers = {k for k in _children(proc.pid) if "python" in Path(f"/proc/{k}/cmdline").read_text()}
+    assert len(workers) >= 2, "the workers should be rendering"
+    proc.kill()
+    proc.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(Path(f"/proc/{k}").exists() for k in workers):
+        time.sleep(0.2)
+    alive = [k for k in workers if Path(f"/proc/{k}").exists()]
+    for k in alive:  # do not leave them behind if the test fails
+        os.kill(k, signal.SIGKILL)
+    assert not alive, "workers kept rendering after generate was killed"
+
+
 def test_shards_partition_the_run(tmp_path):
     full, s0, s1 = tmp_path / "full", tmp_path / "s0", tmp_path / "s1"
     cfg = {**SMALL, "sequences": 3}

@@ -386,6 +386,21 @@ def test_bad_inputs(tiny, tmp_path, capsys):
     err = refused("--data", str(bad), "--out", str(tmp_path / "d"), *TINY_ARGS)
     assert "missing files" in err and "0000000100.png" in err
     assert not any((tmp_path / x).exists() for x in "abcd")  # refused before writing
+    # Data files that are not the dataset's: a depth map of another shape, a truncated PNG.
+    first = lines[0].split()
+    seq_dir = bad / "sequences" / first[0]
+    np.save(
+        seq_dir / "depth_02" / "data" / f"{int(first[1]):010d}.npy", np.zeros((5, 7), np.float32)
+    )
+    from envs.dataset import SimDataset
+
+    with pytest.raises(OSError, match=r"has shape \(5, 7\).*64x96"):
+        SimDataset(bad).depth(first[0], int(first[1]))
+    png = seq_dir / "image_02" / "data" / f"{int(first[1]):010d}.png"
+    png.write_bytes(png.read_bytes()[:100])
+    (bad / "splits" / "train_files.txt").write_text("\n".join(lines) + "\n")
+    err = refused("--data", str(bad), "--out", str(tmp_path / "e"), *TINY_ARGS, "--max-steps", "3")
+    assert "cannot read image" in err and png.name in err
 
 
 def test_objective_ablations_run(tiny):
