@@ -112,9 +112,7 @@ class ObsConfig:
             import torch
 
             if not torch.cuda.is_available():
-                problems.append(
-                    "--device cuda: PyTorch sees no CUDA device here; use --device cpu"
-                )
+                problems.append("--device cuda: PyTorch sees no CUDA device here; use --device cpu")
         if problems:
             raise UserError("; ".join(problems))
         parse_seeds(self.scene_seeds)

@@ -176,6 +176,20 @@ def _flat_hparams(obs: ObsConfig, cfg: AgentConfig) -> dict:
 RESUME_MAY_CHANGE = ("out", "steps", "vec", "threads", "checkpoint_every", "progress")
 
 
+def portable(obs: ObsConfig) -> ObsConfig:
+    """``obs`` with its file paths (depth checkpoint, calibration data) made absolute, so that
+    the run's config.json still finds them from another working directory (a shipped model's
+    name stays a name)."""
+    from dataclasses import replace
+
+    fix = {}
+    for key in ("depth_checkpoint", "calibrate"):
+        value = getattr(obs, key)
+        if value and Path(value).exists():
+            fix[key] = str(Path(value).resolve())
+    return replace(obs, **fix) if fix else obs
+
+
 def check_agent_folder(out: Path, obs: ObsConfig, cfg: AgentConfig, resume: bool) -> None:
     """Refuse a start in a non-empty folder, and a ``--resume`` of a folder that is not a
     train-agent run with a ``last.zip``, or with options that would change the run."""
@@ -203,9 +217,13 @@ def check_agent_folder(out: Path, obs: ObsConfig, cfg: AgentConfig, resume: bool
             f"--resume: {out} has no last.zip (stopped before its first checkpoint); nothing "
             "to resume: start afresh in an empty folder, without --resume"
         )
+    for key in ("depth_checkpoint", "calibrate"):  # runs made before paths were absolute
+        value = old["obs"].get(key)
+        if value and Path(value).exists():
+            old["obs"][key] = str(Path(value).resolve())
     diff = [
         f"--{k.replace('_', '-')} {a!r} -> {b!r}"
-        for part, given in (("obs", asdict(obs)), ("agent", asdict(cfg)))
+        for part, given in (("obs", asdict(portable(obs))), ("agent", asdict(cfg)))
         for k, b in given.items()
         if (a := old[part].get(k, b)) != b and not (part == "agent" and k in RESUME_MAY_CHANGE)
     ]
@@ -229,6 +247,7 @@ def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
     set_random_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     out = Path(cfg.out or Path("runs/agents") / run_name(obs, cfg))
+    obs = portable(obs)
     check_agent_folder(out, obs, cfg, resume)  # before anything is written
     lock = RunLock(out, "train-agent")
     try:

@@ -215,7 +215,7 @@ def test_train_agent_cli_subprocess_envs_and_resume(tmp_path):
     assert json.loads(resumed.stdout.strip().splitlines()[-1])["steps"] == 128
 
 
-def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path):
+def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path, monkeypatch):
     from dataclasses import asdict, replace
 
     from agents.train_agent import AgentConfig, check_agent_folder
@@ -241,6 +241,20 @@ def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path):
         check_agent_folder(run, replace(obs, height=64), replace(cfg, lr=1e-3), resume=True)
     with pytest.raises(UserError, match="not empty"):
         check_agent_folder(run, obs, cfg, resume=False)
+    # A depth checkpoint given relative to the working directory is stored absolute, and the
+    # same file named either way is the same option on resume.
+    from agents.train_agent import portable
+
+    (tmp_path / "m.pth").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    rel = replace(obs, obs="pred-depth", depth_checkpoint="m.pth")
+    assert portable(rel).depth_checkpoint == str(tmp_path / "m.pth")
+    assert (
+        portable(replace(obs, obs="pred-depth", depth_checkpoint="indoor")).depth_checkpoint
+        == "indoor"
+    )
+    (run / "config.json").write_text(json.dumps({"obs": asdict(rel), "agent": asdict(cfg)}))
+    check_agent_folder(run, portable(rel), cfg, resume=True)
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
