@@ -324,10 +324,7 @@ class MappingPlanner:
         # reaches without touching an obstacle grown by the robot's radius (plus a cell).
         hard = self.blocked(ROBOT_RADIUS + cfg.map_resolution)
         gaps = np.linalg.norm(self.path_w - self._pos, axis=1)
-        # None reachable (the robot stands among grown obstacles): the point `path_lookahead`
-        # on, whose bearing does not swing with the choice between equal first cells.
-        ahead = int(np.searchsorted(np.maximum.accumulate(gaps), cfg.path_lookahead))
-        target = self.path_w[min(ahead, len(self.path_w) - 1)]
+        target = self.path_w[0]
         for k in range(len(self.path_w)):
             if gaps[k] > max(cfg.path_lookahead, gaps[0]):
                 break
