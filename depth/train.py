@@ -53,9 +53,13 @@ class Interrupted(RuntimeError):
 
 
 #: Options a resumed run may change: they do not change what it trains (``threads`` may change
-#: float rounding, as any change of thread count does). Every other field must match.
+#: float rounding, as any change of thread count does), except ``time_budget_min``: a run
+#: under a time budget depends on the machine's speed anyway, and raising its budget is how it
+#: is trained on across sessions (its learning-rate drop moves with the budget). Every other
+#: field must match.
 RESUME_MAY_CHANGE = (
     "out", "progress", "workers", "threads", "preload", "log_every", "checkpoint_every",
+    "time_budget_min",
 )  # fmt: skip
 _PATH_FIELDS = ("data", "pretrained", "pose_pretrained")
 #: Files of a run folder written atomically, whose temporaries a kill can leave.
