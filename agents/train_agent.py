@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -31,7 +32,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.features import ObsConfig, make_train_env, parse_seeds
-from envs.errors import UserError
+from envs.errors import Interrupted, UserError
 
 
 @dataclass
@@ -118,9 +119,10 @@ class SaveLast(BaseCallback):
     """Save the agent to ``path`` every ``every`` steps (atomically: a temporary file, then
     ``os.replace``), so ``--resume`` finds a complete file after a kill."""
 
-    def __init__(self, path: Path, every: int) -> None:
+    def __init__(self, path: Path, every: int, stop=None) -> None:
         super().__init__()
         self.path, self.every, self._next = path, every, 0
+        self.stop = stop  # an envs.io.StopSignals: a SIGINT / SIGTERM ends the training
 
     def _on_training_start(self) -> None:
         self._next = self.num_timesteps + self.every
@@ -129,7 +131,7 @@ class SaveLast(BaseCallback):
         if self.every and self.num_timesteps >= self._next:
             self.save()
             self._next += self.every
-        return True
+        return self.stop is None or self.stop.signum is None
 
     def save(self) -> None:
         tmp = self.path.with_name(".tmp_" + self.path.name)
@@ -267,7 +269,7 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
 
     from agents.agent_io import load_into, new_model
     from agents.features import _EnvFactory
-    from envs.io import atomic_write_json
+    from envs.io import StopSignals, atomic_write_json
 
     # -- environments
     subprocess = cfg.vec == "subproc" or (
@@ -294,7 +296,8 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
         print(f"resumed {last} at step {model.num_timesteps}", file=sys.stderr)
 
     # -- callbacks
-    saver = SaveLast(last, cfg.checkpoint_every)
+    stop = StopSignals()
+    saver = SaveLast(last, cfg.checkpoint_every, stop)
     callbacks: list[BaseCallback] = [saver, HParams(_flat_hparams(obs, cfg))]
     if cfg.progress:
         callbacks.append(ProgressBar(cfg.steps))
@@ -316,13 +319,14 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
     t0 = time.perf_counter()
     remaining = max(0, cfg.steps - start_steps)
     try:
-        if remaining:
-            model.learn(
-                total_timesteps=remaining,
-                callback=callbacks,
-                reset_num_timesteps=not (resume and start_steps > 0),
-                tb_log_name="ppo",
-            )
+        with stop:  # SIGINT / SIGTERM: the step ends, last.zip is saved (finally, below)
+            if remaining:
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=callbacks,
+                    reset_num_timesteps=not (resume and start_steps > 0),
+                    tb_log_name="ppo",
+                )
     finally:
         seconds = time.perf_counter() - t0
         if model.num_timesteps > start_steps:
@@ -330,6 +334,12 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
         venv.close()
         if eval_env is not None:
             eval_env.close()
+    if stop.signum is not None:
+        raise Interrupted(
+            f"stopped by {signal.Signals(stop.signum).name} at step {model.num_timesteps}: "
+            f"saved {last}; run the same command with --resume to continue",
+            stop.signum,
+        )
     model.save(out / "model.zip")
     summary = {
         "run": str(out),

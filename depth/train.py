@@ -53,13 +53,13 @@ class Interrupted(RuntimeError):
 
 
 #: Options a resumed run may change: they do not change what it trains (``threads`` may change
-#: float rounding, as any change of thread count does), except ``time_budget_min``: a run
-#: under a time budget depends on the machine's speed anyway, and raising its budget is how it
-#: is trained on across sessions (its learning-rate drop moves with the budget). Every other
-#: field must match.
+#: float rounding, as any change of thread count does), except where it ends — ``max_steps``,
+#: ``epochs``, ``time_budget_min``: raising them is how a run is trained on across sessions,
+#: and its learning-rate drop (at ``lr_drop`` of the end) moves with them. Every other field
+#: must match.
 RESUME_MAY_CHANGE = (
     "out", "progress", "workers", "threads", "preload", "log_every", "checkpoint_every",
-    "time_budget_min",
+    "max_steps", "epochs", "time_budget_min",
 )  # fmt: skip
 _PATH_FIELDS = ("data", "pretrained", "pose_pretrained")
 #: Files of a run folder written atomically, whose temporaries a kill can leave.
@@ -540,33 +540,6 @@ def truncate_log(path: Path, step: int) -> None:
         atomic_write_text(path, "".join(f"{line}\n" for line in keep))
 
 
-class _StopSignals:
-    """While active, SIGINT and SIGTERM only set ``signum``: the loop saves and stops at the
-    end of the step. A second signal acts at once (the default handlers are back)."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old: dict = {}
-
-    def _handle(self, signum, frame) -> None:
-        self.signum = signum
-        for s, h in self._old.items():
-            signal.signal(s, h)
-
-    def __enter__(self) -> _StopSignals:
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                self._old[s] = signal.signal(s, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
-        self._old = {}
-
-
 def train(cfg: TrainConfig, resume: bool = False) -> dict:
     """Run (or resume) training; returns the last validation numbers.
 
@@ -602,7 +575,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     from depth.data import collate, steps_per_epoch
     from depth.networks import PoseNet, build_depth_net
     from depth.objective import BDEdepthObjective
-    from envs.io import atomic_write_json
+    from envs.io import StopSignals, atomic_write_json
 
     # -- processes and seeding
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -759,7 +732,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
         validate_epoch(step // per_epoch - 1)
     depth_net.train()
     pose_net.train()
-    with _StopSignals() as stop:  # Ctrl-C / SIGTERM: save at the end of the step
+    with StopSignals() as stop:  # Ctrl-C / SIGTERM: save at the end of the step
         for epoch in range(step // per_epoch, epochs):
             train_ds.set_epoch(epoch)
             skip = step - epoch * per_epoch

@@ -92,9 +92,10 @@ def main(argv: list[str] | None = None) -> int:
             except OSError as err:
                 raise UserError(str(err)) from None
         return int(importlib.import_module(args._module).run(args) or 0)
-    except KeyboardInterrupt:
-        print("interrupted; run again with --resume to continue", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:
+        message = str(err) or "interrupted; run again with --resume to continue"
+        print(f"simdepth {args.command}: {message}", file=sys.stderr)
+        return 128 + int(getattr(err, "signum", 2))
     except UserError as err:
         print(f"simdepth {args.command}: error: {err}", file=sys.stderr)
         return 2

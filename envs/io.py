@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import signal
 import tempfile
 from pathlib import Path
 
@@ -175,3 +176,30 @@ def check_writable(folder: str | Path, option: str = "--out") -> None:
             f"{option} {folder}: cannot write in {probe} ({err.strerror or err}); choose a "
             "writable folder"
         ) from None
+
+
+class StopSignals:
+    """While active, SIGINT and SIGTERM only set ``signum``: the loop saves and stops at the
+    end of the step. A second signal acts at once (the default handlers are back)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = signum
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+    def __enter__(self) -> StopSignals:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self._old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old = {}

@@ -15,15 +15,15 @@ import numpy as np
 from gymnasium import spaces
 
 from depth.metrics import MAX_DEPTH_INDOOR
+from envs.camera import FAR_M, CameraRenderer
+from envs.nav_world import MAX_BODY_SPEED, GoalField, NavWorld, Pose2D, body_velocity, wrap_angle
+from envs.occupancy import shortest_path
 
 #: Depth of the uint8 encoding's level 255 per scene, m: the range a robot navigates by.
 #: Indoor: the 10 m evaluation cap (levels of 3.9 cm). Street: 20 m, not the 80 m evaluation
 #: cap, whose 31 cm levels lift the near road by up to 9 cm under the robot's pitched camera
 #: and hide a 15 cm kerb from a depth-based controller (levels here: 7.8 cm).
 NAV_MAX_DEPTH = {"indoor": MAX_DEPTH_INDOOR, "street": 20.0}
-from envs.camera import FAR_M, CameraRenderer
-from envs.nav_world import MAX_BODY_SPEED, GoalField, NavWorld, Pose2D, body_velocity, wrap_angle
-from envs.occupancy import shortest_path
 
 DepthEncoding = Literal["uint8", "float"]
 OBS_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal", "stereo_rgb")

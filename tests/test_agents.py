@@ -257,6 +257,33 @@ def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path, 
     check_agent_folder(run, portable(rel), cfg, resume=True)
 
 
+def test_sigterm_saves_the_agent_and_the_run_resumes(tmp_path, monkeypatch):
+    import signal
+
+    from agents import train_agent as ta
+    from agents.agent_io import read_agent_file
+    from envs.errors import Interrupted
+
+    real, calls = ta.SaveLast._on_step, {"n": 0}
+
+    def on_step(self):
+        calls["n"] += 1
+        if calls["n"] == 70:  # in the second rollout, between checkpoints
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(self)
+
+    monkeypatch.setattr(ta.SaveLast, "_on_step", on_step)
+    cfg = AgentConfig(out=str(tmp_path / "run"), steps=192, eval_every=0, progress=False,
+                      checkpoint_every=10_000, **TINY_PPO)  # fmt: skip
+    with pytest.raises(Interrupted, match="stopped by SIGTERM") as stopped:
+        train_agent(_obs("true-depth"), cfg)
+    assert stopped.value.signum == signal.SIGTERM
+    saved = read_agent_file(tmp_path / "run" / "last.zip")[0]["num_timesteps"]
+    assert 128 < saved < 192 and not (tmp_path / "run" / ".lock").exists()
+    monkeypatch.undo()
+    assert train_agent(_obs("true-depth"), cfg, resume=True)["steps"] >= 192
+
+
 def test_bad_input_is_a_clear_error(tmp_path):
     r = _cli("train-agent", "--obs", "pred-depth", "--out", str(tmp_path / "x"), cwd=ROOT)
     assert r.returncode == 2 and "--depth-checkpoint" in r.stderr

@@ -417,5 +417,6 @@ def test_run_best_holds_the_networks_only_and_last_resumes(street_data, tmp_path
     other = tmp_path / "other"
     other.mkdir()
     shutil.copy(best, other / "last.pth")
+    shutil.copy(last.parent / "config.json", other / "config.json")
     with pytest.raises(ValueError, match="networks only"):
         train(dataclasses.replace(cfg, out=str(other)), resume=True)

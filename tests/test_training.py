@@ -185,7 +185,7 @@ def test_sigterm_saves_and_the_resume_is_bit_identical(tiny, tmp_path, monkeypat
 
     run = tmp_path / "stopped"
     # Batches of 4: 3 steps an epoch, so the stop at step 3 lands on the epoch's end.
-    argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "6", "--seed", "4",
+    argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "4", "--seed", "4",
             "--checkpoint-every", "100", "--val-images", "2", "--batch-size", "4"]  # fmt: skip
     assert main([*argv, "--out", str(tmp_path / "clean")]) == 0
 
@@ -204,13 +204,13 @@ def test_sigterm_saves_and_the_resume_is_bit_identical(tiny, tmp_path, monkeypat
     monkeypatch.undo()
     # What a kill can leave: a half-written checkpoint and a validation after the checkpoint.
     (run / ".last.pth.x1y2.tmp").write_bytes(b"partial")
-    (run / "log.jsonl").write_text(json.dumps({"step": 6, "abs_rel": 0.0}) + "\n")
+    (run / "log.jsonl").write_text(json.dumps({"step": 4, "abs_rel": 0.0}) + "\n")
     assert main([*argv, "--resume"]) == 0
     a, b = _weights(tmp_path / "clean" / "last.pth"), _weights(run / "last.pth")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     logs = [(run / "log.jsonl"), (tmp_path / "clean" / "log.jsonl")]
     rows = [[json.loads(x) for x in f.read_text().splitlines()] for f in logs]
-    assert [r["step"] for r in rows[0]] == [r["step"] for r in rows[1]] == [3, 6]
+    assert [r["step"] for r in rows[0]] == [r["step"] for r in rows[1]] == [3, 4]
     assert [r["abs_rel"] for r in rows[0]] == [r["abs_rel"] for r in rows[1]]
     assert not list(run.glob(".*.tmp")) and not (run / ".lock").exists()
 
@@ -226,7 +226,7 @@ def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
     from dataclasses import replace
 
     with pytest.raises(ValueError, match=r"--lr 0.0001 -> 0.001.*--seed 0 -> 5"):
-        train(replace(cfg, lr=1e-3, seed=5), resume=True)
+        train(replace(cfg, lr=1e-3, seed=5, max_steps=3), resume=True)
     assert (run / "config.json").read_bytes() == before  # untouched by the refusal
     train(replace(cfg, progress=False, workers=0, threads=1), resume=True)  # allowed changes
     # A second writer: the lock of a live process refuses it; a stale one is taken over.
