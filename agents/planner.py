@@ -352,8 +352,11 @@ class MappingPlanner:
         margin = 0.0 if self._held >= cfg.held_steps else 0.5 * cfg.map_resolution
         touch = self.blocked(ROBOT_RADIUS + margin)
         # A robot already that close (an obstacle seen late, beside it) may still step away.
-        closer = self._clearance(ahead) < self._clearance(self._pos)
-        if speed > 0 and closer and not self._segment_free(self._pos, ahead, touch):
+        if (
+            speed > 0
+            and not self._segment_free(self._pos, ahead, touch)
+            and self._clearance(ahead) < self._clearance(self._pos)
+        ):
             self._held += 1
             return np.array(
                 [0.0, turn if abs(turn) > 0.1 else math.copysign(1.0, turn)], np.float32

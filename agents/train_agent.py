@@ -184,12 +184,15 @@ def portable(obs: ObsConfig) -> ObsConfig:
     name stays a name)."""
     from dataclasses import replace
 
-    fix = {}
-    for key in ("depth_checkpoint", "calibrate"):
-        value = getattr(obs, key)
-        if value and Path(value).exists():
-            fix[key] = str(Path(value).resolve())
-    return replace(obs, **fix) if fix else obs
+    return replace(obs, **{k: _absolute(getattr(obs, k)) for k in _PATH_OPTIONS})
+
+
+_PATH_OPTIONS = ("depth_checkpoint", "calibrate")
+
+
+def _absolute(value: str) -> str:
+    """An existing file or folder's absolute path; anything else (a model name, "") as is."""
+    return str(Path(value).resolve()) if value and Path(value).exists() else value
 
 
 def check_agent_folder(out: Path, obs: ObsConfig, cfg: AgentConfig, resume: bool) -> None:
@@ -219,10 +222,8 @@ def check_agent_folder(out: Path, obs: ObsConfig, cfg: AgentConfig, resume: bool
             f"--resume: {out} has no last.zip (stopped before its first checkpoint); nothing "
             "to resume: start afresh in an empty folder, without --resume"
         )
-    for key in ("depth_checkpoint", "calibrate"):  # runs made before paths were absolute
-        value = old["obs"].get(key)
-        if value and Path(value).exists():
-            old["obs"][key] = str(Path(value).resolve())
+    for key in _PATH_OPTIONS:  # runs made before paths were stored absolute
+        old["obs"][key] = _absolute(old["obs"].get(key, ""))
     diff = [
         f"--{k.replace('_', '-')} {a!r} -> {b!r}"
         for part, given in (("obs", asdict(portable(obs))), ("agent", asdict(cfg)))

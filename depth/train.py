@@ -44,14 +44,6 @@ class TrainingCollapsed(RuntimeError):
     """The disparity saturated at 0 everywhere; the run cannot recover."""
 
 
-class Interrupted(RuntimeError):
-    """SIGINT or SIGTERM stopped the run after saving ``last.pth``; ``signum`` says which."""
-
-    def __init__(self, message: str, signum: int) -> None:
-        super().__init__(message)
-        self.signum = signum
-
-
 #: Options a resumed run may change: they do not change what it trains (``threads`` may change
 #: float rounding, as any change of thread count does), except where it ends — ``max_steps``,
 #: ``epochs``, ``time_budget_min``: raising them is how a run is trained on across sessions,
@@ -521,30 +513,34 @@ def check_run_folder(cfg: TrainConfig, resume: bool) -> None:
         )
 
 
-def truncate_log(path: Path, step: int) -> None:
-    """Drop the validation lines of ``log.jsonl`` after ``step``: a kill after a validation
-    but before the next checkpoint would otherwise give them twice once the run resumes."""
+def truncate_log(path: Path, step: int) -> list[dict]:
+    """Drop the validation lines of ``log.jsonl`` after ``step`` (a kill after a validation
+    but before the next checkpoint would otherwise give them twice once the run resumes) and
+    lines a kill cut short; returns the rows kept."""
     from envs.io import atomic_write_text
 
     if not path.is_file():
-        return
+        return []
     lines = path.read_text().splitlines()
-    keep = []
+    keep, rows = [], []
     for line in lines:
         try:
-            if int(json.loads(line).get("step", 0)) <= step:
+            row = json.loads(line)
+            if int(row.get("step", 0)) <= step:
                 keep.append(line)
+                rows.append(row)
         except (ValueError, AttributeError):
             continue  # a line cut short by the kill
     if keep != lines:
         atomic_write_text(path, "".join(f"{line}\n" for line in keep))
+    return rows
 
 
 def train(cfg: TrainConfig, resume: bool = False) -> dict:
     """Run (or resume) training; returns the last validation numbers.
 
     The run folder is locked (``.lock``) while it runs; SIGINT / SIGTERM save ``last.pth``
-    and raise :class:`Interrupted`."""
+    and raise ``envs.errors.Interrupted``."""
     from envs.io import RunLock
 
     out = Path(cfg.out)
@@ -552,15 +548,10 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     if rank != 0:
         return _train(cfg, resume)
     check_run_folder(cfg, resume)  # before the folder exists: a refusal writes nothing
-    lock = RunLock(out, "train-depth")
     made = not out.exists()
+    lock = RunLock(out, "train-depth")
     try:
         lock.acquire()
-    except BaseException:
-        if made and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
-        raise
-    try:
         return _train(cfg, resume)
     finally:
         lock.release()
@@ -575,6 +566,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     from depth.data import collate, steps_per_epoch
     from depth.networks import PoseNet, build_depth_net
     from depth.objective import BDEdepthObjective
+    from envs.errors import Interrupted
     from envs.io import StopSignals, atomic_write_json
 
     # -- processes and seeding
@@ -654,13 +646,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
             print(f"resumed {last_path} at step {step}", file=sys.stderr)
             # Validations up to the checkpoint stay, later ones are run again; the best of
             # those kept counts (best.pth may have been written after the checkpoint).
-            truncate_log(out / "log.jsonl", step)
-            for line in (
-                (out / "log.jsonl").read_text().splitlines()
-                if (out / "log.jsonl").is_file()
-                else []
-            ):
-                row = json.loads(line)
+            for row in truncate_log(out / "log.jsonl", step):
                 best = min(best, float(row.get("abs_rel", math.inf)))
                 if int(row.get("step", -1)) == step:
                     last_val = row
@@ -909,9 +895,6 @@ def run(args) -> int:
         raise UserError(str(err)) from None
     except FolderLocked as err:
         raise UserError(str(err)) from None
-    except Interrupted as err:
-        print(f"\ntrain-depth: {err}", file=sys.stderr)
-        return 128 + err.signum  # 130 for SIGINT, 143 for SIGTERM, as the shell reports
     if int(os.environ.get("RANK", "0")) == 0:
         result.pop("losses")
         print(json.dumps(result))
@@ -920,7 +903,7 @@ def run(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m depth.train`` / ``torchrun -m depth.train``."""
-    from envs.errors import UserError
+    from envs.errors import Interrupted, UserError
 
     p = argparse.ArgumentParser(
         prog="depth.train",
@@ -933,6 +916,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as err:
         print(f"depth.train: error: {err}", file=sys.stderr)
         return 2
+    except Interrupted as err:  # saved: say how to go on, exit 130 / 143 as a shell reports
+        print(f"\ndepth.train: {err}", file=sys.stderr)
+        return 128 + err.signum
 
 
 if __name__ == "__main__":

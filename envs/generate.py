@@ -257,6 +257,18 @@ def write_sequence_metadata(cfg: GenerateConfig, plan: SequencePlan, seq_dir: Pa
 _worker_state: dict = {}
 
 
+def _parent_death_signal(signum: int) -> bool:
+    """Ask Linux to send ``signum`` to this process when its parent dies
+    (``prctl(PR_SET_PDEATHSIG)``); False where there is no such call."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        return libc.prctl(1, int(signum)) == 0
+    except (OSError, AttributeError):  # not glibc Linux
+        return False
+
+
 def _exit_with_parent() -> None:
     """Make this worker process end when the process that started it dies (a SIGKILL of
     ``generate`` would otherwise leave its workers rendering): Linux's parent-death signal,
@@ -265,14 +277,8 @@ def _exit_with_parent() -> None:
     import threading
 
     parent = os.getppid()
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        if libc.prctl(1, int(signal.SIGTERM)) == 0 and os.getppid() == parent:  # PR_SET_PDEATHSIG
-            return
-    except (OSError, AttributeError):
-        pass
+    if _parent_death_signal(signal.SIGTERM) and os.getppid() == parent:
+        return
 
     def watch() -> None:
         while os.getppid() == parent:

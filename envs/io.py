@@ -169,8 +169,7 @@ def check_writable(folder: str | Path, option: str = "--out") -> None:
     if probe.exists() and not probe.is_dir():
         raise OSError(f"{option} {folder}: {probe} is a file, not a folder")
     try:
-        with tempfile.TemporaryFile(dir=probe, prefix=".simdepth-write-test-"):
-            pass
+        tempfile.TemporaryFile(dir=probe, prefix=".simdepth-write-test-").close()
     except OSError as err:
         raise OSError(
             f"{option} {folder}: cannot write in {probe} ({err.strerror or err}); choose a "
