@@ -367,6 +367,18 @@ def step_generator(cfg: TrainConfig, step: int, rank: int) -> torch.Generator:
     return g
 
 
+@torch.no_grad()
+def batch_spread(disp: torch.Tensor, cfg: TrainConfig) -> float:
+    """The depth spread of a training batch's original-view prediction (the measure
+    :func:`validate` reports, per image std / mean of the depth, averaged): logged every
+    ``log_every`` steps, so that a map going flat shows long before the epoch's validation."""
+    from depth.geometry import disp_to_depth
+
+    _, depth = disp_to_depth(disp.float(), cfg.min_depth, cfg.max_depth)
+    flat = depth.flatten(1)
+    return float((flat.std(dim=1) / flat.mean(dim=1)).mean())
+
+
 @torch.inference_mode()
 def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
     """Median-scaled (M) or metric (MS) errors against the exact depth of the val split, and
@@ -822,6 +834,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                             writer.add_scalar(f"loss/{k}", float(v.detach()), step)
                     writer.add_scalar("lr", lr, step)
                     writer.add_scalar("grad_norm", float(grad_norm), step)
+                    writer.add_scalar("train/spread", batch_spread(terms["disp"], cfg), step)
                     writer.add_scalar(
                         "time/data_fraction", t_data / max(t_data + t_step, 1e-9), step
                     )
