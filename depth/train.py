@@ -31,7 +31,8 @@ import torch.distributed as dist
 PRESETS = ("bdedepth", "monodepth2")
 PRECISIONS = ("auto", "bf16", "bf16-encoder", "fp32")
 SATURATED_DISP = 1e-4
-"""A sigmoid disparity whose maximum over a batch is below this has collapsed to max depth."""
+"""A sigmoid disparity whose maximum over a batch is below this has collapsed to max depth;
+one whose minimum is above ``1 - SATURATED_DISP`` has collapsed to min depth."""
 COLLAPSE_STEPS = 20
 """Consecutive saturated steps after which training stops (it cannot recover)."""
 
@@ -41,7 +42,18 @@ FLAT_SPREAD = 0.05
 
 
 class TrainingCollapsed(RuntimeError):
-    """The disparity saturated at 0 everywhere; the run cannot recover."""
+    """The disparity saturated at 0 or at 1 everywhere; the run cannot recover."""
+
+
+def saturated_end(disp: torch.Tensor) -> str | None:
+    """Which end a batch's sigmoid disparity ``disp`` (values in [0, 1]) sits at everywhere:
+    ``"max-depth"`` (all below SATURATED_DISP), ``"min-depth"`` (all above 1 - SATURATED_DISP)
+    or None. Either way the sigmoid's gradient is gone and the depth is one constant."""
+    if float(disp.max()) < SATURATED_DISP:
+        return "max-depth"
+    if float(disp.min()) > 1.0 - SATURATED_DISP:
+        return "min-depth"
+    return None
 
 
 #: Options a resumed run may change: they do not change what it trains (``threads`` may change
@@ -800,21 +812,24 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                     )
                 optimizer.step()
                 step += 1
-                # A disparity saturated at 0 everywhere (depth = max_depth) has no gradient left:
-                # such a run never recovers, so stop it instead of burning the budget.
-                saturated = float(terms["disp"].max()) < SATURATED_DISP
-                dead_steps = dead_steps + 1 if saturated else 0
+                # A disparity saturated at 0 or 1 everywhere (depth = max or min depth) has no
+                # gradient left: such a run never recovers, so stop it instead of burning the
+                # budget.
+                end = saturated_end(terms["disp"])
+                dead_steps = dead_steps + 1 if end else 0
                 if dead_steps >= COLLAPSE_STEPS:
+                    value = 0 if end == "max-depth" else 1
                     if rank == 0:
                         print(
-                            f"\ntraining collapsed: the disparity has been saturated at 0 (depth = "
-                            f"--max-depth everywhere) for {dead_steps} steps, since step "
+                            f"\ntraining collapsed: the disparity has been saturated at {value} "
+                            f"(depth = --{end} everywhere) for {dead_steps} steps, since step "
                             f"{step - dead_steps + 1}; it cannot recover. Start again with another "
                             "--seed, a lower --lr, --clip-grad 1, or --pretrained ImageNet weights.",
                             file=sys.stderr,
                         )
                     raise TrainingCollapsed(
-                        f"disparity saturated since step {step - dead_steps + 1}"
+                        f"disparity saturated at {value} (depth = --{end}) since step "
+                        f"{step - dead_steps + 1}"
                     )
                 losses.append(float(loss.detach()))
                 t2 = time.perf_counter()

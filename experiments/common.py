@@ -247,7 +247,7 @@ def train_minutes(run: Path) -> float:
 
 
 def mark_if_collapsed(run: Path, data: Path, n: int = 4) -> bool:
-    """Whether ``run/last.pth`` predicts a saturated disparity (depth = max depth everywhere)
+    """Whether ``run/last.pth`` predicts a saturated disparity (depth = max or min depth everywhere)
     on ``n`` val images of ``data``; a collapse found so is recorded as ``train-depth``'s
     own stop would (for runs trained before it checked, or that collapsed in their last
     steps)."""
@@ -256,7 +256,7 @@ def mark_if_collapsed(run: Path, data: Path, n: int = 4) -> bool:
     import cv2
 
     from depth.checkpoint import load_checkpoint
-    from depth.train import SATURATED_DISP
+    from depth.train import saturated_end
     from envs.dataset import SimDataset
 
     ck = load_checkpoint(run / "last.pth")
@@ -268,7 +268,7 @@ def mark_if_collapsed(run: Path, data: Path, n: int = 4) -> bool:
     images = [cv2.resize(ds.rgb(*e), size, interpolation=cv2.INTER_AREA) for e in picks]
     x = torch.from_numpy(np.stack(images)).permute(0, 3, 1, 2).float() / 255
     with torch.inference_mode():
-        saturated = float(net(x)[0].max()) < SATURATED_DISP
+        saturated = saturated_end(net(x)[0]) is not None
     if saturated:
         record_collapse(run)
     return saturated

@@ -88,17 +88,6 @@ def _patch_terms(monkeypatch, edit) -> dict:
     return calls
 
 
-def _cli(*args, env=None, **kw):
-    return subprocess.run(
-        [sys.executable, "-m", "envs.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=env,
-        **kw,
-    )
-
-
 def test_resize_crop_with_true_depth_and_pose(street_data):
     """Warping the cropped source into the cropped target with depth / f_s, unchanged K and the
     rectified pose (eqs. 6-9) matches; the unrectified pose does not."""
@@ -134,26 +123,33 @@ def _weights(path: Path) -> dict:
     return {f"{k}.{n}": v for k, sd in ck.states.items() for n, v in sd.items()}
 
 
-def test_kill_and_resume_reaches_the_same_weights(tiny, tmp_path):
-    args = [
-        "train-depth",
-        "--data",
-        str(tiny),
-        *TINY_ARGS,
-        "--max-steps",
-        "6",
-        "--checkpoint-every",
-        "2",
-        "--mode",
-        "MS",
-        "--seed",
-        "3",
-    ]
-    clean, killed = tmp_path / "clean", tmp_path / "killed"
-    r = _cli(*args, "--out", str(clean))
-    assert r.returncode == 0, r.stderr
+def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypatch, capsys):
+    """One unbroken reference run, and two broken ones that must end bit-identical to it.
+
+    SIGKILL (a subprocess, killed once its first checkpoint exists): a plain rerun is refused
+    with a pointer to --resume, and the resume ends where the unbroken run ends. SIGTERM at the
+    end of an epoch's last step (in-process): last.pth is saved, the CLI exits 143, and the
+    resume (which first runs the validation the stop skipped, and clears what a kill left:
+    temporary files, log lines after the checkpoint) ends there too, log included."""
+    from depth.checkpoint import load_checkpoint
+    from envs.cli import main
+
+    # Batches of 4: 3 steps an epoch, so the stop at step 3 lands on the epoch's end.
+    argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "4", "--seed", "4",
+            "--checkpoint-every", "2", "--val-images", "2", "--batch-size", "4",
+            "--mode", "MS"]  # fmt: skip
+    clean, killed, stopped = tmp_path / "clean", tmp_path / "killed", tmp_path / "stopped"
+    assert main([*argv, "--out", str(clean)]) == 0
+    reference = _weights(clean / "last.pth")
+
+    def assert_same_weights(run):
+        b = _weights(run / "last.pth")
+        assert reference.keys() == b.keys()
+        assert all(torch.equal(reference[k], b[k]) for k in b), run.name
+        assert not list(run.glob(".*.tmp")) and not (run / ".lock").exists()
+
     proc = subprocess.Popen(
-        [sys.executable, "-m", "envs.cli", *args, "--out", str(killed)],
+        [sys.executable, "-m", "envs.cli", *argv, "--out", str(killed)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -162,57 +158,33 @@ def test_kill_and_resume_reaches_the_same_weights(tiny, tmp_path):
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    from depth.checkpoint import load_checkpoint
-
-    step_at_kill = int(load_checkpoint(killed / "last.pth").extra["step"])
-    assert step_at_kill < 6, "the kill should land mid-run"
-    r = _cli(*args, "--out", str(killed))
-    assert r.returncode == 2 and "--resume" in r.stderr
-    r = _cli(*args, "--out", str(killed), "--resume")
-    assert r.returncode == 0, r.stderr
-    a, b = _weights(clean / "last.pth"), _weights(killed / "last.pth")
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.allclose(a[k].float(), b[k].float(), rtol=1e-4, atol=1e-6), k
-    assert not list(killed.glob(".*.tmp"))
-
-
-def test_sigterm_saves_and_the_resume_is_bit_identical(tiny, tmp_path, monkeypatch):
-    """SIGTERM at the end of an epoch's last step: last.pth is saved, the CLI exits 143, and
-    the resume (which first runs the validation the stop skipped, and clears what a kill
-    left: temporary files, log lines after the checkpoint) ends where an unbroken run ends."""
-    from envs.cli import main
-
-    run = tmp_path / "stopped"
-    # Batches of 4: 3 steps an epoch, so the stop at step 3 lands on the epoch's end.
-    argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "4", "--seed", "4",
-            "--checkpoint-every", "100", "--val-images", "2", "--batch-size", "4"]  # fmt: skip
-    assert main([*argv, "--out", str(tmp_path / "clean")]) == 0
+    assert int(load_checkpoint(killed / "last.pth").extra["step"]) < 4, "the kill lands mid-run"
+    capsys.readouterr()
+    assert main([*argv, "--out", str(killed)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main([*argv, "--out", str(killed), "--resume"]) == 0
+    assert_same_weights(killed)
 
     def terminate(terms, n):
         if n == 3:
             os.kill(os.getpid(), signal.SIGTERM)
 
     _patch_terms(monkeypatch, terminate)
-    argv += ["--out", str(run)]
+    argv += ["--out", str(stopped)]
     assert main(argv) == 143
-    from depth.checkpoint import load_checkpoint
-
-    assert int(load_checkpoint(run / "last.pth").extra["step"]) == 3
-    assert not (run / "log.jsonl").exists()  # stopped before the epoch's validation
-    assert not (run / ".lock").exists()
+    assert int(load_checkpoint(stopped / "last.pth").extra["step"]) == 3
+    assert not (stopped / "log.jsonl").exists()  # stopped before the epoch's validation
+    assert not (stopped / ".lock").exists()
     monkeypatch.undo()
     # What a kill can leave: a half-written checkpoint and a validation after the checkpoint.
-    (run / ".last.pth.x1y2.tmp").write_bytes(b"partial")
-    (run / "log.jsonl").write_text(json.dumps({"step": 4, "abs_rel": 0.0}) + "\n")
+    (stopped / ".last.pth.x1y2.tmp").write_bytes(b"partial")
+    (stopped / "log.jsonl").write_text(json.dumps({"step": 4, "abs_rel": 0.0}) + "\n")
     assert main([*argv, "--resume"]) == 0
-    a, b = _weights(tmp_path / "clean" / "last.pth"), _weights(run / "last.pth")
-    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
-    logs = [(run / "log.jsonl"), (tmp_path / "clean" / "log.jsonl")]
-    rows = [[json.loads(x) for x in f.read_text().splitlines()] for f in logs]
+    assert_same_weights(stopped)
+    rows = [[json.loads(x) for x in (r / "log.jsonl").read_text().splitlines()]
+            for r in (stopped, clean)]  # fmt: skip
     assert [r["step"] for r in rows[0]] == [r["step"] for r in rows[1]] == [3, 4]
     assert [r["abs_rel"] for r in rows[0]] == [r["abs_rel"] for r in rows[1]]
-    assert not list(run.glob(".*.tmp")) and not (run / ".lock").exists()
 
 
 def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
@@ -316,22 +288,30 @@ def test_nan_loss_stops_and_keeps_last_good_checkpoint(tiny, tmp_path, monkeypat
 
 
 def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
-    """A disparity saturated at 0 everywhere (depth = max depth) has no gradient: training
-    stops after COLLAPSE_STEPS such steps with a message naming the remedies."""
+    """A disparity saturated at 0 (depth = max depth) or at 1 (depth = min depth, as a run
+    with the distillation's student side detached did by step 30) has no gradient: training
+    stops after COLLAPSE_STEPS such steps with a message naming the end and the remedies."""
     from depth import train as train_mod
-    from depth.train import TrainingCollapsed, train
+    from depth.train import TrainingCollapsed, saturated_end, train
+
+    for value, end in ((0.0, "max-depth"), (1.0, "min-depth")):
+        almost = torch.full((2, 1, 4, 4), value)
+        assert saturated_end(almost) == end
+        almost[1, 0, 3, 2] = 0.5  # one pixel off the end: not saturated
+        assert saturated_end(almost) is None
 
     def collapse(terms, n):
         if n >= 2:  # from the second step on, as a collapsed network would give
-            terms["disp"] = torch.zeros_like(terms["disp"])
+            terms["disp"] = torch.ones_like(terms["disp"])
 
     calls = _patch_terms(monkeypatch, collapse)
     monkeypatch.setattr(train_mod, "COLLAPSE_STEPS", 3)
     cfg = _tiny_config(tiny, tmp_path, max_steps=10, val_split="")
-    with pytest.raises(TrainingCollapsed, match="since step 2"):
+    with pytest.raises(TrainingCollapsed, match=r"--min-depth\) since step 2"):
         train(cfg)
     err = capsys.readouterr().err
-    assert "training collapsed" in err and "--clip-grad" in err and calls["n"] == 4
+    assert "training collapsed" in err and "at 1 (depth = --min-depth everywhere)" in err
+    assert "--clip-grad" in err and calls["n"] == 4
 
 
 def test_clip_grad_bounds_the_gradient_the_optimizer_sees(tiny, tmp_path, monkeypatch):
