@@ -134,7 +134,8 @@ class SaveLast(BaseCallback):
         return self.stop is None or self.stop.signum is None
 
     def save(self) -> None:
-        tmp = self.path.with_name(".tmp_" + self.path.name)
+        # The temporary name remove_stale_temporaries() knows (``.NAME.<id>.tmp``).
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         self.model.save(tmp)
         os.replace(tmp, self.path)
 
@@ -244,7 +245,7 @@ def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
-    from envs.io import FolderLocked, RunLock, atomic_write_json
+    from envs.io import FolderLocked, RunLock, atomic_write_json, remove_stale_temporaries
 
     # -- seeding first
     set_random_seed(cfg.seed)
@@ -258,6 +259,8 @@ def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
     except FolderLocked as err:
         raise UserError(str(err)) from None
     try:
+        # What a kill in the middle of a save left (the complete last.zip is beside it).
+        remove_stale_temporaries(out, ("last.zip",))
         atomic_write_json(out / "config.json", {"obs": asdict(obs), "agent": asdict(cfg)})
         return _train_agent(obs, cfg, out, resume)
     finally:

@@ -209,10 +209,12 @@ def test_train_agent_cli_subprocess_envs_and_resume(tmp_path):
     assert json.loads(first.stdout.strip().splitlines()[-1])["subprocess"] is True
     again = _cli(*common, "--steps", "64", cwd=ROOT)
     assert again.returncode == 2 and "--resume" in again.stderr
+    (run / ".last.zip.4242.tmp").write_bytes(b"PK half a zip")  # a kill in mid-save leaves this
     resumed = _cli(*common, "--steps", "128", "--resume", cwd=ROOT)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert "resumed" in resumed.stderr
     assert json.loads(resumed.stdout.strip().splitlines()[-1])["steps"] == 128
+    assert not list(run.glob(".*.tmp")) and not (run / ".lock").exists()
 
 
 def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path, monkeypatch):

@@ -226,10 +226,12 @@ def test_depth_noise_wrapper_keeps_space_and_reseeds():
 @pytest.mark.parametrize("kind", ["predicted", "noise", "video"])
 def test_wrapped_envs_pass_the_gymnasium_checker(kind, checkpoint, tmp_path):
     """Each wrapper records its arguments (env.spec rebuilds it) and the wrapped env passes
-    ``check_env``; the one warning left is Gymnasium's own for checking any wrapped env."""
+    Gymnasium's ``check_env`` and stable-baselines3's; the one warning left is Gymnasium's own
+    for checking any wrapped env."""
     import warnings
 
     from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
     base = _make(info_depth_true=True)
     env = {
@@ -241,6 +243,7 @@ def test_wrapped_envs_pass_the_gymnasium_checker(kind, checkpoint, tmp_path):
         warnings.simplefilter("error")
         warnings.filterwarnings("ignore", message=".*is different from the unwrapped version")
         check_env(env, skip_render_check=True)
+        sb3_check_env(env, warn=True, skip_render_check=True)
     assert env.spec.additional_wrappers[-1].name == type(env).__name__
     env.close()
 
