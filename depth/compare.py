@@ -130,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
     table = comparison_table([(n, r) for n, (_, r) in zip(names, loaded, strict=True)])
     print(table, end="")
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(table, encoding="utf-8")
+        from envs.io import atomic_write_text
+
+        atomic_write_text(args.out, table)
         print(f"written to {args.out}")
     return 0

@@ -385,7 +385,10 @@ def write_report(
     """Write ``metrics.json``, ``report.md`` and the figures of ``evaluation`` under ``out``.
 
     ``info`` holds ``checkpoint`` and ``eval`` dicts (what was evaluated, how); the protocol
-    and the numbers come from ``evaluation``. Returns the ``metrics.json`` dict."""
+    and the numbers come from ``evaluation``. Returns the ``metrics.json`` dict. Every file is
+    written atomically (a temporary file, then a rename)."""
+    from envs.io import atomic_write_text
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     proto = evaluation.protocol
@@ -431,10 +434,9 @@ def write_report(
         "figures": figures,
     }
     report = _jsonable(report)
-    tmp = out / "metrics.json.tmp"
-    tmp.write_text(json.dumps(report, indent=2, ensure_ascii=False, allow_nan=False) + "\n")
-    tmp.replace(out / "metrics.json")
-    (out / "report.md").write_text(report_markdown(report), encoding="utf-8")
+    text = json.dumps(report, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+    atomic_write_text(out / "metrics.json", text)
+    atomic_write_text(out / "report.md", report_markdown(report))
     return report
 
 

@@ -71,10 +71,10 @@ class Example:
 
 def write_png(path: str | Path, rgb: np.ndarray) -> Path:
     """Save an RGB uint8 image as PNG; returns the path."""
+    from envs.io import atomic_write_png
+
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(p), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"cannot write {p}")
+    atomic_write_png(p, rgb, 3)
     return p
 
 

@@ -139,18 +139,18 @@ def _batched(
 
 def _write(out_stem: Path, depth: np.ndarray, args: argparse.Namespace, written: set[Path]) -> None:
     from depth.colormap import colorize_depth
+    from envs.io import atomic_write_npy, atomic_write_png
 
     if out_stem in written:
         raise UserError(
             f"two inputs would both write {out_stem}_depth.*; give them different names"
         )
     written.add(out_stem)
-    out_stem.parent.mkdir(parents=True, exist_ok=True)
+    # Atomic (a temporary file, then a rename): a killed run leaves no half-written file.
     if args.npy:
-        np.save(f"{out_stem}_depth.npy", depth.astype(np.float32))
+        atomic_write_npy(f"{out_stem}_depth.npy", depth.astype(np.float32))
     if args.png:
-        rgb = colorize_depth(depth, vmax=args.vmax)
-        cv2.imwrite(f"{out_stem}_depth.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        atomic_write_png(f"{out_stem}_depth.png", colorize_depth(depth, vmax=args.vmax), 3)
 
 
 def _check_device(name: str) -> None:
