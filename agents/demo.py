@@ -383,6 +383,8 @@ def run_demo(cfg: DemoConfig) -> Path:
             out=str(agent_dir),
             steps=b.ppo_steps,
             envs=2,
+            # --quick: 128 steps do not pay for starting two environment processes
+            vec="dummy" if cfg.quick else "auto",
             seed=cfg.seed,
             n_steps=64,
             batch_size=64,
