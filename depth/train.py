@@ -496,10 +496,20 @@ def resume_conflicts(old: dict, cfg: TrainConfig) -> dict[str, tuple]:
     return diff
 
 
-def check_run_folder(cfg: TrainConfig, resume: bool) -> None:
-    """Refuse, before anything is written, a start or resume the folder cannot honour."""
+def check_run_folder(cfg: TrainConfig, resume: bool, or_start: bool = False) -> bool:
+    """Refuse, before anything is written, a start or resume the folder cannot honour; returns
+    whether the run resumes.
+
+    ``or_start`` (``--resume-or-start``): resume when the folder holds a ``last.pth``, and
+    otherwise start from step 0 — in a missing or empty folder, or in a train-depth run
+    stopped before its first checkpoint (its log and TensorBoard files, the only other files
+    such a run writes, are replaced)."""
     out = Path(cfg.out)
     config = out / "config.json"
+    if or_start:
+        if not out.exists() or all(p.name == ".lock" for p in out.iterdir()):
+            return False
+        resume = True
     if not resume:
         if out.exists() and any(out.iterdir()):
             raise FileExistsError(
@@ -522,10 +532,13 @@ def check_run_folder(cfg: TrainConfig, resume: bool) -> None:
             "choose the run's own folder"
         )
     if not (out / "last.pth").is_file():
+        if or_start:
+            _clear_unstarted_run(out)
+            return False
         raise FileNotFoundError(
             f"--resume: {out} has no last.pth (it was stopped before its first checkpoint); "
-            f"nothing to resume: delete the folder's contents, or use another --out, and "
-            "start without --resume"
+            f"nothing to resume: start it again with --resume-or-start, or without --resume "
+            "in another --out"
         )
     diff = resume_conflicts(old, cfg)
     if diff:
@@ -535,6 +548,27 @@ def check_run_folder(cfg: TrainConfig, resume: bool) -> None:
             + "; resume with the run's own options (config.json) or start a new run "
             f"(options a resume may change: {', '.join(RESUME_MAY_CHANGE)})"
         )
+    return True
+
+
+def _clear_unstarted_run(out: Path) -> None:
+    """Remove what a train-depth run stopped before its first checkpoint wrote (config.json,
+    log.jsonl, TensorBoard events, temporaries), so that it starts again from step 0; refuse,
+    deleting nothing, if anything else is in the folder. Call it holding the folder's lock."""
+    tb = out / "tb"
+    ours = [out / "config.json", out / "log.jsonl", *out.glob(".*.tmp")]
+    ours += list(tb.glob("events.out.tfevents.*"))
+    others = [p for p in out.iterdir() if p not in ours and p.name not in (".lock", "tb")]
+    if tb.is_dir():
+        others += [p for p in tb.iterdir() if p not in ours]
+    if others:
+        names = ", ".join(sorted(str(p.relative_to(out)) for p in others)[:5])
+        raise FileExistsError(
+            f"--resume-or-start: {out} has no last.pth but holds files a train-depth run does "
+            f"not write before its first checkpoint ({names}); choose another --out"
+        )
+    for p in ours:
+        p.unlink(missing_ok=True)
 
 
 def truncate_log(path: Path, step: int) -> list[dict]:
@@ -560,8 +594,9 @@ def truncate_log(path: Path, step: int) -> list[dict]:
     return rows
 
 
-def train(cfg: TrainConfig, resume: bool = False) -> dict:
-    """Run (or resume) training; returns the last validation numbers.
+def train(cfg: TrainConfig, resume: bool = False, or_start: bool = False) -> dict:
+    """Run (or resume) training; returns the last validation numbers. ``or_start``: resume
+    if the run folder has a checkpoint, else start (:func:`check_run_folder`).
 
     The run folder is locked (``.lock``) while it runs; SIGINT / SIGTERM save ``last.pth``
     and raise ``envs.errors.Interrupted``."""
@@ -570,12 +605,16 @@ def train(cfg: TrainConfig, resume: bool = False) -> dict:
     out = Path(cfg.out)
     rank = int(os.environ.get("RANK", "0"))
     if rank != 0:
-        return _train(cfg, resume)
-    check_run_folder(cfg, resume)  # before the folder exists: a refusal writes nothing
+        return _train(cfg, resume or (or_start and (out / "last.pth").is_file()))
     made = not out.exists()
     lock = RunLock(out, "train-depth")
+    early = or_start and not made  # clearing an unstarted run deletes: only under the lock
     try:
-        lock.acquire()
+        if early:
+            lock.acquire()
+        resume = check_run_folder(cfg, resume, or_start)  # a refusal writes nothing
+        if not early:
+            lock.acquire()
         return _train(cfg, resume)
     finally:
         lock.release()
@@ -900,6 +939,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     add_dataclass_arguments(p, TrainConfig)
     p.add_argument("--resume", action="store_true", help="continue the run in --out from last.pth")
+    p.add_argument(
+        "--resume-or-start",
+        action="store_true",
+        help="continue the run in --out if it has a last.pth, else start it (also a run stopped "
+        "before its first checkpoint)",
+    )
 
 
 def config_from_args(args) -> TrainConfig:
@@ -916,7 +961,7 @@ def run(args) -> int:
         raise UserError("--data is required (a `simdepth generate` folder or KITTI raw root)")
     try:
         cfg = config_from_args(args)
-        result = train(cfg, resume=args.resume)
+        result = train(cfg, resume=args.resume, or_start=args.resume_or_start)
     except (ValueError, OSError) as err:  # bad options, folders, or data files
         raise UserError(str(err)) from None
     except (FloatingPointError, TrainingCollapsed) as err:

@@ -216,8 +216,29 @@ def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
     # --resume without a checkpoint, or on another command's folder.
     (tmp_path / "fresh").mkdir()
     (tmp_path / "fresh" / "config.json").write_text(before.decode())
-    with pytest.raises(FileNotFoundError, match="no last.pth"):
+    with pytest.raises(FileNotFoundError, match="no last.pth.*--resume-or-start"):
         train(replace(cfg, out=str(tmp_path / "fresh")), resume=True)
+    # --resume-or-start: such a run starts again from step 0, its log and events replaced;
+    # with a file it did not write in the folder, it is refused and nothing is deleted.
+    fresh = tmp_path / "fresh"
+    (fresh / "tb").mkdir()
+    (fresh / "tb" / "events.out.tfevents.1.host").write_bytes(b"old")
+    (fresh / "log.jsonl").write_text('{"step": 1}\n')
+    (fresh / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="notes.txt"):
+        train(replace(cfg, out=str(fresh)), or_start=True)
+    assert (fresh / "log.jsonl").exists() and (fresh / "tb" / "events.out.tfevents.1.host").exists()
+    assert not (fresh / ".lock").exists()
+    (fresh / "notes.txt").unlink()
+    train(replace(cfg, out=str(fresh)), or_start=True)
+    from depth.checkpoint import load_checkpoint
+
+    assert int(load_checkpoint(fresh / "last.pth").extra["step"]) == 2
+    assert not (fresh / "log.jsonl").exists()  # no validation split: the old line is gone
+    assert not (fresh / "tb" / "events.out.tfevents.1.host").exists()
+    train(replace(cfg, out=str(fresh)), or_start=True)  # now it resumes (nothing left to do)
+    train(replace(cfg, out=str(tmp_path / "new")), or_start=True)  # a missing folder: a start
+    assert (tmp_path / "new" / "last.pth").exists()
     (tmp_path / "agent").mkdir()
     (tmp_path / "agent" / "config.json").write_text(json.dumps({"algo": "ppo"}))
     with pytest.raises(ValueError, match="not a train-depth run"):
