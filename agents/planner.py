@@ -324,19 +324,12 @@ class MappingPlanner:
         # reaches without touching an obstacle grown by the robot's radius (plus a cell).
         hard = self.blocked(ROBOT_RADIUS + cfg.map_resolution)
         gaps = np.linalg.norm(self.path_w - self._pos, axis=1)
-        target, farthest = None, self.path_w[0]
+        target = self.path_w[0]
         for k in range(len(self.path_w)):
             if gaps[k] > max(cfg.path_lookahead, gaps[0]):
                 break
-            farthest = self.path_w[k]
             if self._segment_free(self._pos, self.path_w[k], hard):
                 target = self.path_w[k]
-        if target is None:
-            # The robot stands in the grown obstacles (it started beside one): no segment is
-            # free. Steer along the path, not at its first point a few cm away, whose bearing
-            # flips as the replanned path shifts by a cell (a robot that turned left and right
-            # on the spot for a whole episode); the step check below still keeps it off them.
-            target = farthest
         d = target - self._pos
         error = math.atan2(d[1], d[0]) - self._yaw
         error = math.atan2(math.sin(error), math.cos(error))
