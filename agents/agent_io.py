@@ -24,13 +24,13 @@ from typing import TYPE_CHECKING
 import gymnasium as gym
 import torch
 
-from envs.errors import UserError
+from simdepth.errors import UserError
 
 if TYPE_CHECKING:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecEnv
 
-    from agents.features import ObsConfig
+    from agents.observations import ObsConfig
     from agents.train_agent import AgentConfig
 
 PROGRESS_KEYS = ("num_timesteps", "_n_updates", "_episode_num")
@@ -56,7 +56,7 @@ def policy_spaces_env(obs: ObsConfig) -> VecEnv:
     environment's policy keys), for building a network to load weights into."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.features import env_kwargs
+    from agents.observations import env_kwargs
 
     env = gym.make(obs.env_id, **env_kwargs(obs, obs.policy_keys))  # builds no scene
     spaces = (env.observation_space, env.action_space)
@@ -68,7 +68,7 @@ def new_model(agent: AgentConfig, venv: VecEnv, tensorboard_log: str | None = No
     """The PPO agent ``train-agent`` trains for ``agent``'s settings on ``venv``."""
     from stable_baselines3 import PPO
 
-    from agents.features import DepthGoalExtractor
+    from agents.extractor import DepthGoalExtractor
 
     return PPO(
         "MultiInputPolicy",

@@ -36,11 +36,15 @@ import math
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from agents.features import ObsConfig
-from envs.errors import UserError
+from agents.observations import ObsConfig
+from simdepth.errors import UserError
+
+if TYPE_CHECKING:  # the depth model is loaded only for pred-depth
+    from agents.depth_source import DepthSource
 
 
 @dataclass
@@ -205,7 +209,7 @@ class GapFollower:
         self._memory = [e for e in self._memory if e[1] < self.config.memory]
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        from envs.pointnav import decode_depth
+        from envs.depth_encoding import decode_depth
 
         c = self.config
         goal_dist, bearing = float(obs["pointgoal"][0]), float(obs["pointgoal"][1])
@@ -251,15 +255,19 @@ class GapFollower:
 POLICIES = {"gap": "gap-following baseline", "planner": "mapping planner"}
 
 
+@dataclass
+class BaselineOptions:
+    """Which controller ``simdepth baseline`` runs."""
+
+    policy: str = "gap"
+    """the controller: gap (the gap-following baseline) or planner (the mapping planner)"""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from agents.planner import PlannerConfig
-    from envs.clitools import add_dataclass_arguments
+    from simdepth.options import add_dataclass_arguments
 
-    p.add_argument(
-        "--policy",
-        default="gap",
-        help=f"the controller: {', '.join(f'{k} ({v})' for k, v in POLICIES.items())}",
-    )
+    add_dataclass_arguments(p, BaselineOptions)
     add_dataclass_arguments(p, ObsConfig)
     add_dataclass_arguments(p, EvalConfig)
     add_dataclass_arguments(p, GapFollowerConfig)
@@ -270,7 +278,7 @@ def evaluate_baseline(
     obs_cfg: ObsConfig,
     eval_cfg: EvalConfig,
     ctl: GapFollowerConfig,
-    estimator=None,
+    source: DepthSource | None = None,
     policy: str = "gap",
     planner=None,
 ) -> dict:
@@ -286,10 +294,10 @@ def evaluate_baseline(
             "the baseline reads depth: choose --obs true-depth, noisy-depth or pred-depth"
         )
     out = Path(eval_cfg.out) if eval_cfg.out else None
-    if obs_cfg.obs == "pred-depth" and estimator is None:
-        from agents.features import load_estimator
+    if obs_cfg.obs == "pred-depth" and source is None:
+        from agents.depth_source import load_depth_source
 
-        estimator = load_estimator(obs_cfg)  # once, so that a --calibrate runs once
+        source = load_depth_source(obs_cfg)  # once, so that a --calibrate runs once
     planner = planner or PlannerConfig()
     controller = GapFollower(ctl) if policy == "gap" else MappingPlanner(planner)
     result = run_episodes(
@@ -301,7 +309,7 @@ def evaluate_baseline(
         out=out,
         video_episodes=eval_cfg.video_episodes,
         progress=eval_cfg.progress,
-        estimator=estimator,
+        source=source,
     )
     if out is not None:
         about = {
@@ -310,9 +318,9 @@ def evaluate_baseline(
             "eval": asdict(eval_cfg),
             "controller": asdict(ctl) if policy == "gap" else asdict(planner),
         }
-        if estimator is not None:
-            about["depth_scale"] = estimator[0].meta.depth_scale  # metres per network unit
-            about["pred_scale"] = estimator[1]
+        if source is not None:
+            about["depth_scale"] = source.estimator.meta.depth_scale  # metres per network unit
+            about["pred_scale"] = source.scale
         write_results(out, f"{POLICIES[policy].capitalize()} on {obs_cfg.obs}", result, about)
     return result
 
@@ -320,7 +328,7 @@ def evaluate_baseline(
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from envs.clitools import dataclass_from_args
+    from simdepth.options import dataclass_from_args
 
     torch.set_num_threads(1)  # rendering and torch threads fight otherwise (docs/environment.md)
 

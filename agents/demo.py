@@ -107,21 +107,17 @@ def run_demo(cfg: DemoConfig) -> Path:
     import torch
 
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
-    from agents.features import ObsConfig
+    from agents.observations import ObsConfig
     from depth.estimator import DepthEstimator
-    from depth.eval_depth import (
-        checkpoint_info,
-        evaluate,
-        markdown_table,
-        sim_samples,
-        write_report,
-    )
+    from depth.eval_depth import checkpoint_info
+    from depth.eval_report import write_report
+    from depth.evaluation import evaluate, sim_samples
     from depth.protocols import get_protocol
+    from depth.readers.sim import SimDataset
     from depth.train import TrainConfig, train
-    from envs.dataset import SimDataset
     from envs.generate import GenerateConfig, generate
-    from envs.io import atomic_write_json, atomic_write_png, atomic_write_text
     from envs.show import contact_sheet
+    from simdepth.io import atomic_write_json, atomic_write_png, atomic_write_text, markdown_table
 
     b = QUICK if cfg.quick else FULL
     results_extra: dict[str, dict] = {}
@@ -451,14 +447,14 @@ def run_demo(cfg: DemoConfig) -> Path:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from envs.clitools import add_dataclass_arguments
+    from simdepth.options import add_dataclass_arguments
 
     add_dataclass_arguments(p, DemoConfig)
 
 
 def run(args: argparse.Namespace) -> int:
-    from envs.clitools import dataclass_from_args
-    from envs.errors import UserError
+    from simdepth.errors import UserError
+    from simdepth.options import dataclass_from_args
 
     cfg = dataclass_from_args(DemoConfig, args)
     if cfg.workers < 1 or not cfg.depth_minutes > 0:

@@ -14,17 +14,27 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from agents.baseline import EvalConfig
-from agents.features import ObsConfig
-from envs.errors import UserError
-from envs.io import check_writable
+from agents.observations import ObsConfig
+from simdepth.errors import UserError
+from simdepth.io import check_writable
 
 MODEL_FILES = {"final": "model.zip", "best": "best_model.zip", "last": "last.zip"}
+
+
+@dataclass
+class EvalAgentOptions:
+    """Which agent ``simdepth eval-agent`` scores."""
+
+    agent: str = field(metadata={"metavar": "RUN"})
+    """a train-agent run folder"""
+    which: str = field(default="final", metadata={"choices": sorted(MODEL_FILES)})
+    """which saved agent"""
 
 
 class SB3Policy:
@@ -99,17 +109,14 @@ def evaluate_agent(run: str | Path, cfg: EvalConfig, which: str = "final") -> di
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from envs.clitools import add_dataclass_arguments
+    from simdepth.options import add_dataclass_arguments
 
-    p.add_argument("--agent", required=True, metavar="RUN", help="a train-agent run folder")
-    p.add_argument(
-        "--which", default="final", choices=sorted(MODEL_FILES), help="which saved agent"
-    )
+    add_dataclass_arguments(p, EvalAgentOptions)
     add_dataclass_arguments(p, EvalConfig)
 
 
 def run(args: argparse.Namespace) -> int:
-    from envs.clitools import dataclass_from_args
+    from simdepth.options import dataclass_from_args
 
     cfg = dataclass_from_args(EvalConfig, args)
     if cfg.episodes < 1:

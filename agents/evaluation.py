@@ -19,8 +19,10 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from agents.features import ObsConfig, make_eval_env, max_depth_of, mean_or_nan
-from envs.io import atomic_write_text
+from agents.depth_source import DepthSource
+from agents.env_factory import make_eval_env
+from agents.observations import ObsConfig, max_depth_of, mean_or_nan
+from simdepth.io import atomic_write_text, markdown_table
 
 VIDEO_FILE = "episodes.mp4"
 NEAR_FRACTION = 0.04
@@ -36,7 +38,7 @@ def delivered_depth_error(
     to ``max_depth``) and that carry a reading, and the fraction of valid pixels that do (a
     dropped pixel reads 0). NaN and 0 where no pixel is valid."""
     from depth.metrics import MIN_DEPTH, valid_mask
-    from envs.pointnav import decode_depth
+    from envs.depth_encoding import decode_depth
 
     delivered = decode_depth(depth_obs, encoding, max_depth)
     valid = valid_mask(truth, MIN_DEPTH, max_depth)
@@ -70,7 +72,7 @@ def video_frame(
     """One video frame, RGB uint8: a column of RGB | the depth the agent sees | the exact
     depth, beside the top-down map with the path driven (red) and the shortest path (blue)."""
     from depth.colormap import colorize_depth
-    from envs.pointnav import decode_depth
+    from envs.depth_encoding import decode_depth
 
     far = max_depth_of(cfg)
     near = NEAR_FRACTION * far
@@ -125,7 +127,7 @@ def run_episodes(
     out: Path | None = None,
     video_episodes: int = 2,
     progress: bool = True,
-    estimator=None,
+    source: DepthSource | None = None,
 ) -> dict[str, Any]:
     """Drive ``policy`` through the fixed episodes ``seed .. seed + episodes - 1`` of ``cfg``
     (on ``scene_seeds`` instead of ``cfg``'s when given) and measure them.
@@ -142,7 +144,7 @@ def run_episodes(
     if scene_seeds is not None:
         cfg = replace(cfg, scene_seeds=scene_seeds)
     record = out is not None and video_episodes > 0
-    env = make_eval_env(cfg, render=record, estimator=estimator)
+    env = make_eval_env(cfg, render=record, source=source)
     depth_space = env.observation_space["depth"]
     encoding = "uint8" if depth_space.dtype == np.uint8 else "float"
     max_depth = max_depth_of(cfg)
@@ -212,31 +214,40 @@ def run_episodes(
     return result
 
 
+SUMMARY_HEADER = [
+    "episodes", "success rate", "collision-free success", "SPL", "collisions / episode",
+    "ended by a collision", "path length [m]", "steps",
+]  # fmt: skip
+EPISODE_HEADER = [
+    "episode", "seed", "scene", "start distance [m]", "success", "SPL", "collisions", "end",
+    "path [m]", "steps",
+]  # fmt: skip
+
+
 def results_markdown(title: str, result: dict[str, Any], about: dict[str, Any]) -> str:
     """``results.md``: what ran, the summary, the episodes and the video."""
     s = result["summary"]
     lines = [f"# {title}", ""]
     lines += [f"- {k}: `{v}`" for k, v in about.items()]
-    lines += [
-        "",
-        "| episodes | success rate | collision-free success | SPL | collisions / episode | "
-        "ended by a collision | path length [m] | steps |",
-        "|---|---|---|---|---|---|---|---|",
-        f"| {s['episodes']} | {s['success_rate']:.2f} | {s['collision_free_success']:.2f} | "
-        f"{s['spl']:.3f} | {s['collisions']:.1f} | {s['collision_ended']:.2f} | "
-        f"{s['path_length']:.2f} | {s['steps']:.0f} |",
-        "",
-        "| episode | seed | scene | start distance [m] | success | SPL | collisions | end | "
-        "path [m] | steps |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    summary = [
+        str(s["episodes"]), f"{s['success_rate']:.2f}", f"{s['collision_free_success']:.2f}",
+        f"{s['spl']:.3f}", f"{s['collisions']:.1f}", f"{s['collision_ended']:.2f}",
+        f"{s['path_length']:.2f}", f"{s['steps']:.0f}",
+    ]  # fmt: skip
+    episodes = []
     for r in result["episodes"]:
         end = "goal" if r["success"] else ("collision" if r["collision_ended"] else "time")
-        lines.append(
-            f"| {r['episode']} | {r['seed']} | {r['scene_seed']} | {r['start_distance']:.2f} | "
-            f"{'yes' if r['success'] else 'no'} | {r['spl']:.3f} | {r['collisions']} | {end} | "
-            f"{r['path_length']:.2f} | {r['steps']} |"
-        )
+        episodes.append([
+            str(r["episode"]), str(r["seed"]), str(r["scene_seed"]), f"{r['start_distance']:.2f}",
+            "yes" if r["success"] else "no", f"{r['spl']:.3f}", str(r["collisions"]), end,
+            f"{r['path_length']:.2f}", str(r["steps"]),
+        ])  # fmt: skip
+    lines += [
+        "",
+        *markdown_table(SUMMARY_HEADER, [summary]),
+        "",
+        *markdown_table(EPISODE_HEADER, episodes),
+    ]
     if "video" in result:
         v = result["video"]
         lines += [

@@ -238,7 +238,7 @@ class MappingPlanner:
         return self._grown[k]
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        from envs.pointnav import decode_depth
+        from envs.depth_encoding import decode_depth
 
         dist, bearing = float(obs["pointgoal"][0]), float(obs["pointgoal"][1])
         if self._goal_w is None:

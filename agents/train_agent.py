@@ -31,8 +31,9 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from agents.features import ObsConfig, make_train_env, parse_seeds
-from envs.errors import Interrupted, UserError
+from agents.env_factory import make_train_env
+from agents.observations import ObsConfig, parse_seeds
+from simdepth.errors import Interrupted, UserError
 
 
 @dataclass
@@ -122,7 +123,7 @@ class SaveLast(BaseCallback):
     def __init__(self, path: Path, every: int, stop=None) -> None:
         super().__init__()
         self.path, self.every, self._next = path, every, 0
-        self.stop = stop  # an envs.io.StopSignals: a SIGINT / SIGTERM ends the training
+        self.stop = stop  # an simdepth.io.StopSignals: a SIGINT / SIGTERM ends the training
 
     def _on_training_start(self) -> None:
         self._next = self.num_timesteps + self.every
@@ -245,7 +246,7 @@ def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
-    from envs.io import FolderLocked, RunLock, atomic_write_json, remove_stale_temporaries
+    from simdepth.io import FolderLocked, RunLock, atomic_write_json, remove_stale_temporaries
 
     # -- seeding first
     set_random_seed(cfg.seed)
@@ -272,8 +273,8 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
     from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
 
     from agents.agent_io import load_into, new_model
-    from agents.features import _EnvFactory
-    from envs.io import StopSignals, atomic_write_json
+    from agents.env_factory import _EnvFactory
+    from simdepth.io import StopSignals, atomic_write_json
 
     # -- environments
     subprocess = cfg.vec == "subproc" or (
@@ -364,16 +365,24 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
     return summary
 
 
+@dataclass
+class AgentResume:
+    """Whether ``simdepth train-agent`` starts a run or continues one."""
+
+    resume: bool = False
+    """continue the run in --out from last.zip"""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from envs.clitools import add_dataclass_arguments
+    from simdepth.options import add_dataclass_arguments
 
     add_dataclass_arguments(p, ObsConfig)
     add_dataclass_arguments(p, AgentConfig)
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from last.zip")
+    add_dataclass_arguments(p, AgentResume)
 
 
 def run(args: argparse.Namespace) -> int:
-    from envs.clitools import dataclass_from_args
+    from simdepth.options import dataclass_from_args
 
     obs = dataclass_from_args(ObsConfig, args)
     cfg = dataclass_from_args(AgentConfig, args)

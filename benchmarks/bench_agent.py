@@ -49,7 +49,9 @@ def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, root: Path)
     import torch
     from stable_baselines3 import PPO
 
-    from agents.features import DepthGoalExtractor, ObsConfig, make_train_env
+    from agents.env_factory import make_train_env
+    from agents.extractor import DepthGoalExtractor
+    from agents.observations import ObsConfig
 
     torch.set_num_threads(1)
     obs = ObsConfig(
@@ -87,7 +89,7 @@ def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, root: Path)
 def main(argv: list[str] | None = None) -> int:
     from depth.checkpoint import save_checkpoint
     from depth.networks import build_depth_net
-    from envs.clitools import add_dataclass_arguments, dataclass_from_args
+    from simdepth.options import add_dataclass_arguments, dataclass_from_args
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     add_dataclass_arguments(p, BenchConfig)

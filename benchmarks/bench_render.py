@@ -23,7 +23,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
-from envs.generate import GenerateConfig, generate, plan_sequence, set_rig  # noqa: E402
+from envs.generate import generate  # noqa: E402
+from envs.plan import GenerateConfig, plan_sequence, set_rig  # noqa: E402
 
 
 def plain_renderer_fps(cfg: GenerateConfig) -> float:

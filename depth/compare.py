@@ -12,15 +12,29 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from depth.eval_depth import COLUMN_TITLES, markdown_table
+from depth.eval_report import COLUMN_TITLES
 from depth.metrics import HIGHER_IS_BETTER
-from envs.errors import UserError
+from simdepth.errors import UserError
+from simdepth.io import markdown_table
+
+
+@dataclass
+class CompareOptions:
+    """The options of ``simdepth compare`` (beside its positional ``REPORT``s)."""
+
+    out: Path | None = None
+    """also write the table here (.md)"""
+    names: list[str] | None = field(default=None, metadata={"nargs": "+", "metavar": "NAME"})
+    """row names, one per report (default: the report folders' names)"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from simdepth.options import add_dataclass_arguments
+
     parser.add_argument(
         "reports",
         nargs="+",
@@ -28,14 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="REPORT",
         help="eval-depth report folders (or their metrics.json)",
     )
-    parser.add_argument("--out", type=Path, default=None, help="also write the table here (.md)")
-    parser.add_argument(
-        "--names",
-        nargs="+",
-        default=None,
-        metavar="NAME",
-        help="row names, one per report (default: the report folders' names)",
-    )
+    add_dataclass_arguments(parser, CompareOptions)
 
 
 def load_report(path: str | Path) -> tuple[Path, dict[str, Any]]:
@@ -130,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     table = comparison_table([(n, r) for n, (_, r) in zip(names, loaded, strict=True)])
     print(table, end="")
     if args.out is not None:
-        from envs.io import atomic_write_text
+        from simdepth.io import atomic_write_text
 
         atomic_write_text(args.out, table)
         print(f"written to {args.out}")

@@ -261,7 +261,7 @@ class SimTripletDataset(TripletDataset):
     """Triplets from a dataset written by ``simdepth generate`` (its ``splits/<split>_files.txt``)."""
 
     def __init__(self, root: str | Path, split: str, height: int, width: int, **kw) -> None:
-        from envs.dataset import SimDataset
+        from depth.readers.sim import SimDataset
 
         self.ds = SimDataset(root)
         entries = [Entry(*e) for e in self.ds.split(split)]
@@ -338,7 +338,7 @@ class KittiTripletDataset(TripletDataset):
         return self._calib[seq]
 
     def load_rgb(self, seq, frame, side):
-        from envs.io import read_rgb
+        from simdepth.io import read_rgb
 
         return read_rgb(self._image_path(seq, frame, side))
 

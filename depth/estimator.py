@@ -23,9 +23,10 @@ import torch.nn.functional as F
 from depth.checkpoint import CheckpointMeta, load_checkpoint
 from depth.geometry import disp_to_depth
 from depth.networks.depth_net import MIN_INPUT_SIZE, DepthNet
+from simdepth.errors import SimdepthError
 
 
-class ImageInputError(ValueError):
+class ImageInputError(SimdepthError, ValueError):
     """Images given to ``DepthEstimator.predict`` are not RGB images it can use."""
 
 

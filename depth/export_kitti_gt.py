@@ -15,6 +15,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
@@ -29,36 +30,33 @@ from depth.readers.kitti import (
     velodyne_path,
     velodyne_to_depth,
 )
-from envs.errors import UserError
+from simdepth.errors import UserError
+
+
+@dataclass
+class ExportKittiGtOptions:
+    """The options of ``simdepth export-kitti-gt``."""
+
+    data: Path
+    """KITTI raw-data root (<date>/...)"""
+    split_file: Path
+    """split file of '<date>/<drive>_sync <frame> l|r' lines (Eigen test: 697 lines)"""
+    out: Path = Path("gt_depths.npz")
+    """output .npz"""
+    ground_truth: str = field(default="velodyne", metadata={"choices": ("velodyne", "improved")})
+    """project velodyne scans (kitti-eigen) or read improved PNGs (kitti-benchmark)"""
+    improved_root: Path | None = None
+    """where the improved ground truth is unpacked (default: --data)"""
+    depth_source: str = field(
+        default="velodyne-x", metadata={"choices": ("velodyne-x", "camera-z")}
+    )
+    """depth value of a velodyne point: its forward x (Monodepth2) or its camera z"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--data", type=Path, required=True, help="KITTI raw-data root (<date>/...)")
-    parser.add_argument(
-        "--split-file",
-        type=Path,
-        required=True,
-        help="split file of '<date>/<drive>_sync <frame> l|r' lines (Eigen test: 697 lines)",
-    )
-    parser.add_argument("--out", type=Path, default=Path("gt_depths.npz"), help="output .npz")
-    parser.add_argument(
-        "--ground-truth",
-        choices=["velodyne", "improved"],
-        default="velodyne",
-        help="project velodyne scans (kitti-eigen) or read improved PNGs (kitti-benchmark)",
-    )
-    parser.add_argument(
-        "--improved-root",
-        type=Path,
-        default=None,
-        help="where the improved ground truth is unpacked (default: --data)",
-    )
-    parser.add_argument(
-        "--depth-source",
-        choices=["velodyne-x", "camera-z"],
-        default="velodyne-x",
-        help="depth value of a velodyne point: its forward x (Monodepth2) or its camera z",
-    )
+    from simdepth.options import add_dataclass_arguments
+
+    add_dataclass_arguments(parser, ExportKittiGtOptions)
 
 
 def run(args: argparse.Namespace) -> int:

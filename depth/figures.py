@@ -71,7 +71,7 @@ class Example:
 
 def write_png(path: str | Path, rgb: np.ndarray) -> Path:
     """Save an RGB uint8 image as PNG; returns the path."""
-    from envs.io import atomic_write_png
+    from simdepth.io import atomic_write_png
 
     p = Path(path)
     atomic_write_png(p, rgb, 3)

@@ -37,7 +37,7 @@ edges) are ``None``.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -78,6 +78,8 @@ MAX_DEPTH_STREET: float = 80.0
 """Upper depth cap for street scenes and KITTI [m]."""
 MAX_DEPTH_INDOOR: float = 10.0
 """Upper depth cap for indoor scenes and NYUv2 [m]."""
+EVAL_MAX_DEPTH: dict[str, float] = {"street": MAX_DEPTH_STREET, "indoor": MAX_DEPTH_INDOOR}
+"""The evaluation cap of each simulated world [m] (the ``sim`` protocol's)."""
 
 STREET_BINS: tuple[float, ...] = (0.0, 10.0, 20.0, 40.0, 80.0)
 """Distance-bin edges for street scenes [m]."""
@@ -540,9 +542,3 @@ def compute_metrics(
         clamp_max=max_depth,
     )
     return evaluate_dataset(zip(g, p, strict=True), config)["metrics"]
-
-
-def metric_table_row(metrics: dict[str, Any], columns: Sequence[str] = PAPER_COLUMNS) -> str:
-    """One Markdown table row of ``metrics`` in ``columns`` order, three decimals."""
-    cells = ["-" if metrics.get(c) is None else f"{float(metrics[c]):.3f}" for c in columns]
-    return "| " + " | ".join(cells) + " |"

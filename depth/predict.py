@@ -12,54 +12,54 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from envs.cli import UserError
+from simdepth.errors import UserError
+from simdepth.io import read_rgb
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
 
 
+@dataclass
+class PredictOptions:
+    """The options of ``simdepth predict`` (beside its positional ``PATH``s)."""
+
+    checkpoint: str = field(metadata={"aliases": ("--model",), "metavar": "CKPT"})
+    """a simdepth or BDEdepth checkpoint file, or the name of a shipped model"""
+    out: Path = Path("predictions")
+    """output folder"""
+    device: str = "cpu"
+    """torch device, e.g. cpu or cuda"""
+    backbone: str | None = field(default=None, metadata={"choices": ("resnet18", "hrnet18")})
+    """require this backbone"""
+    fast: bool = False
+    """channels-last + bf16 autocast (see docs/benchmarks.md)"""
+    batch_size: int = 8
+    """frames per forward pass"""
+    npy: bool = True
+    """write .npy depth"""
+    png: bool = True
+    """write colourised .png"""
+    vmax: float | None = None
+    """depth at the dark end of the colour scale; unset: each frame's farthest"""
+    every: int = 1
+    """for videos: use every n-th frame"""
+    max_frames: int | None = None
+    """for videos: stop after this many frames"""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from simdepth.options import add_dataclass_arguments
+
     parser.add_argument(
         "paths", nargs="+", type=Path, metavar="PATH", help="images, folders or videos"
     )
-    parser.add_argument(
-        "--checkpoint",
-        "--model",
-        dest="checkpoint",
-        required=True,
-        metavar="CKPT",
-        help="a simdepth or BDEdepth checkpoint file, or the name of a shipped model",
-    )
-    parser.add_argument("--out", type=Path, default=Path("predictions"), help="output folder")
-    parser.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
-    parser.add_argument(
-        "--backbone", choices=("resnet18", "hrnet18"), default=None, help="require this backbone"
-    )
-    parser.add_argument(
-        "--fast", action="store_true", help="channels-last + bf16 autocast (see docs/benchmarks.md)"
-    )
-    parser.add_argument("--batch-size", type=int, default=8, help="frames per forward pass")
-    parser.add_argument(
-        "--npy", action=argparse.BooleanOptionalAction, default=True, help="write .npy depth"
-    )
-    parser.add_argument(
-        "--png", action=argparse.BooleanOptionalAction, default=True, help="write colourised .png"
-    )
-    parser.add_argument(
-        "--vmax",
-        type=float,
-        default=None,
-        help="depth at the dark end of the colour scale; unset: each frame's farthest",
-    )
-    parser.add_argument("--every", type=int, default=1, help="for videos: use every n-th frame")
-    parser.add_argument(
-        "--max-frames", type=int, default=None, help="for videos: stop after this many frames"
-    )
+    add_dataclass_arguments(parser, PredictOptions)
 
 
 # --------------------------------------------------------------------------------------------
@@ -67,10 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _read_image(path: Path) -> np.ndarray:
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise UserError(f"cannot read image {path} (missing, corrupt or unsupported format)")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    try:
+        return read_rgb(path)
+    except FileNotFoundError:
+        raise UserError(
+            f"cannot read image {path} (missing, corrupt or unsupported format)"
+        ) from None
 
 
 def _video_frames(
@@ -139,7 +141,7 @@ def _batched(
 
 def _write(out_stem: Path, depth: np.ndarray, args: argparse.Namespace, written: set[Path]) -> None:
     from depth.colormap import colorize_depth
-    from envs.io import atomic_write_npy, atomic_write_png
+    from simdepth.io import atomic_write_npy, atomic_write_png
 
     if out_stem in written:
         raise UserError(
@@ -165,8 +167,7 @@ def _check_device(name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from depth.estimator import DepthEstimator, ImageInputError
-    from depth.networks.weights import CheckpointError
+    from depth.estimator import DepthEstimator
 
     if args.batch_size < 1 or args.every < 1:
         raise UserError("--batch-size and --every must be at least 1")
@@ -174,32 +175,26 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("nothing to write: both --no-npy and --no-png given")
     jobs = _resolve(list(args.paths))
     _check_device(args.device)
-    try:
-        est = DepthEstimator.from_checkpoint(
-            args.checkpoint,
-            args.device,
-            backbone=args.backbone,
-            fast=args.fast,
-            batch_size=args.batch_size,
-        )
-    except CheckpointError as err:
-        raise UserError(str(err)) from None
+    est = DepthEstimator.from_checkpoint(
+        args.checkpoint,
+        args.device,
+        backbone=args.backbone,
+        fast=args.fast,
+        batch_size=args.batch_size,
+    )
 
     written: set[Path] = set()
     frames = 0
-    try:
-        for src, rel in jobs:
-            if src.suffix.lower() in IMAGE_SUFFIXES:
-                _write(args.out / rel / src.stem, est.predict(_read_image(src))[0], args, written)
-                frames += 1
-                continue
-            for batch in _batched(_video_frames(src, args.every, args.max_frames), args.batch_size):
-                depths = est.predict(np.stack([f for _, f in batch]))
-                for (index, _), d in zip(batch, depths, strict=True):
-                    _write(args.out / rel / src.stem / f"{index:06d}", d, args, written)
-                frames += len(batch)
-    except ImageInputError as err:
-        raise UserError(str(err)) from None
+    for src, rel in jobs:
+        if src.suffix.lower() in IMAGE_SUFFIXES:
+            _write(args.out / rel / src.stem, est.predict(_read_image(src))[0], args, written)
+            frames += 1
+            continue
+        for batch in _batched(_video_frames(src, args.every, args.max_frames), args.batch_size):
+            depths = est.predict(np.stack([f for _, f in batch]))
+            for (index, _), d in zip(batch, depths, strict=True):
+                _write(args.out / rel / src.stem / f"{index:06d}", d, args, written)
+            frames += len(batch)
     print(
         f"wrote depth for {frames} frame(s) to {args.out} "
         f"(scale: {est.scale}, network input {est.input_size[1]}x{est.input_size[0]})"

@@ -22,6 +22,7 @@ import hashlib
 import json
 import os
 import tempfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from depth.networks.weights import CheckpointError
@@ -197,45 +198,48 @@ def export_model(
 # CLI: simdepth export-model
 
 
+@dataclass
+class ExportModelOptions:
+    """The options of ``simdepth export-model``."""
+
+    checkpoint: str | None = None
+    """a training run's checkpoint (best.pth)"""
+    name: str | None = None
+    """the model's name, e.g. street or indoor"""
+    description: str = ""
+    """one line for the manifest"""
+    model_dir: str | None = None
+    """where shipped models live (default: $SIMDEPTH_MODEL_DIR, else the package's
+    depth/pretrained)"""
+    storage: str = field(default="int8", metadata={"choices": ("int8", "float16", "float32")})
+    """how the weights are stored (int8: convolution weights per output channel, 18 MB for the
+    BDEdepth ResNet18 DepthNet; float16: 36 MB)"""
+    list: bool = False
+    """list the shipped models and stop"""
+
+
 def add_arguments(p) -> None:
-    p.add_argument("--checkpoint", default=None, help="a training run's checkpoint (best.pth)")
-    p.add_argument("--name", default=None, help="the model's name, e.g. street or indoor")
-    p.add_argument("--description", default="", help="one line for the manifest")
-    p.add_argument(
-        "--model-dir",
-        default=None,
-        help=f"where shipped models live (default: ${MODEL_DIR_VARIABLE}, else the package's, "
-        f"{MODEL_DIR})",
-    )
-    p.add_argument(
-        "--storage",
-        default="int8",
-        choices=("int8", "float16", "float32"),
-        help="how the weights are stored (int8: convolution weights per output channel, 18 MB "
-        "for the BDEdepth ResNet18 DepthNet; float16: 36 MB)",
-    )
-    p.add_argument("--list", action="store_true", help="list the shipped models and stop")
+    from simdepth.options import add_dataclass_arguments
+
+    add_dataclass_arguments(p, ExportModelOptions)
 
 
 def run(args) -> int:
-    from envs.errors import UserError
+    from simdepth.errors import UserError
 
     model_dir = Path(args.model_dir) if args.model_dir else None
-    try:
-        if args.list:
-            models = known_models(model_dir)
-            if not models:
-                print("no shipped depth models")
-            for name, e in sorted(models.items()):
-                print(
-                    f"{name:10s} {e['bytes'] / 2**20:6.1f} MB  {e['scale']:8s} "
-                    f"{e['input_size'][0]}x{e['input_size'][1]}  {e.get('description', '')}"
-                )
-            return 0
-        if not args.checkpoint or not args.name:
-            raise UserError("give --checkpoint and --name (or --list)")
-        out = export_model(args.checkpoint, args.name, model_dir, args.description, args.storage)
-    except CheckpointError as err:
-        raise UserError(str(err)) from None
+    if args.list:
+        models = known_models(model_dir)
+        if not models:
+            print("no shipped depth models")
+        for name, e in sorted(models.items()):
+            print(
+                f"{name:10s} {e['bytes'] / 2**20:6.1f} MB  {e['scale']:8s} "
+                f"{e['input_size'][0]}x{e['input_size'][1]}  {e.get('description', '')}"
+            )
+        return 0
+    if not args.checkpoint or not args.name:
+        raise UserError("give --checkpoint and --name (or --list)")
+    out = export_model(args.checkpoint, args.name, model_dir, args.description, args.storage)
     print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MB); load it as {args.name!r}")
     return 0

@@ -4,7 +4,7 @@ Read top to bottom: the config, seeding, data, networks, then the loop. Everythi
 pure function of (seed, epoch, step), so ``--resume`` after a kill continues exactly.
 
     simdepth train-depth --data data/street --out runs/street_bdedepth --epochs 20
-    torchrun --nproc_per_node 2 -m depth.train --data data/street --out runs/ddp
+    torchrun --nproc_per_node 2 -m simdepth train-depth --data data/street --out runs/ddp
 
 The run folder holds ``config.json``, TensorBoard logs (``tb/``), ``last.pth`` (every
 ``--checkpoint-every`` steps and at the end; what resume needs), ``best.pth`` (lowest
@@ -28,6 +28,8 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from simdepth.errors import SimdepthError
+
 PRESETS = ("bdedepth", "monodepth2")
 PRECISIONS = ("auto", "bf16", "bf16-encoder", "fp32")
 SATURATED_DISP = 1e-4
@@ -41,7 +43,7 @@ FLAT_SPREAD = 0.05
 """A validation prediction whose depth spread (std / mean per image) is below this is flat."""
 
 
-class TrainingCollapsed(RuntimeError):
+class TrainingCollapsed(SimdepthError, RuntimeError):
     """The disparity saturated at 0 or at 1 everywhere; the run cannot recover."""
 
 
@@ -575,7 +577,7 @@ def truncate_log(path: Path, step: int) -> list[dict]:
     """Drop the validation lines of ``log.jsonl`` after ``step`` (a kill after a validation
     but before the next checkpoint would otherwise give them twice once the run resumes) and
     lines a kill cut short; returns the rows kept."""
-    from envs.io import atomic_write_text
+    from simdepth.io import atomic_write_text
 
     if not path.is_file():
         return []
@@ -599,8 +601,8 @@ def train(cfg: TrainConfig, resume: bool = False, or_start: bool = False) -> dic
     if the run folder has a checkpoint, else start (:func:`check_run_folder`).
 
     The run folder is locked (``.lock``) while it runs; SIGINT / SIGTERM save ``last.pth``
-    and raise ``envs.errors.Interrupted``."""
-    from envs.io import RunLock
+    and raise ``simdepth.errors.Interrupted``."""
+    from simdepth.io import RunLock
 
     out = Path(cfg.out)
     rank = int(os.environ.get("RANK", "0"))
@@ -629,8 +631,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     from depth.data import collate, steps_per_epoch
     from depth.networks import PoseNet, build_depth_net
     from depth.objective import BDEdepthObjective
-    from envs.errors import Interrupted
-    from envs.io import StopSignals, atomic_write_json
+    from simdepth.errors import Interrupted
+    from simdepth.io import StopSignals, atomic_write_json
 
     # -- processes and seeding
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -646,7 +648,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     out = Path(cfg.out)
     last_path = out / "last.pth"
     if rank == 0 and resume:  # the folder is ours (locked): what a kill left is stale
-        from envs.io import remove_stale_temporaries
+        from simdepth.io import remove_stale_temporaries
 
         remove_stale_temporaries(out, _RUN_FILES)
 
@@ -934,39 +936,43 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
 # CLI
 
 
+@dataclass
+class TrainResume:
+    """Whether ``simdepth train-depth`` starts a run or continues one."""
+
+    resume: bool = False
+    """continue the run in --out from last.pth"""
+    resume_or_start: bool = False
+    """continue the run in --out if it has a last.pth, else start it (also a run stopped before
+    its first checkpoint)"""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from envs.clitools import add_dataclass_arguments
+    from simdepth.options import add_dataclass_arguments
 
     add_dataclass_arguments(p, TrainConfig)
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from last.pth")
-    p.add_argument(
-        "--resume-or-start",
-        action="store_true",
-        help="continue the run in --out if it has a last.pth, else start it (also a run stopped "
-        "before its first checkpoint)",
-    )
+    add_dataclass_arguments(p, TrainResume)
 
 
 def config_from_args(args) -> TrainConfig:
-    from envs.clitools import dataclass_from_args
+    from simdepth.options import dataclass_from_args
 
     return dataclass_from_args(TrainConfig, args)
 
 
 def run(args) -> int:
-    from envs.errors import UserError
-    from envs.io import FolderLocked
+    from simdepth.errors import UserError
 
     if not args.data:
         raise UserError("--data is required (a `simdepth generate` folder or KITTI raw root)")
     try:
         cfg = config_from_args(args)
         result = train(cfg, resume=args.resume, or_start=args.resume_or_start)
-    except (ValueError, OSError) as err:  # bad options, folders, or data files
+    except ValueError as err:  # bad options or data files
+        if isinstance(err, SimdepthError):
+            raise
         raise UserError(str(err)) from None
-    except (FloatingPointError, TrainingCollapsed) as err:
-        raise UserError(str(err)) from None
-    except FolderLocked as err:
+    except FloatingPointError as err:  # a loss that went non-finite
         raise UserError(str(err)) from None
     if int(os.environ.get("RANK", "0")) == 0:
         result.pop("losses")
@@ -975,23 +981,11 @@ def run(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m depth.train`` / ``torchrun -m depth.train``."""
-    from envs.errors import Interrupted, UserError
+    """Entry point of ``python -m depth.train`` / ``torchrun -m depth.train``: the same as
+    ``simdepth train-depth`` (and ``torchrun -m simdepth train-depth``)."""
+    from simdepth.cli import main as simdepth_main
 
-    p = argparse.ArgumentParser(
-        prog="depth.train",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    add_arguments(p)
-    try:
-        return run(p.parse_args(argv))
-    except UserError as err:
-        print(f"depth.train: error: {err}", file=sys.stderr)
-        return 2
-    except Interrupted as err:  # saved: say how to go on, exit 130 / 143 as a shell reports
-        print(f"\ndepth.train: {err}", file=sys.stderr)
-        return 128 + err.signum
+    return simdepth_main(["train-depth", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

@@ -7,7 +7,6 @@ pixels (OpenCV pixel centres), ``T_world_cam`` camera-to-world in the OpenCV cam
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
@@ -190,8 +189,3 @@ class CameraRenderer:
             self.close()
         except Exception:  # noqa: BLE001
             return  # at shutdown there is no one left to tell
-
-
-def fovy_for_fx(fx: float, height: int) -> float:
-    """The ``fovy`` (degrees) that gives focal length ``fx`` pixels at image ``height``."""
-    return math.degrees(2.0 * math.atan(0.5 * height / fx))

@@ -10,11 +10,13 @@ from __future__ import annotations
 import importlib
 import os
 
+from simdepth.errors import SimdepthError
+
 _BACKENDS = ("egl", "osmesa")
 _chosen: tuple[str, type] | None = None
 
 
-class GLBackendError(RuntimeError):
+class GLBackendError(SimdepthError, RuntimeError):
     """No head-less OpenGL backend could create a context."""
 
 

@@ -9,23 +9,21 @@ import math
 from collections.abc import Sequence
 from typing import Any, Literal
 
-import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from depth.metrics import MAX_DEPTH_INDOOR
-from envs.camera import FAR_M, CameraRenderer
+from envs.camera import CameraRenderer
+from envs.depth_encoding import (
+    NAV_MAX_DEPTH,
+    DepthEncoding,
+    depth_space,
+    encode_depth,
+)
+from envs.episodes import EpisodeSampler, map_base, top_down_map
 from envs.nav_world import MAX_BODY_SPEED, GoalField, NavWorld, Pose2D, body_velocity, wrap_angle
 from envs.occupancy import shortest_path
 
-#: Depth of the uint8 encoding's level 255 per scene, m: the range a robot navigates by.
-#: Indoor: the 10 m evaluation cap (levels of 3.9 cm). Street: 20 m, not the 80 m evaluation
-#: cap, whose 31 cm levels lift the near road by up to 9 cm under the robot's pitched camera
-#: and hide a 15 cm kerb from a depth-based controller (levels here: 7.8 cm).
-NAV_MAX_DEPTH = {"indoor": MAX_DEPTH_INDOOR, "street": 20.0}
-
-DepthEncoding = Literal["uint8", "float"]
 OBS_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal", "stereo_rgb")
 """Every observation key the environment offers."""
 DEFAULT_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal")
@@ -36,39 +34,6 @@ POINTGOAL_MAX_M = 1000.0
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = range(4)
 FORWARD_STEP_M = 0.25
 TURN_STEP_RAD = math.radians(10.0)
-
-
-def encode_depth(depth: np.ndarray, encoding: DepthEncoding, max_depth: float) -> np.ndarray:
-    """Depth maps ``(..., H, W)`` in metres (0 = no surface) as a ``(..., H, W, 1)`` observation.
-
-    ``"uint8"``: ``round(255 * min(depth, max_depth) / max_depth)``, with no surface (0) read as
-    ``max_depth`` (255): far, which is what the robot needs to know. A level is
-    ``max_depth / 255`` metres. ``"float"``: float32 metres (0 = no surface), capped at the
-    renderer's far plane ``FAR_M`` (nothing deeper is ever measured)."""
-    d = np.asarray(depth, dtype=np.float32)
-    if encoding == "float":
-        return np.minimum(d, np.float32(FAR_M))[..., None]
-    if encoding != "uint8":
-        raise ValueError(f"unknown depth encoding {encoding!r}; choose 'uint8' or 'float'")
-    far = np.where(d > 0, np.minimum(d, max_depth), max_depth)
-    return np.round(far * (255.0 / max_depth)).astype(np.uint8)[..., None]
-
-
-def decode_depth(obs: np.ndarray, encoding: DepthEncoding, max_depth: float) -> np.ndarray:
-    """The inverse of :func:`encode_depth`: ``(..., H, W)`` float32 metres (``uint8`` levels
-    back to metres, 255 meaning at least ``max_depth``)."""
-    if encoding == "float":
-        return np.asarray(obs[..., 0], dtype=np.float32)
-    return obs[..., 0].astype(np.float32) * np.float32(max_depth / 255.0)
-
-
-def depth_space(height: int, width: int, encoding: DepthEncoding, max_depth: float) -> spaces.Box:
-    """The observation space of a depth map in ``encoding``."""
-    if encoding == "uint8":
-        return spaces.Box(0, 255, (height, width, 1), np.uint8)
-    if encoding == "float":
-        return spaces.Box(0.0, FAR_M, (height, width, 1), np.float32)
-    raise ValueError(f"unknown depth encoding {encoding!r}; choose 'uint8' or 'float'")
 
 
 class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
@@ -340,7 +305,13 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         # toward the scene's episodes_per_scene.
         self._ready = False
         self._load_scene(scene_seed)
-        start, goal = self._draw_episode(options.get("start"), options.get("goal"))
+        sampler = EpisodeSampler(
+            self.world, self._world_seed, self.min_goal_distance, self.max_goal_distance,
+            self.start_clearance, self.blocked_straight_line,
+        )  # fmt: skip
+        start, self._goal_field = sampler.draw(
+            self.np_random, options.get("start"), options.get("goal")
+        )
         self._episodes_in_scene += 1
         self._ready = True
         assert self.world is not None and self._goal_field is not None
@@ -387,7 +358,12 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self.world is None:
             return None
-        return self._top_down()
+        if self._map_base is None:
+            self._map_base = map_base(self.world)
+        return top_down_map(
+            self._map_base, self.world, self.shortest_path(), self._path,
+            self._goal_field.goal, self.success_distance,
+        )  # fmt: skip
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -518,118 +494,3 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self._world_seed = seed
         self._episodes_in_scene = 0
         self._map_base: np.ndarray | None = None
-
-    def _draw_episode(
-        self, start: Sequence[float] | None, goal: Sequence[float] | None
-    ) -> tuple[Pose2D, GoalField]:
-        """The start pose, with the goal field set for the goal (given or drawn)."""
-        world = self.world
-        grid = world.free_space
-        rng = self.np_random
-        if start is not None:
-            if len(start) != 3:
-                raise ValueError(f"start must be (x, y, yaw), got {start!r}")
-            start_pose = Pose2D(float(start[0]), float(start[1]), wrap_angle(float(start[2])))
-            if not world.is_free(start_pose.x, start_pose.y):
-                raise ValueError(f"start {tuple(start)} is not in free space for the robot")
-        if goal is not None:
-            if len(goal) != 2:
-                raise ValueError(f"goal must be (x, y), got {goal!r}")
-            if not world.is_free(float(goal[0]), float(goal[1])):
-                raise ValueError(f"goal {tuple(goal)} is not in free space for the robot")
-            self._goal_field = GoalField(grid, (float(goal[0]), float(goal[1])))
-            if start is None:
-                start_pose = self._draw_start(rng)
-                if start_pose is None:
-                    raise ValueError(
-                        f"no free start lies {self.min_goal_distance}-{self.max_goal_distance} m "
-                        f"from goal {tuple(goal)}"
-                    )
-            if not math.isfinite(self._goal_field.field[grid.to_cell(start_pose.x, start_pose.y)]):
-                raise ValueError(f"goal {tuple(goal)} cannot be reached from start {start_pose}")
-            return start_pose, self._goal_field
-        area = np.argwhere(world.episode_area)
-        if len(area) == 0:
-            raise RuntimeError(f"scene {self._world_seed} has no free space for the robot")
-        for _ in range(50):
-            gi, gj = area[int(rng.integers(len(area)))]
-            self._goal_field = GoalField(grid, grid.to_world(gi, gj))
-            if start is not None:
-                d = self._goal_field.field[grid.to_cell(start_pose.x, start_pose.y)]
-                if self.min_goal_distance <= d <= self.max_goal_distance and (
-                    not self.blocked_straight_line
-                    or grid.segments_blocked(start_pose.xy, self._goal_field.goal)[0]
-                ):
-                    return start_pose, self._goal_field
-                continue
-            drawn = self._draw_start(rng)
-            if drawn is not None:
-                return drawn, self._goal_field
-        raise RuntimeError(
-            f"could not draw a start and goal {self.min_goal_distance}-{self.max_goal_distance} m "
-            f"apart in scene {self._world_seed}"
-        )
-
-    def _draw_start(self, rng: np.random.Generator) -> Pose2D | None:
-        field = self._goal_field.field
-        ok = (
-            self.world.episode_area
-            & (field >= self.min_goal_distance)
-            & (field <= self.max_goal_distance)
-        )
-        if self.start_clearance > 0:
-            ok &= self.world.obstacle_distance() >= self.start_clearance
-        cells = np.argwhere(ok)
-        if len(cells) == 0:
-            return None
-        grid = self.world.free_space
-        if self.blocked_straight_line:
-            tries = cells[rng.permutation(len(cells))[:256]]
-            xy = np.stack(grid.to_world(tries[:, 0], tries[:, 1]), axis=1)
-            blocked = grid.segments_blocked(xy, self._goal_field.goal)
-            if not blocked.any():
-                return None
-            cells = tries[blocked]
-        i, j = cells[int(rng.integers(len(cells)))]
-        x, y = grid.to_world(i, j)
-        return Pose2D(float(x), float(y), float(rng.uniform(-math.pi, math.pi)))
-
-    # ------------------------------------------------------------------------------------
-    # Rendering
-
-    def _top_down(self, max_side: int = 480) -> np.ndarray:
-        world = self.world
-        grid = world.free_space
-        h, w = grid.occupied.shape
-        scale = max(1, int(max_side // max(h, w)))
-        if self._map_base is None:
-            img = np.full((h, w, 3), 235, np.uint8)
-            img[grid.occupied] = (170, 170, 170)  # too close for the robot's centre
-            img[world.occupancy.occupied] = (60, 60, 60)  # obstacles
-            self._map_base = cv2.resize(
-                img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST
-            )
-        img = self._map_base.copy()
-
-        def px(xy) -> tuple[int, int]:
-            return (
-                int(round(((xy[0] - grid.x0) / grid.res) * scale)),
-                int(round(((xy[1] - grid.y0) / grid.res) * scale)),
-            )
-
-        planned = self.shortest_path()
-        if len(planned) > 1:
-            pts = np.array([px(p) for p in planned], np.int32)
-            cv2.polylines(img, [pts], False, (90, 160, 240), max(1, scale // 2), cv2.LINE_AA)
-        if len(self._path) > 1:
-            pts = np.array([px(p) for p in self._path], np.int32)
-            cv2.polylines(img, [pts], False, (220, 60, 60), max(1, scale // 2), cv2.LINE_AA)
-        r_goal = max(2, int(self.success_distance / grid.res * scale))
-        cv2.circle(img, px(self._goal_field.goal), r_goal, (40, 170, 60), -1, cv2.LINE_AA)
-        pose = world.pose
-        r = max(2, int(0.25 / grid.res * scale))
-        cv2.circle(img, px(pose.xy), r, (30, 60, 200), -1, cv2.LINE_AA)
-        tip = pose.xy + 0.5 * np.array([math.cos(pose.yaw), math.sin(pose.yaw)])
-        cv2.line(img, px(pose.xy), px(tip), (250, 200, 40), max(1, scale // 2), cv2.LINE_AA)
-        # Image rows grow with y: flip so that +y points up, as on a map.
-        return np.ascontiguousarray(img[::-1])

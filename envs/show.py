@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from envs.dataset import DatasetError, SimDataset
+from depth.readers.sim import SimDataset
 
 
 def contact_sheet(
@@ -24,9 +25,10 @@ def contact_sheet(
     Depth uses one colour scale for the whole sheet (``max_depth``: the far end, default 80 m
     street / 10 m indoor) so that rows compare."""
     from depth.colormap import colorize_depth
+    from depth.metrics import EVAL_MAX_DEPTH
 
     seqs = sequences or ds.sequences[:4]
-    far = max_depth or (80.0 if ds.scene == "street" else 10.0)
+    far = max_depth or EVAL_MAX_DEPTH[ds.scene]
     near = 3.0 if ds.scene == "street" else 0.8
     rows = []
     for seq in seqs:
@@ -48,34 +50,42 @@ def contact_sheet(
     return np.concatenate(rows[:-1], 0)
 
 
+@dataclass
+class ShowOptions:
+    """The options of ``simdepth show`` (beside its positional dataset)."""
+
+    seq: list[str] | None = field(default=None, metadata={"nargs": "*"})
+    """sequences to show (default: the first 4)"""
+    frames: int = 4
+    """frames per sequence, evenly spaced"""
+    side: str = field(default="l", metadata={"choices": ("l", "r")})
+    """left or right camera"""
+    max_depth: float | None = None
+    """far end of the colour scale, m"""
+    width: int = 640
+    """width of each picture in the sheet"""
+    out: str | None = None
+    """PNG to write (default: <dataset>/contact_sheet.png)"""
+
+
 def add_arguments(p) -> None:
+    from simdepth.options import add_dataclass_arguments
+
     p.add_argument("dataset", help="dataset folder written by `simdepth generate`")
-    p.add_argument(
-        "--seq", nargs="*", default=None, help="sequences to show (default: the first 4)"
-    )
-    p.add_argument("--frames", type=int, default=4, help="frames per sequence, evenly spaced")
-    p.add_argument("--side", default="l", choices=["l", "r"], help="left or right camera")
-    p.add_argument("--max-depth", type=float, default=None, help="far end of the colour scale, m")
-    p.add_argument("--width", type=int, default=640, help="width of each picture in the sheet")
-    p.add_argument(
-        "--out", default=None, help="PNG to write (default: <dataset>/contact_sheet.png)"
-    )
+    add_dataclass_arguments(p, ShowOptions)
 
 
 def run(args) -> int:
-    from envs.errors import UserError
-    from envs.io import atomic_write_png
+    from simdepth.errors import UserError
+    from simdepth.io import atomic_write_png
 
     if args.frames < 1 or args.width < 16:
         raise UserError("--frames must be >= 1 and --width >= 16")
-    try:
-        ds = SimDataset(args.dataset)
-        missing = [s for s in (args.seq or []) if s not in ds.sequences]
-        if missing:
-            raise UserError(f"no sequence {missing} in {args.dataset}; it has {ds.sequences}")
-        sheet = contact_sheet(ds, args.seq, args.frames, args.side, args.max_depth, args.width)
-    except (DatasetError, OSError) as err:
-        raise UserError(str(err)) from None
+    ds = SimDataset(args.dataset)
+    missing = [s for s in (args.seq or []) if s not in ds.sequences]
+    if missing:
+        raise UserError(f"no sequence {missing} in {args.dataset}; it has {ds.sequences}")
+    sheet = contact_sheet(ds, args.seq, args.frames, args.side, args.max_depth, args.width)
     out = Path(args.out) if args.out else Path(args.dataset) / "contact_sheet.png"
     atomic_write_png(out, sheet, compression=6)
     print(out)

@@ -30,7 +30,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from depth.eval_depth import markdown_table  # noqa: E402
 from experiments.common import (  # noqa: E402
     add_budget_arguments,
     budget_from_args,
@@ -45,6 +44,7 @@ from experiments.common import (  # noqa: E402
     train_minutes,
     write_result,
 )
+from simdepth.io import markdown_table  # noqa: E402
 
 MD2 = ["--preset", "monodepth2"]
 # (run name, row title, train-depth options, the paper's Table V AbsRel on KITTI)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-SIMDEPTH = [sys.executable, "-m", "envs.cli"]
+SIMDEPTH = [sys.executable, "-m", "simdepth"]
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -66,14 +66,14 @@ class Budget:
 
 
 def add_budget_arguments(p) -> None:
-    from envs.clitools import add_dataclass_arguments
+    from simdepth.options import add_dataclass_arguments
 
     add_dataclass_arguments(p, Budget)
     p.add_argument("--jobs", type=int, default=1, help="rows trained at the same time")
 
 
 def budget_from_args(args) -> Budget:
-    from envs.clitools import dataclass_from_args
+    from simdepth.options import dataclass_from_args
 
     return dataclass_from_args(Budget, args)
 
@@ -256,8 +256,8 @@ def mark_if_collapsed(run: Path, data: Path, n: int = 4) -> bool:
     import cv2
 
     from depth.checkpoint import load_checkpoint
+    from depth.readers.sim import SimDataset
     from depth.train import saturated_end
-    from envs.dataset import SimDataset
 
     ck = load_checkpoint(run / "last.pth")
     net = ck.build_depth_net().eval()

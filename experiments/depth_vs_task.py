@@ -36,6 +36,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from experiments.common import write_result  # noqa: E402
+from simdepth.io import markdown_table  # noqa: E402
 
 # Every degradation starts from the exact depth: the sensor-noise defaults of noisy-depth off.
 CLEAN = dict(noise_std=0.0, noise_std_per_m=0.0, noise_missing=0.0, noise_edge_dropout=0.0)
@@ -94,9 +95,10 @@ def model_conditions(models: list[str], env_id: str, calibrate: str) -> list[Con
 def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     """The summary of ``policy`` on ``cond``, from ``folder`` when already run."""
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
-    from agents.features import ObsConfig, load_estimator
-    from envs.errors import UserError
-    from envs.io import atomic_write_json
+    from agents.depth_source import load_depth_source
+    from agents.observations import ObsConfig
+    from simdepth.errors import UserError
+    from simdepth.io import atomic_write_json
 
     done = folder / f"{policy}__{cond.slug}.json"
     settings = {k: getattr(args, k) for k in SETTINGS} | {"obs": cond.obs}
@@ -108,15 +110,15 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
                     max_episode_steps=args.max_episode_steps, texture_size=args.texture_size,
                     start_clearance=args.start_clearance, terminate_on_collision=True,
                     **cond.obs)  # fmt: skip
-    estimator = None
+    source = None
     if obs.obs == "pred-depth":
         try:
-            estimator = load_estimator(obs)
+            source = load_depth_source(obs)
         except UserError as err:
             raise SystemExit(f"{cond.name}: {err}") from None
     ev = EvalConfig(episodes=args.episodes, seed=args.seed, eval_scene_seeds=args.scene_seeds,
                     video_episodes=0, progress=args.progress)  # fmt: skip
-    result = evaluate_baseline(obs, ev, GapFollowerConfig(), estimator=estimator, policy=policy)
+    result = evaluate_baseline(obs, ev, GapFollowerConfig(), source=source, policy=policy)
     row = {"condition": cond.name, "family": cond.family, "policy": policy,
            **{k: result["summary"][k] for k in SUMMARY}, "settings": settings}  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
@@ -138,13 +140,11 @@ def _fmt(v: float, digits: int = 2) -> str:
 def table(rows: list[dict]) -> str:
     head = ["policy", "depth handed to it", "AbsRel", "pixels with a reading", "success",
             "collision-free success", "SPL", "collisions / ep."]  # fmt: skip
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        cells = [r["policy"], r["condition"], _fmt(r["depth_abs_rel"], 3),
-                 _fmt(r["depth_coverage"]), _fmt(r["success_rate"]),
-                 _fmt(r["collision_free_success"]), _fmt(r["spl"], 3), _fmt(r["collisions"])]  # fmt: skip
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    cells = [[r["policy"], r["condition"], _fmt(r["depth_abs_rel"], 3),
+              _fmt(r["depth_coverage"]), _fmt(r["success_rate"]),
+              _fmt(r["collision_free_success"]), _fmt(r["spl"], 3), _fmt(r["collisions"])]
+             for r in rows]  # fmt: skip
+    return "\n".join(markdown_table(head, cells))
 
 
 X_LABEL = "AbsRel of the depth handed to the policy"

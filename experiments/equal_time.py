@@ -26,7 +26,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from depth.eval_depth import markdown_table  # noqa: E402
 from experiments.ablation import STREET, nan_mean, nan_std  # noqa: E402
 from experiments.common import (  # noqa: E402
     SIMDEPTH,
@@ -43,6 +42,7 @@ from experiments.common import (  # noqa: E402
     trained_seconds,
     write_result,
 )
+from simdepth.io import markdown_table  # noqa: E402
 
 # (run name, row title, train-depth options)
 ROWS = [

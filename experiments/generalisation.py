@@ -21,7 +21,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from depth.eval_depth import markdown_table  # noqa: E402
 from experiments.common import (  # noqa: E402
     add_budget_arguments,
     budget_from_args,
@@ -34,6 +33,7 @@ from experiments.common import (  # noqa: E402
     train_job,
     write_result,
 )
+from simdepth.io import markdown_table  # noqa: E402
 
 MODELS = [("baseline", "Monodepth2", ["--preset", "monodepth2"]), ("ours", "BDEdepth", [])]
 

@@ -16,10 +16,12 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from _cli import run_cli
 
 from agents.baseline import EvalConfig, GapFollower, GapFollowerConfig, evaluate_baseline
+from agents.env_factory import make_eval_env
 from agents.eval_agent import evaluate_agent, load_agent
-from agents.features import OBS_KINDS, ObsConfig, make_eval_env
+from agents.observations import OBS_KINDS, ObsConfig
 from agents.train_agent import AgentConfig, train_agent
 from depth.checkpoint import save_checkpoint
 from depth.networks import build_depth_net
@@ -189,11 +191,7 @@ def test_baseline_reaches_goals_in_an_open_room(tmp_path):
 
 
 def _cli(*args: str, cwd: Path, **env_extra: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **env_extra}
-    return subprocess.run(
-        [sys.executable, "-m", "envs.cli", *args],
-        cwd=cwd, env=env, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+    return run_cli(*args, cwd=cwd, timeout=600, **env_extra)
 
 
 def test_train_agent_cli_subprocess_envs_and_resume(tmp_path):
@@ -221,7 +219,7 @@ def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path, 
     from dataclasses import asdict, replace
 
     from agents.train_agent import AgentConfig, check_agent_folder
-    from envs.errors import UserError
+    from simdepth.errors import UserError
 
     obs, cfg = ObsConfig(), AgentConfig(out=str(tmp_path / "depth_run"))
     depth_run = tmp_path / "depth_run"
@@ -264,7 +262,7 @@ def test_sigterm_saves_the_agent_and_the_run_resumes(tmp_path, monkeypatch):
 
     from agents import train_agent as ta
     from agents.agent_io import read_agent_file
-    from envs.errors import Interrupted
+    from simdepth.errors import Interrupted
 
     real, calls = ta.SaveLast._on_step, {"n": 0}
 
@@ -295,33 +293,34 @@ def test_bad_input_is_a_clear_error(tmp_path):
     assert r.returncode == 2 and "config.json" in r.stderr
     with pytest.raises(Exception, match="rooms"):
         ObsConfig(rooms="one")
-    from envs.errors import UserError
+    from simdepth.errors import UserError
 
     with pytest.raises(UserError, match="--device must be cpu or cuda, got 'tpu'"):
         ObsConfig(device="tpu")
 
 
 def test_a_relative_scale_model_without_calibration_is_refused(tmp_path):
-    from agents.features import load_estimator
-    from envs.errors import UserError
+    from agents.depth_source import load_depth_source
+    from simdepth.errors import UserError
 
     net = build_depth_net("resnet18", decoder="unet", full_scale=False)
     rel = save_checkpoint(tmp_path / "mono.pth", net, height=96, width=128, use_stereo=False)
     for scale in ("auto", "none"):
         with pytest.raises(UserError, match="--calibrate"):
-            load_estimator(_obs("pred-depth", rel, pred_scale=scale))
+            load_depth_source(_obs("pred-depth", rel, pred_scale=scale))
     # calibrated by a factor, or privileged, it runs
-    assert load_estimator(_obs("pred-depth", rel, depth_scale_factor=2.5))[1] == "none"
-    assert load_estimator(_obs("pred-depth", rel, pred_scale="median-true"))[1] == "median-true"
+    assert load_depth_source(_obs("pred-depth", rel, depth_scale_factor=2.5)).scale == "none"
+    privileged = load_depth_source(_obs("pred-depth", rel, pred_scale="median-true"))
+    assert privileged.scale == "median-true"
 
 
 def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ckpt, monkeypatch):
     """The calibration is the median over val images of median(true) / median(predicted);
     applied, it makes a relative-scale estimator's depth match the truth in median."""
-    from agents.features import calibrate_scale, load_estimator
+    from agents.depth_source import calibrate_scale, load_depth_source
     from depth.estimator import DepthEstimator
-    from envs.dataset import SimDataset
-    from envs.errors import UserError
+    from depth.readers.sim import SimDataset
+    from simdepth.errors import UserError
 
     torch.manual_seed(1)
     net = build_depth_net("resnet18", decoder="unet", full_scale=False)
@@ -340,18 +339,19 @@ def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ck
         env_id="SimDepth/PointNav-Street-v0", obs="pred-depth", depth_checkpoint=str(ckpt),
         pred_scale="none", calibrate=str(street_data), depth_fast=False,
     )  # fmt: skip
-    calibrated, scale = load_estimator(cfg)
-    assert scale == "none"
+    source = load_depth_source(cfg)
+    calibrated = source.estimator
+    assert source.scale == "none"
     assert calibrated.meta.depth_scale == pytest.approx(est.meta.depth_scale * factor)
     assert calibrate_scale(calibrated, street_data) == pytest.approx(1.0, rel=1e-4)
     # A second load (train-agent's evaluation environment) reuses the calibration.
-    import agents.features as features
+    import agents.depth_source as depth_source
 
     def no_second_calibration(*args):
         raise AssertionError("calibrated twice")
 
-    monkeypatch.setattr(features, "calibrate_scale", no_second_calibration)
-    again, _ = load_estimator(cfg)
+    monkeypatch.setattr(depth_source, "calibrate_scale", no_second_calibration)
+    again = load_depth_source(cfg).estimator
     assert again.meta.depth_scale == calibrated.meta.depth_scale
 
     with pytest.raises(UserError, match="not both"):
@@ -359,7 +359,7 @@ def test_calibrate_scale_against_the_exact_depth(street_data, tmp_path, depth_ck
                   depth_scale_factor=2.0)  # fmt: skip
     metric = ObsConfig(obs="pred-depth", depth_checkpoint=str(depth_ckpt), calibrate="d")
     with pytest.raises(UserError, match="needs no --calibrate"):
-        load_estimator(metric)
+        load_depth_source(metric)
 
 
 @pytest.mark.slow  # about 2-3 minutes on two shared cores
@@ -430,7 +430,7 @@ def test_demo_quick_end_to_end(tmp_path):
 
 def test_delivered_depth_error_against_exact_values():
     from agents.evaluation import delivered_depth_error
-    from envs.pointnav import encode_depth
+    from envs.depth_encoding import encode_depth
 
     truth = np.full((4, 6), 2.0, np.float32)
     truth[0, 0] = 0.0  # no surface: not counted
@@ -498,7 +498,7 @@ def test_agent_files_are_loaded_without_running_code_from_them(runs, tmp_path):
 
     from stable_baselines3 import PPO
 
-    from envs.errors import UserError
+    from simdepth.errors import UserError
 
     run = tmp_path / "run"
     shutil.copytree(runs["true-depth"], run)

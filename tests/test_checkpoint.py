@@ -372,8 +372,8 @@ def test_run_best_holds_the_networks_only_and_last_resumes(street_data, tmp_path
     import shutil
 
     from depth import DepthEstimator
+    from depth.readers.sim import SimDataset
     from depth.train import TrainConfig, train
-    from envs.dataset import SimDataset
 
     cfg = TrainConfig(
         data=str(street_data), out=str(tmp_path / "run"), height=64, width=96, batch_size=2,

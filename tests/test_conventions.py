@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from depth.geometry import invert_pose, project_points, transform_points
+from depth.readers.sim import SimDataset
 from envs.camera import CameraRenderer, camera_intrinsics, camera_pose
-from envs.dataset import SimDataset
-from envs.generate import GenerateConfig, plan_sequence, set_rig
+from envs.plan import GenerateConfig, plan_sequence, set_rig
 
 
 def _wall_model(

@@ -175,43 +175,35 @@ def test_kitti_raw_triplets(tmp_path):
 
 def test_train_depth_on_kitti_layout(tmp_path):
     import json
-    import subprocess
-    import sys
+
+    from _cli import run_cli
 
     split = _kitti_tree(tmp_path / "kitti")
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "envs.cli",
-            "train-depth",
-            "--dataset",
-            "kitti",
-            "--data",
-            str(tmp_path / "kitti"),
-            "--train-split",
-            str(split),
-            "--val-split",
-            "",
-            "--mode",
-            "MS",
-            "--height",
-            "64",
-            "--width",
-            "96",
-            "--batch-size",
-            "2",
-            "--max-steps",
-            "1",
-            "--workers",
-            "0",
-            "--no-progress",
-            "--out",
-            str(tmp_path / "run"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    r = run_cli(
+        "train-depth",
+        "--dataset",
+        "kitti",
+        "--data",
+        str(tmp_path / "kitti"),
+        "--train-split",
+        str(split),
+        "--val-split",
+        "",
+        "--mode",
+        "MS",
+        "--height",
+        "64",
+        "--width",
+        "96",
+        "--batch-size",
+        "2",
+        "--max-steps",
+        "1",
+        "--workers",
+        "0",
+        "--no-progress",
+        "--out",
+        str(tmp_path / "run"),
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert json.loads(r.stdout.strip().splitlines()[-1])["step"] == 1

@@ -6,28 +6,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
+from _cli import run_cli
 from _depth_helpers import one_torch_thread
 
 from depth.checkpoint import save_checkpoint
 from depth.compare import comparison_table
 from depth.estimator import DepthEstimator
-from depth.eval_depth import (
-    COLUMN_TITLES,
-    CURVE_BINS,
-    EvalSample,
-    curve_edges,
-    evaluate,
-    write_report,
-)
+from depth.eval_report import COLUMN_TITLES, write_report
+from depth.evaluation import CURVE_BINS, EvalSample, curve_edges, evaluate
 from depth.figures import (
     SERIES_COLOURS,
     example_grid_size,
@@ -40,9 +32,9 @@ from depth.figures import (
 from depth.metrics import HIGHER_IS_BETTER, METRIC_NAMES, MetricAccumulator, MetricConfig
 from depth.networks import build_depth_net
 from depth.protocols import get_protocol
-from envs.cli import main
-from envs.dataset import SimDataset
+from depth.readers.sim import SimDataset
 from envs.generate import GenerateConfig, generate
+from simdepth.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 H, W = 64, 96
@@ -71,9 +63,7 @@ def setup(tmp_path_factory):
 
 
 def _cli(*argv):
-    env = dict(os.environ, OMP_NUM_THREADS="1")  # see one_torch_thread
-    cmd = [sys.executable, "-m", "envs.cli", *map(str, argv)]
-    return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120, env=env)
+    return run_cli(*argv, timeout=120)
 
 
 def _hand_run(data: Path, est: DepthEstimator, config: MetricConfig) -> dict:

@@ -6,16 +6,15 @@ import hashlib
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
+from _cli import run_cli, start_cli
 
-from envs.dataset import SimDataset
+from depth.readers.sim import SimDataset
 from envs.generate import GenerateConfig, generate
 
 SMALL = dict(scene="indoor", sequences=2, frames=4, height=48, width=64, seed=11)
@@ -30,9 +29,7 @@ def _digest(root: Path) -> dict[str, str]:
 
 
 def _cli(*args, **kw):
-    return subprocess.run(
-        [sys.executable, "-m", "envs.cli", *args], capture_output=True, text=True, timeout=300, **kw
-    )
+    return run_cli(*args, **kw)
 
 
 def test_layout_and_reader(street_data):
@@ -148,11 +145,7 @@ def test_resume_after_kill_gives_identical_files(tmp_path):
     ]
     clean, killed = tmp_path / "clean", tmp_path / "killed"
     assert _cli(*cfg, "--out", str(clean)).returncode == 0
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "envs.cli", *cfg, "--out", str(killed)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = start_cli(*cfg, "--out", killed)
     deadline = time.time() + 120
     while time.time() < deadline and len(list(killed.glob("sequences/*/image_02/data/*.png"))) < 6:
         time.sleep(0.05)
@@ -184,12 +177,9 @@ def _children(pid: int) -> set[int]:
 
 
 def test_workers_exit_when_generate_is_killed(tmp_path):
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "envs.cli", "generate", "--scene", "indoor", "--sequences", "4",
-         "--frames", "400", "--height", "48", "--width", "64", "--workers", "2",
-         "--no-progress", "--out", str(tmp_path / "o")],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
+    proc = start_cli("generate", "--scene", "indoor", "--sequences", "4", "--frames", "400",
+                     "--height", "48", "--width", "64", "--workers", "2", "--no-progress",
+                     "--out", tmp_path / "o")  # fmt: skip
     deadline, workers = time.time() + 120, set()
     while time.time() < deadline and not any((tmp_path / "o").rglob("*.png")):
         time.sleep(0.1)
@@ -242,7 +232,7 @@ def test_bad_arguments_fail_before_work(tmp_path, args, message):
 
 def test_unknown_scene_and_non_empty_folder(tmp_path):
     r = _cli("generate", "--scene", "moon", "--out", str(tmp_path / "o"))
-    assert r.returncode == 2 and "invalid choice" in r.stderr
+    assert r.returncode == 2 and "unknown scene 'moon' (choose from street, indoor)" in r.stderr
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "notes.txt").write_text("mine")
     r = _cli("generate", "--out", str(tmp_path / "full"))
@@ -319,7 +309,7 @@ def test_cli_help_lists_commands():
 def test_every_command_prints_its_help(capsys):
     """In-process (a subprocess per command is slow); a literal '%' in an option's docstring
     once broke `simdepth baseline --help`."""
-    from envs.cli import COMMANDS, main
+    from simdepth.cli import COMMANDS, main
 
     for name in COMMANDS:
         with pytest.raises(SystemExit) as exit_:
@@ -331,7 +321,7 @@ def test_every_command_prints_its_help(capsys):
 def test_unwritable_out_is_refused_before_any_work(tmp_path, capsys):
     """Every command with an ``--out`` checks it first: a path under a file, and one under a
     read-only file system (sysfs), are refused with the path named, before any work."""
-    from envs.cli import main
+    from simdepth.cli import main
 
     blocker = tmp_path / "a_file"
     blocker.write_text("")

@@ -22,7 +22,6 @@ from depth.metrics import (
     depth_errors,
     evaluate_dataset,
     evaluate_image,
-    metric_table_row,
     valid_mask,
 )
 
@@ -218,6 +217,8 @@ def test_bad_inputs_raise() -> None:
         MetricAccumulator(_cfg()).summary()
 
 
-def test_table_row() -> None:
-    row = metric_table_row({"abs_rel": 0.1234, "sq_rel": None}, ("abs_rel", "sq_rel"))
-    assert row == "| 0.123 | - |"
+def test_markdown_table() -> None:
+    from simdepth.io import markdown_table
+
+    lines = markdown_table(["a", "b"], [["0.123", "-"]])
+    assert lines == ["| a | b |", "|---|---|", "| 0.123 | - |"]

@@ -233,8 +233,8 @@ def test_short_training_grows_depth_structure_from_the_flat_start(street_data, t
     import json
 
     from depth import DepthEstimator
+    from depth.readers.sim import SimDataset
     from depth.train import TrainConfig, train
-    from envs.dataset import SimDataset
 
     run = tmp_path / "run"
     cfg = TrainConfig(

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from agents.features import ObsConfig, make_eval_env
+from agents.env_factory import make_eval_env
+from agents.observations import ObsConfig
 from agents.planner import MappingPlanner, PlannerConfig, astar
 
 
@@ -114,7 +115,7 @@ def test_planner_reaches_goals_in_an_open_room_with_exact_depth(seed):
 
 def test_an_unknown_policy_is_refused_with_the_known_ones():
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
-    from envs.errors import UserError
+    from simdepth.errors import UserError
 
     with pytest.raises(UserError, match=r"unknown --policy 'astar'.*gap, planner"):
         evaluate_baseline(ObsConfig(), EvalConfig(), GapFollowerConfig(), policy="astar")

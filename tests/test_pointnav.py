@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs  # noqa: F401  (registers the ids)
+from envs.depth_encoding import decode_depth, encode_depth
 from envs.nav_world import wrap_angle
 from envs.occupancy import OccupancyGrid
 from envs.pointnav import (
@@ -23,8 +24,6 @@ from envs.pointnav import (
     TURN_LEFT,
     TURN_STEP_RAD,
     PointNavEnv,
-    decode_depth,
-    encode_depth,
 )
 from envs.registration import ENV_IDS
 

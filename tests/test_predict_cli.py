@@ -16,7 +16,7 @@ from _depth_helpers import one_torch_thread
 
 from depth.checkpoint import save_checkpoint
 from depth.networks import build_depth_net
-from envs.cli import main
+from simdepth.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -54,7 +54,7 @@ def test_predict_smoke_subprocess(inputs):
     cmd = [
         sys.executable,
         "-m",
-        "envs.cli",
+        "simdepth.cli",
         "predict",
         "--checkpoint",
         str(ckpt),

@@ -149,9 +149,9 @@ def test_names_and_paths():
 
 
 def test_the_command_line_takes_model_names(model_dir, tmp_path, capsys):
-    from agents.features import ObsConfig
-    from envs.cli import main
-    from envs.clitools import add_dataclass_arguments
+    from agents.observations import ObsConfig
+    from simdepth.cli import main
+    from simdepth.options import add_dataclass_arguments
 
     p = argparse.ArgumentParser()
     add_dataclass_arguments(p, ObsConfig)

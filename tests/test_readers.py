@@ -28,7 +28,7 @@ from depth.readers.kitti import (
 from depth.readers.make3d import iter_make3d, make3d_names
 from depth.readers.matfile import MatFileError, read_mat
 from depth.readers.nyuv2 import iter_nyuv2, iter_nyuv2_png_folder, nyu_test_indices
-from envs.errors import UserError
+from simdepth.errors import UserError
 
 # --------------------------------------------------------------------------------------------
 # MAT v5, written byte by byte from the format description

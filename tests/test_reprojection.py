@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from depth.geometry import relative_pose, warp
-from envs.dataset import SimDataset
+from depth.readers.sim import SimDataset
 
 
 def _to_t(img):

@@ -27,9 +27,9 @@ def test_every_shipped_model_has_a_world_and_a_card():
 @pytest.mark.parametrize("name", SHIPPED)
 def test_a_shipped_model_predicts_real_depth_on_its_world(name, request, one_torch_thread):
     from depth.estimator import DepthEstimator
-    from depth.eval_depth import evaluate, sim_samples
+    from depth.evaluation import evaluate, sim_samples
     from depth.protocols import get_protocol
-    from envs.dataset import SimDataset
+    from depth.readers.sim import SimDataset
 
     est = DepthEstimator.from_pretrained(name)
     ds = SimDataset(request.getfixturevalue(WORLDS[name]))

@@ -5,11 +5,10 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import pytest
 import torch
+from _cli import run_cli
 
 from depth.train import TrainConfig, build_datasets, train
 
@@ -119,12 +118,7 @@ def test_batch_larger_than_the_split_is_refused_before_writing(street_data, tmp_
 
 
 def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "envs.cli", "train-depth", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    return run_cli("train-depth", *args)
 
 
 def test_cli_refuses_with_exit_2_and_writes_nothing(street_data, tmp_path):

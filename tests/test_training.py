@@ -14,11 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from _cli import start_cli
 
 from depth import augment as A
 from depth.data import SimTripletDataset
 from depth.geometry import relative_pose, warp
-from envs.dataset import SimDataset
+from depth.readers.sim import SimDataset
 from envs.generate import GenerateConfig, generate
 
 TINY_ARGS = [
@@ -132,7 +133,7 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
     resume (which first runs the validation the stop skipped, and clears what a kill left:
     temporary files, log lines after the checkpoint) ends there too, log included."""
     from depth.checkpoint import load_checkpoint
-    from envs.cli import main
+    from simdepth.cli import main
 
     # Batches of 4: 3 steps an epoch, so the stop at step 3 lands on the epoch's end.
     argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "4", "--seed", "4",
@@ -148,11 +149,7 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
         assert all(torch.equal(reference[k], b[k]) for k in b), run.name
         assert not list(run.glob(".*.tmp")) and not (run / ".lock").exists()
 
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "envs.cli", *argv, "--out", str(killed)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    proc = start_cli(*argv, "--out", killed)
     deadline = time.time() + 300
     while time.time() < deadline and not (killed / "last.pth").exists():
         time.sleep(0.02)
@@ -189,7 +186,7 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
 
 def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
     from depth.train import train
-    from envs.io import FolderLocked
+    from simdepth.io import FolderLocked
 
     cfg = _tiny_config(tiny, tmp_path, max_steps=2, checkpoint_every=1, val_split="")
     train(cfg)
@@ -259,7 +256,8 @@ def test_two_process_ddp(tiny, tmp_path):
         "--master_port",
         "29517",
         "-m",
-        "depth.train",
+        "simdepth",
+        "train-depth",
         "--data",
         str(tiny),
         *TINY_ARGS,
@@ -360,7 +358,7 @@ def test_clip_grad_bounds_the_gradient_the_optimizer_sees(tiny, tmp_path, monkey
 
 
 def test_bad_inputs(tiny, tmp_path, capsys):
-    from envs.cli import main
+    from simdepth.cli import main
 
     def refused(*argv: str) -> str:  # in this process: four CLI starts cost a minute
         try:
@@ -393,7 +391,7 @@ def test_bad_inputs(tiny, tmp_path, capsys):
     np.save(
         seq_dir / "depth_02" / "data" / f"{int(first[1]):010d}.npy", np.zeros((5, 7), np.float32)
     )
-    from envs.dataset import SimDataset
+    from depth.readers.sim import SimDataset
 
     with pytest.raises(OSError, match=r"has shape \(5, 7\).*64x96"):
         SimDataset(bad).depth(first[0], int(first[1]))

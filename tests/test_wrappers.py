@@ -14,6 +14,7 @@ import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import envs  # noqa: F401  (registers the ids)
+from agents.vec_depth import VecPredictedDepth
 from depth.checkpoint import save_checkpoint
 from depth.estimator import DepthEstimator
 from depth.networks import build_depth_net
@@ -24,7 +25,6 @@ from envs.wrappers import (
     PredictedDepth,
     PredictedDepthVector,
     RecordDepthVideo,
-    VecPredictedDepth,
     depth_noise,
 )
 

@@ -16,13 +16,15 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from simdepth.errors import SimdepthError
+
 log = logging.getLogger(__name__)
 
 # How many offending keys an error message lists before it says "... and N more".
 _MAX_LISTED = 12
 
 
-class CheckpointError(ValueError):
+class CheckpointError(SimdepthError, ValueError):
     """A weights file is missing, unreadable, unsafe, or does not fit the network."""
 
 

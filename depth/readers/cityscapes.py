@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from depth.readers.common import RealSample, first_existing, read_png16, read_rgb
+from depth.readers.common import RealSample, first_existing, read_png16
+from simdepth.io import read_rgb
 
 CITYSCAPES_N_TEST: int = 1525
 CITYSCAPES_DISPARITY_SCALE: float = 256.0

@@ -29,14 +29,6 @@ class RealSample:
     """Stereo baseline [m], when the dataset gives it."""
 
 
-def read_rgb(path: str | Path) -> np.ndarray:
-    """``(H, W, 3)`` uint8 RGB image (OpenCV reads BGR; converted here)."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise FileNotFoundError(f"cannot read image {path}")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-
-
 def read_png16(path: str | Path) -> np.ndarray:
     """``(H, W)`` uint16 single-channel PNG exactly as stored."""
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)

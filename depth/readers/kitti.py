@@ -30,7 +30,8 @@ from typing import Literal
 
 import numpy as np
 
-from depth.readers.common import RealSample, first_existing, read_png16, read_rgb
+from depth.readers.common import RealSample, first_existing, read_png16
+from simdepth.io import read_rgb
 
 DepthSource = Literal["velodyne-x", "camera-z"]
 
@@ -219,14 +220,6 @@ def improved_gt_path(root: str | Path, entry: SplitEntry) -> Path:
 def read_improved_gt(path: str | Path) -> np.ndarray:
     """``(H, W)`` float64 depth [m] of an improved ground-truth PNG (uint16 / 256, 0 invalid)."""
     return read_png16(path).astype(np.float64) / IMPROVED_GT_SCALE
-
-
-def velodyne_gt(
-    root: str | Path, entry: SplitEntry, depth_source: DepthSource = "velodyne-x"
-) -> np.ndarray:
-    """Sparse ground truth of a split entry projected from its velodyne scan."""
-    calib = read_kitti_calib(Path(root) / entry.date, entry.cam)
-    return velodyne_to_depth(read_velodyne(velodyne_path(root, entry)), calib, depth_source)
 
 
 # --------------------------------------------------------------------------------------------

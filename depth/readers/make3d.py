@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from depth.readers.common import RealSample, read_rgb
+from depth.readers.common import RealSample
 from depth.readers.matfile import read_mat
+from simdepth.io import read_rgb
 
 MAKE3D_DEPTH_CHANNEL: int = 3
 MAKE3D_N_TEST: int = 134

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from simdepth.errors import SimdepthError
+
 # Data types (the tag's type field).
 MI_INT8, MI_UINT8, MI_INT16, MI_UINT16, MI_INT32, MI_UINT32 = 1, 2, 3, 4, 5, 6
 MI_SINGLE, MI_DOUBLE, MI_INT64, MI_UINT64 = 7, 9, 12, 13
@@ -61,7 +63,7 @@ _FLAG_LOGICAL = 0x0200
 HEADER_BYTES = 128
 
 
-class MatFileError(ValueError):
+class MatFileError(SimdepthError, ValueError):
     """The file is not a level-5 MAT-file this reader handles, or lacks a requested variable."""
 
 

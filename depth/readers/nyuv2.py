@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from depth.readers.common import RealSample, read_png16, read_rgb
+from depth.readers.common import RealSample, read_png16
 from depth.readers.matfile import read_mat
+from simdepth.io import read_rgb
 
 NYU_N_TEST: int = 654
 NYU_DEPTH_PNG_SCALE: float = 1000.0

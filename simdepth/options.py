@@ -7,8 +7,10 @@ import ast
 import inspect
 import textwrap
 from dataclasses import MISSING, fields
+from pathlib import Path
 
-_TYPES = {"int": int, "float": float, "str": str, "int | None": int, "float | None": float}
+_TYPES = {"int": int, "float": float, "str": str, "Path": Path}
+"""Option types by annotation (``X | None`` takes X's)."""
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -26,18 +28,31 @@ def field_docs(cls) -> dict[str, str]:
 def add_dataclass_arguments(
     parser: argparse.ArgumentParser, cls, skip: tuple[str, ...] = ()
 ) -> None:
-    """One ``--field-name`` option per field of ``cls`` (bools as ``--x/--no-x``), plus the
-    other names in the field's ``metadata["aliases"]``."""
+    """One ``--field-name`` option per field of ``cls`` (bools as ``--x/--no-x``), its help the
+    docstring under the field, required when the field has no default. A field's
+    ``metadata`` may add ``aliases`` (more option names), ``metavar``, ``nargs``, ``choices`` (a sequence,
+    or a callable that returns one) and ``parse`` (a callable from the option's text; its
+    errors, ``ValueError``, are reported by argparse)."""
     # argparse expands "%" in help texts; a docstring's "5 %" must stay literal.
     docs = {k: v.replace("%", "%%") for k, v in field_docs(cls).items()}
     for f in fields(cls):
         if f.name in skip:
             continue
         flag = "--" + f.name.replace("_", "-")
-        aliases = tuple(f.metadata.get("aliases", ()))
-        default = f.default if f.default is not MISSING else None
+        meta = f.metadata
+        aliases = tuple(meta.get("aliases", ()))
+        required = f.default is MISSING and f.default_factory is MISSING
+        default = None if f.default is MISSING else f.default
         kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "str")
-        if kind in ("bool", "bool | None"):
+        kind = kind.removesuffix(" | None")
+        extra = {k: meta[k] for k in ("metavar", "nargs") if k in meta}
+        help_text = docs.get(f.name, "")
+        if "choices" in meta:
+            choices = meta["choices"]
+            extra["choices"] = list(choices() if callable(choices) else choices)
+            if "metavar" in meta:  # the metavar hides the choices: name them in the help
+                help_text += f" (one of: {', '.join(map(str, extra['choices']))})"
+        if kind == "bool":
             parser.add_argument(
                 flag,
                 *aliases,
@@ -49,9 +64,11 @@ def add_dataclass_arguments(
             parser.add_argument(
                 flag,
                 *aliases,
-                type=_TYPES.get(kind, str),
+                type=meta.get("parse", _TYPES.get(kind, str)),
                 default=default,
-                help=docs.get(f.name, ""),
+                required=required,
+                help=help_text,
+                **extra,
             )
 
 

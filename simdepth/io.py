@@ -11,10 +11,13 @@ import json
 import os
 import signal
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from simdepth.errors import SimdepthError
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -54,15 +57,21 @@ def atomic_write_npy(path: str | Path, array: np.ndarray) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """The lines of a Markdown table: ``header``, the rule, one line per row of cells."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return lines + ["| " + " | ".join(r) + " |" for r in rows]
+
+
 def read_rgb(path: str | Path) -> np.ndarray:
     """Read an image file as RGB uint8 ``(H, W, 3)``; a clear error names a missing or corrupt file."""
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise OSError(f"cannot read image {path} (missing or corrupt)")
+    if img is None:  # FileNotFoundError is an OSError: callers catching either see it
+        raise FileNotFoundError(f"cannot read image {path} (missing or corrupt)")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-class FolderLocked(RuntimeError):
+class FolderLocked(SimdepthError, RuntimeError):
     """Another live process holds the lock of a run folder."""
 
 

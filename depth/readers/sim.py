@@ -1,6 +1,18 @@
-"""Reader for datasets written by ``simdepth generate`` (layout in ``docs/dataset.md``).
+"""The layout of a dataset written by ``simdepth generate`` (``docs/dataset.md``) and its reader.
 
-ds = SimDataset("data/street")
+The path functions below are the one place that spells the layout: the generator writes with
+them and :class:`SimDataset` reads with them::
+
+    <root>/manifest.json
+    <root>/splits/<split>_files.txt                       "<seq> <frame> l|r" a line
+    <root>/sequences/<seq>/image_02/data/0000000000.png   left RGB (image_03: right camera)
+    <root>/sequences/<seq>/depth_02/data/0000000000.npy   float32 metres, 0 = sky (depth_03)
+    <root>/sequences/<seq>/poses_02.txt                   T_world_cam, 12 numbers a line (poses_03)
+    <root>/sequences/<seq>/calib.json, timestamps.txt, static_frames.txt, scene/scene.xml
+
+Reading::
+
+    ds = SimDataset("data/street")
 for seq, i, side in ds.split("test"):
     rgb, depth = ds.rgb(seq, i, side), ds.depth(seq, i, side)   # uint8 (H,W,3), float32 m
     K, T_world_cam = ds.intrinsics(seq), ds.pose(seq, i, side)
@@ -14,12 +26,45 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.io import read_rgb
+from simdepth.errors import SimdepthError
+from simdepth.io import read_rgb
 
 SIDES = {"l": "02", "r": "03", "02": "02", "03": "03"}
+"""split-file side (``l``, ``r``) or camera folder suffix -> the camera's folder suffix"""
 
 
-class DatasetError(ValueError):
+def sequences_dir(root: Path) -> Path:
+    return root / "sequences"
+
+
+def sequence_dir(root: Path, seq: str) -> Path:
+    return root / "sequences" / seq
+
+
+def split_file(root: Path, split: str) -> Path:
+    return root / "splits" / f"{split}_files.txt"
+
+
+def image_file(seq_dir: Path, camera: str, i: int) -> Path:
+    """The RGB PNG of frame ``i`` of camera ``"02"`` (left) or ``"03"`` (right)."""
+    return seq_dir / f"image_{camera}" / "data" / f"{i:010d}.png"
+
+
+def depth_file(seq_dir: Path, camera: str, i: int) -> Path:
+    """The exact depth ``.npy`` of frame ``i`` of camera ``"02"`` or ``"03"``."""
+    return seq_dir / f"depth_{camera}" / "data" / f"{i:010d}.npy"
+
+
+def poses_file(seq_dir: Path, camera: str) -> Path:
+    return seq_dir / f"poses_{camera}.txt"
+
+
+def split_line(seq: str, i: int, side: str) -> str:
+    """One line of a split file: sequence, frame, ``l`` or ``r``."""
+    return f"{seq} {i} {side}\n"
+
+
+class DatasetError(SimdepthError, ValueError):
     """The folder is not a (complete) simdepth dataset; the message says what is wrong."""
 
 
@@ -44,12 +89,12 @@ class SimDataset:
     def sequences(self) -> list[str]:
         """Names of the sequences on disk (complete or not), sorted."""
         return sorted(
-            p.name for p in (self.root / "sequences").iterdir() if (p / "calib.json").exists()
+            p.name for p in sequences_dir(self.root).iterdir() if (p / "calib.json").exists()
         )
 
     def split(self, name: str) -> list[tuple[str, int, str]]:
         """Entries ``(sequence, frame, side)`` of ``splits/<name>_files.txt``."""
-        path = self.root / "splits" / f"{name}_files.txt"
+        path = split_file(self.root, name)
         if not path.exists():
             raise DatasetError(f"no split {name!r} in {self.root} (expected {path})")
         entries = []
@@ -61,7 +106,7 @@ class SimDataset:
         return entries
 
     def _dir(self, seq: str) -> Path:
-        d = self.root / "sequences" / seq
+        d = sequence_dir(self.root, seq)
         if not d.is_dir():
             raise DatasetError(f"sequence {seq!r} not found in {self.root}")
         return d
@@ -78,10 +123,10 @@ class SimDataset:
         return len(self.poses(seq))
 
     def image_path(self, seq: str, i: int, side: str = "l") -> Path:
-        return self._dir(seq) / f"image_{self._side(side)}/data/{i:010d}.png"
+        return image_file(self._dir(seq), self._side(side), i)
 
     def depth_path(self, seq: str, i: int, side: str = "l") -> Path:
-        return self._dir(seq) / f"depth_{self._side(side)}/data/{i:010d}.npy"
+        return depth_file(self._dir(seq), self._side(side), i)
 
     def rgb(self, seq: str, i: int, side: str = "l") -> np.ndarray:
         """RGB uint8 ``(H, W, 3)``; a file of another size than calib.json's is refused."""
@@ -112,7 +157,7 @@ class SimDataset:
     @lru_cache(maxsize=256)  # noqa: B019 - a dataset object lives as long as its users
     def poses(self, seq: str, side: str = "l") -> np.ndarray:
         """All ``T_world_cam`` of a sequence, ``(N, 4, 4)``."""
-        path = self._dir(seq) / f"poses_{self._side(side)}.txt"
+        path = poses_file(self._dir(seq), self._side(side))
         rows = np.loadtxt(path, ndmin=2).reshape(-1, 3, 4)
         out = np.tile(np.eye(4), (len(rows), 1, 1))
         out[:, :3] = rows

@@ -11,7 +11,7 @@ import importlib
 import sys
 from pathlib import Path
 
-from envs.errors import UserError
+from simdepth.errors import SimdepthError, UserError
 
 __all__ = ["COMMANDS", "UserError", "main"]
 
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         out = getattr(args, "out", None)
         if isinstance(out, (str, Path)) and str(out):
-            from envs.io import check_writable
+            from simdepth.io import check_writable
 
             try:  # before any work: a command must not fail only when it writes its results
                 target = Path(out)
@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         message = str(err) or "interrupted; run again with --resume to continue"
         print(f"simdepth {args.command}: {message}", file=sys.stderr)
         return 128 + int(getattr(err, "signum", 2))
-    except UserError as err:
+    except (SimdepthError, OSError) as err:  # the one place an error becomes a message
+        # OSError: a file or folder the command could not read or write (names its path)
         print(f"simdepth {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,109 @@
+"""The depth model a ``pred-depth`` agent sees through: loaded from a checkpoint or a shipped
+model's name, its scale resolved and, for a relative-scale (monocular) model, calibrated once
+on data with exact depth (:func:`load_depth_source`, :func:`calibrate_scale`)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+import envs  # noqa: F401  (registers the SimDepth ids)
+from agents.observations import ObsConfig
+from depth.estimator import DepthEstimator
+from simdepth.errors import UserError
+
+_CALIBRATIONS: dict[tuple, float] = {}
+"""``--calibrate`` factors already computed in this process."""
+
+
+@dataclass(frozen=True)
+class DepthSource:
+    """The depth model behind a ``pred-depth`` agent: the estimator (``depth_scale_factor`` or
+    the ``--calibrate`` factor applied) and the scale its wrapper delivers (``auto``
+    resolved: ``metric``, ``none`` or the privileged ``median-true``)."""
+
+    estimator: DepthEstimator
+    scale: str
+
+
+def load_depth_source(cfg: ObsConfig) -> DepthSource:
+    """The :class:`DepthSource` of ``cfg.depth_checkpoint`` (a file or a shipped model's name);
+    a bad checkpoint or a scale that cannot be honoured is a :class:`UserError`."""
+    from depth.networks.weights import CheckpointError
+    from depth.pretrained import resolve
+
+    try:
+        path = str(resolve(cfg.depth_checkpoint))  # a file, or a shipped model's name
+    except CheckpointError as err:
+        raise UserError(f"--depth-checkpoint: {err}") from None
+    if not os.path.isfile(path):
+        raise UserError(f"--depth-checkpoint {path}: not found")
+    try:
+        est = DepthEstimator.from_checkpoint(path, cfg.device, fast=cfg.depth_fast)
+    except CheckpointError as err:
+        raise UserError(str(err)) from None
+    factor = cfg.depth_scale_factor
+    if cfg.calibrate:
+        if est.scale == "metric":
+            raise UserError(f"{path} is metric (stereo-trained): it needs no --calibrate")
+        # train-agent loads the estimator for its training and its evaluation environments:
+        # calibrate once per checkpoint file, data set and numeric path.
+        key = (os.path.abspath(path), os.stat(path).st_mtime_ns, os.path.abspath(cfg.calibrate),
+               cfg.device, cfg.depth_fast)  # fmt: skip
+        if key not in _CALIBRATIONS:
+            _CALIBRATIONS[key] = calibrate_scale(est, cfg.calibrate)
+            print(
+                f"calibrated on {cfg.calibrate} (val split): "
+                f"--depth-scale-factor {_CALIBRATIONS[key]:.4f}",
+                file=sys.stderr,
+            )
+        factor = _CALIBRATIONS[key]
+    if factor != 1.0:
+        meta = replace(est.meta, depth_scale=est.meta.depth_scale * factor)
+        est = DepthEstimator(est.net, meta, est.device, est.fast, est.batch_size, est.input_size)
+    scale = cfg.pred_scale
+    if scale == "auto":
+        scale = "metric" if est.scale == "metric" else "none"
+    if scale == "none" and est.scale != "metric" and est.meta.depth_scale == 1.0:
+        raise UserError(
+            f"{path} is a relative-scale (monocular) checkpoint and nothing sets its scale: its "
+            "depth would be in the network's units, not metres. Add --calibrate DATA (a "
+            "generated dataset with exact depth, e.g. data/indoor), or a --depth-scale-factor "
+            "from an earlier calibration, or use the privileged --pred-scale median-true"
+        )
+    if scale == "metric" and est.scale != "metric":
+        raise UserError(
+            f"{path} is a relative-scale (monocular) checkpoint: use --pred-scale none with a "
+            "--depth-scale-factor calibration, or the privileged median-true"
+        )
+    return DepthSource(est, scale)
+
+
+def calibrate_scale(estimator, data: str | os.PathLike[str], split: str = "val", n: int = 40):
+    """One global metres-per-unit factor for a relative-scale estimator: the median over ``n``
+    images of a generated dataset's ``split`` of ``median(true) / median(predicted)``.
+
+    A calibration done once on data with known depth; the agent then runs without the exact
+    depth (unlike the per-frame ``median-true`` scale)."""
+    from depth.metrics import EVAL_MAX_DEPTH, MIN_DEPTH, median_ratio, valid_mask
+    from depth.readers.sim import SimDataset
+
+    ds = SimDataset(data)
+    cap = EVAL_MAX_DEPTH[ds.scene]
+    entries = ds.split(split)
+    if not entries:
+        raise UserError(f"split {split!r} of {data} is empty")
+    ratios = []
+    for k in np.linspace(0, len(entries) - 1, min(n, len(entries))).round().astype(int):
+        seq, i, side = entries[int(k)]
+        gt = ds.depth(seq, i, side)
+        pred = estimator.predict(ds.rgb(seq, i, side))[0]
+        valid = valid_mask(gt, MIN_DEPTH, cap)
+        if valid.any():
+            ratios.append(float(median_ratio(gt[valid], pred[valid])))
+    if not ratios:
+        raise UserError(f"no image of {data} split {split!r} has valid depth")
+    return float(np.median(ratios))

@@ -1,0 +1,128 @@
+"""The environments of an :class:`~agents.observations.ObsConfig`: SB3's vectorised training
+environments (:func:`make_train_env`) and one for fixed-episode evaluation
+(:func:`make_eval_env`)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+import envs  # noqa: F401  (registers the SimDepth ids)
+from agents.depth_source import DepthSource, load_depth_source
+from agents.observations import ObsConfig, env_kwargs
+from simdepth.errors import UserError
+
+
+class VecKeepKeys(VecEnvWrapper):
+    """Keep only ``keys`` of a ``Dict`` observation (terminal observations included): drops
+    the ``rgb`` a predicted-depth agent's environment renders for the depth network."""
+
+    def __init__(self, venv: VecEnv, keys: tuple[str, ...]) -> None:
+        self.keys = tuple(keys)
+        space = spaces.Dict({k: venv.observation_space[k] for k in self.keys})
+        super().__init__(venv, observation_space=space)
+
+    def reset(self):
+        return {k: v for k, v in self.venv.reset().items() if k in self.keys}
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = {
+                    k: info["terminal_observation"][k] for k in self.keys
+                }
+        return {k: obs[k] for k in self.keys}, rewards, dones, infos
+
+
+def _noise(env: gym.Env, cfg: ObsConfig, seed: int | None) -> gym.Env:
+    from envs.wrappers import DepthNoise
+
+    return DepthNoise(
+        env,
+        std=cfg.noise_std,
+        std_per_m=cfg.noise_std_per_m,
+        missing=cfg.noise_missing,
+        edge_dropout=cfg.noise_edge_dropout,
+        scale=cfg.noise_scale,
+        blur=cfg.noise_blur,
+        seed=seed,
+    )
+
+
+class _EnvFactory:
+    """A picklable ``() -> env`` for SB3's subprocess environments (one training env)."""
+
+    def __init__(self, cfg: ObsConfig, seed: int, threads: int = 1) -> None:
+        self.cfg, self.seed, self.threads = cfg, seed, threads
+
+    def __call__(self) -> gym.Env:
+        from stable_baselines3.common.monitor import Monitor
+
+        torch.set_num_threads(self.threads)  # renderer and torch threads fight otherwise
+        cfg = self.cfg
+        if cfg.obs == "pred-depth":
+            keys: tuple[str, ...] = ("rgb", "pointgoal")
+            extra = {"info_depth_true": cfg.pred_scale == "median-true"}
+        else:
+            keys, extra = cfg.policy_keys, {}
+        extra = {"terminate_on_collision": bool(cfg.terminate_on_collision), **extra}
+        env = gym.make(cfg.env_id, **env_kwargs(cfg, keys, **extra))
+        if cfg.obs == "noisy-depth":
+            env = _noise(env, cfg, self.seed)
+        env = Monitor(env, info_keywords=("is_success", "spl", "collisions"))
+        env.reset(seed=self.seed)
+        env.action_space.seed(self.seed)
+        return env
+
+
+def make_train_env(cfg: ObsConfig, n_envs: int, seed: int, subprocess: bool) -> VecEnv:
+    """The vectorised training environments of ``cfg`` (policy keys only), seeded ``seed +
+    rank``; predicted depth runs once per step for all of them in this process."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [_EnvFactory(cfg, seed + rank) for rank in range(n_envs)]
+    venv: VecEnv = SubprocVecEnv(fns, start_method="spawn") if subprocess else DummyVecEnv(fns)
+    venv.seed(seed)
+    if cfg.obs == "pred-depth":
+        from agents.vec_depth import VecPredictedDepth
+
+        source = load_depth_source(cfg)
+        try:
+            venv = VecPredictedDepth(venv, source.estimator, scale=source.scale)
+        except ValueError as err:
+            venv.close()
+            raise UserError(str(err)) from None
+        venv = VecKeepKeys(venv, cfg.policy_keys)
+    return venv
+
+
+def make_eval_env(
+    cfg: ObsConfig, render: bool = False, source: DepthSource | None = None
+) -> gym.Env:
+    """One environment of ``cfg`` for fixed-episode evaluation: ``rgb``, the delivered
+    ``depth`` (true, noisy or predicted) and ``pointgoal``, the exact depth in
+    ``info["depth_true"]``, and with ``render`` the top-down map. ``source``: an already
+    loaded :class:`~agents.depth_source.DepthSource` to reuse."""
+    kwargs = env_kwargs(
+        cfg,
+        ("rgb", "depth", "pointgoal"),
+        info_depth_true=True,
+        render_mode="rgb_array" if render else None,
+        terminate_on_collision=cfg.terminate_on_collision is not False,
+    )
+    env = gym.make(cfg.env_id, **kwargs)
+    if cfg.obs == "noisy-depth":
+        env = _noise(env, cfg, None)
+    elif cfg.obs == "pred-depth":
+        from envs.wrappers import PredictedDepth
+
+        source = source or load_depth_source(cfg)
+        try:
+            env = PredictedDepth(env, source.estimator, scale=source.scale)
+        except ValueError as err:
+            env.close()
+            raise UserError(str(err)) from None
+    return env

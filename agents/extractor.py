@@ -1,0 +1,44 @@
+"""The policy's feature extractor: a small CNN on the depth (or RGB) image beside the goal
+vector (:class:`DepthGoalExtractor`)."""
+
+from __future__ import annotations
+
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+import envs  # noqa: F401  (registers the SimDepth ids)
+
+
+class DepthGoalExtractor(BaseFeaturesExtractor):
+    """A small CNN on the image observation beside an encoding of the goal vector.
+
+    Input (after SB3's preprocessing): the image ``(B, C, H, W)`` in [0, 1] (depth: ``d /
+    max_depth``; C = 1 for depth, 3 for RGB) and ``pointgoal`` ``(B, 2)`` (metres, radians).
+    Output ``(B, cnn_dim + 32)``: the CNN's features and ``(log1p(distance), cos, sin of the
+    bearing)`` through a linear layer. Any image of at least 16 x 16 works (adaptive pooling).
+    """
+
+    def __init__(self, observation_space: spaces.Dict, cnn_dim: int = 256) -> None:
+        image_key = "depth" if "depth" in observation_space.spaces else "rgb"
+        c = observation_space[image_key].shape[0]
+        super().__init__(observation_space, features_dim=cnn_dim + 32)
+        self.image_key = image_key
+        self.cnn = torch.nn.Sequential(
+            torch.nn.Conv2d(c, 32, 8, stride=4, padding=2),
+            torch.nn.ReLU(),
+            torch.nn.Conv2d(32, 64, 4, stride=2, padding=1),
+            torch.nn.ReLU(),
+            torch.nn.Conv2d(64, 64, 3, stride=1, padding=1),
+            torch.nn.ReLU(),
+            torch.nn.AdaptiveAvgPool2d((3, 8)),
+            torch.nn.Flatten(),
+            torch.nn.Linear(64 * 3 * 8, cnn_dim),
+            torch.nn.ReLU(),
+        )
+        self.goal = torch.nn.Sequential(torch.nn.Linear(3, 32), torch.nn.ReLU())
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        dist, bearing = obs["pointgoal"][:, 0], obs["pointgoal"][:, 1]
+        goal = torch.stack([torch.log1p(dist), torch.cos(bearing), torch.sin(bearing)], 1)
+        return torch.cat([self.cnn(obs[self.image_key]), self.goal(goal)], 1)

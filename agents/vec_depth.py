@@ -1,0 +1,91 @@
+"""BDEdepth-predicted depth for stable-baselines3's vectorised environments
+(:class:`VecPredictedDepth`), on the same :class:`~envs.wrappers.prediction.DepthPrediction` as
+the Gymnasium wrappers."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from depth.estimator import DepthEstimator
+from envs.depth_encoding import DepthEncoding
+from envs.wrappers.prediction import DepthPrediction, DepthScale, max_depth_or_env
+from envs.wrappers.truth import need_truth
+
+
+class VecPredictedDepth(VecEnvWrapper):
+    """:class:`PredictedDepth` for a stable-baselines3 ``VecEnv`` (``DummyVecEnv``,
+    ``SubprocVecEnv``): one forward pass per step, terminal observations of finished
+    episodes (``info["terminal_observation"]``) included."""
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        estimator: DepthEstimator | str | os.PathLike[str],
+        scale: DepthScale = "metric",
+        mode: Literal["replace", "add"] = "replace",
+        encoding: DepthEncoding | None = None,
+        max_depth: float | None = None,
+        depth_error: bool = False,
+        check_aspect: bool = True,
+        threads: int | None = None,
+    ) -> None:
+        self.prediction = DepthPrediction(
+            estimator,
+            venv.observation_space,
+            scale,
+            mode,
+            encoding,
+            max_depth_or_env(max_depth, lambda: venv.get_attr("max_depth")[0]),
+            depth_error,
+            check_aspect,
+            threads=threads,
+        )
+        super().__init__(venv, observation_space=self.prediction.observation_space)
+
+    def _truth(self, infos: Sequence[dict], where: str) -> np.ndarray | None:
+        if not self.prediction.needs_truth:
+            return None
+        if any("depth_true" not in info for info in infos):
+            raise need_truth(where)
+        return np.stack([info["depth_true"] for info in infos])
+
+    def reset(self):
+        obs = self.venv.reset()
+        infos = self.venv.reset_infos
+        out, errors = self.prediction.apply(dict(obs), self._truth(infos, "reset_infos"))
+        for i, info in enumerate(infos):
+            info.update(self.prediction.info_entries(errors[i] if errors else None))
+        return out
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        n = len(dones)
+        done = [i for i in range(n) if dones[i]]
+        # The returned observation of a finished env is its reset observation (its truth is in
+        # reset_infos); the step's info belongs to the terminal one.
+        now_infos = [self.venv.reset_infos[i] if dones[i] else infos[i] for i in range(n)]
+        batch = dict(obs)
+        if done:
+            terminal = [infos[i]["terminal_observation"] for i in done]
+            batch = {
+                k: np.concatenate([v, np.stack([t[k] for t in terminal])]) for k, v in batch.items()
+            }
+            now_infos = now_infos + [infos[i] for i in done]
+        out, errors = self.prediction.apply(batch, self._truth(now_infos, "infos"))
+        result = {k: v[:n] for k, v in out.items()}
+        for j, i in enumerate(done):
+            infos[i]["terminal_observation"] = {k: v[n + j] for k, v in out.items()}
+        for i in range(n):
+            # The step's info describes the frame it came with: the terminal one when done.
+            k = n + done.index(i) if dones[i] else i
+            infos[i].update(self.prediction.info_entries(errors[k] if errors else None))
+            if dones[i]:
+                self.venv.reset_infos[i].update(
+                    self.prediction.info_entries(errors[i] if errors else None)
+                )
+        return result, rewards, dones, infos

@@ -1,0 +1,300 @@
+"""Predicted depth in front of an agent: :class:`DepthPrediction` (what every predicted-depth
+wrapper shares), :class:`PredictedDepth` for one environment and :class:`PredictedDepthVector`
+for a Gymnasium ``VectorEnv`` (stable-baselines3's ``VecEnv``: ``agents.vec_depth``).
+
+Scale of the prediction (``scale``):
+
+
+| value | depth delivered | for |
+|---|---|---|
+| ``"metric"`` | the network's metres; needs a stereo-trained (metric) estimator | agents |
+| ``"median-true"`` | rescaled per image by ``median(true) / median(predicted)``: **privileged**, it reads the exact depth | analysis only |
+| ``"none"`` | the network's output as it is (a monocular model's arbitrary scale) | agents, ablations |
+
+``"median-true"`` and ``depth_error=True`` need the exact depth of each frame: make the
+environment with ``info_depth_true=True`` (``info["depth_true"]``). Every step's ``info`` says
+which scale was used (``info["depth_pred_scale"]``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
+
+from depth.estimator import DepthEstimator
+from depth.metrics import MIN_DEPTH, compute_metrics, median_ratio, valid_mask
+from envs.depth_encoding import DepthEncoding, depth_space, encode_depth
+from envs.wrappers.truth import need_truth
+
+DepthScale = Literal["metric", "median-true", "none"]
+SCALES: tuple[str, ...] = ("metric", "median-true", "none")
+ASPECT_TOLERANCE = 0.02
+"""Largest relative difference between the camera's and the network's aspect ratios that
+:class:`DepthPrediction` accepts without ``check_aspect=False``."""
+
+
+class DepthPrediction:
+    """Depth predicted from a batch of ``rgb`` observations, scaled and encoded as an
+    observation: the part every predicted-depth wrapper shares.
+
+    Args:
+        estimator: a :class:`~depth.estimator.DepthEstimator` or a checkpoint path.
+        observation_space: the environment's (single) ``Dict`` observation space; it must
+            hold ``rgb`` ``(H, W, 3)`` uint8.
+        scale: ``"metric"``, ``"median-true"`` (privileged) or ``"none"``, see the module doc.
+        mode: ``"replace"`` puts the prediction under ``depth``; ``"add"`` under ``depth_pred``,
+            keeping the true ``depth``.
+        encoding: ``"uint8"`` or ``"float"``; None follows the environment's ``depth`` space
+            (uint8 when it has none).
+        max_depth: depth of uint8 level 255 and upper cap of the median scaling and errors, m.
+        depth_error: report ``abs_rel`` and ``rmse`` of the delivered prediction against the
+            exact depth (``info["depth_error"]``).
+        check_aspect: refuse a camera whose aspect ratio differs from the network's by more
+            than ``ASPECT_TOLERANCE`` (the resize would distort the geometry it learnt).
+        device: where a checkpoint given by path runs.
+        threads: torch CPU threads of the forward pass (None: the process's setting). A
+            batched wrapper over subprocess environments can give the network every core
+            while the workers, which only render, wait for the next action.
+    """
+
+    def __init__(
+        self,
+        estimator: DepthEstimator | str | os.PathLike[str],
+        observation_space: spaces.Space,
+        scale: DepthScale = "metric",
+        mode: Literal["replace", "add"] = "replace",
+        encoding: DepthEncoding | None = None,
+        max_depth: float | None = None,
+        depth_error: bool = False,
+        check_aspect: bool = True,
+        device: str = "cpu",
+        threads: int | None = None,
+    ) -> None:
+        if not isinstance(estimator, DepthEstimator):
+            estimator = DepthEstimator.from_checkpoint(estimator, device=device)
+        if scale not in SCALES:
+            raise ValueError(f"unknown scale {scale!r}; choose one of {', '.join(SCALES)}")
+        if mode not in ("replace", "add"):
+            raise ValueError(f"unknown mode {mode!r}; choose 'replace' or 'add'")
+        if not isinstance(observation_space, spaces.Dict) or "rgb" not in observation_space.spaces:
+            raise ValueError(
+                "predicted depth needs a Dict observation with an 'rgb' key; make the "
+                "environment with 'rgb' in obs_keys"
+            )
+        rgb = observation_space["rgb"]
+        if not (
+            isinstance(rgb, spaces.Box)
+            and rgb.dtype == np.uint8
+            and len(rgb.shape) == 3
+            and rgb.shape[2] == 3
+        ):
+            raise ValueError(f"'rgb' must be a uint8 (H, W, 3) Box, got {rgb}")
+        if scale == "metric" and estimator.scale != "metric":
+            raise ValueError(
+                "scale='metric' needs a metric (stereo-trained) estimator; this checkpoint is "
+                f"{estimator.scale!r}: use scale='none' or the privileged 'median-true'"
+            )
+        h, w = rgb.shape[:2]
+        nh, nw = estimator.input_size
+        if check_aspect and abs((w / h) / (nw / nh) - 1.0) > ASPECT_TOLERANCE:
+            raise ValueError(
+                f"the estimator runs at {nh}x{nw} (aspect {nw / nh:.2f}) but the camera gives "
+                f"{h}x{w} (aspect {w / h:.2f}); resizing would distort the image: make the "
+                f"environment with a width of about {round(h * nw / nh)}, or pass "
+                "check_aspect=False"
+            )
+        depth = observation_space.spaces.get("depth")
+        if encoding is None:
+            encoding = "float" if depth is not None and depth.dtype == np.float32 else "uint8"
+        if max_depth is None:
+            raise ValueError("max_depth is needed (the environment does not say it)")
+        if threads is not None and threads < 1:
+            raise ValueError(f"threads must be >= 1 (or None), got {threads}")
+        self.estimator = estimator
+        self.threads = threads
+        self.scale: DepthScale = scale
+        self.mode = mode
+        self.key = "depth" if mode == "replace" else "depth_pred"
+        self.encoding: DepthEncoding = encoding
+        self.max_depth = float(max_depth)
+        self.depth_error = depth_error
+        self.needs_truth = scale == "median-true" or depth_error
+        spaces_ = dict(observation_space.spaces)
+        spaces_[self.key] = depth_space(h, w, encoding, self.max_depth)
+        self.observation_space = spaces.Dict(spaces_)
+
+    @property
+    def privileged(self) -> bool:
+        """Whether the delivered depth used the exact depth (``"median-true"``)."""
+        return self.scale == "median-true"
+
+    def metres(self, rgb: np.ndarray, truth: np.ndarray | None) -> np.ndarray:
+        """Predicted depth ``(N, H, W)`` float32 metres of ``rgb`` ``(N, H, W, 3)``, scaled."""
+        if self.threads is None:
+            pred = self.estimator.predict(rgb)
+        else:
+            before = torch.get_num_threads()
+            torch.set_num_threads(self.threads)
+            try:
+                pred = self.estimator.predict(rgb)
+            finally:
+                torch.set_num_threads(before)
+        if self.scale == "median-true":
+            for k in range(len(pred)):
+                valid = valid_mask(truth[k], MIN_DEPTH, self.max_depth)
+                if valid.any():
+                    pred[k] *= np.float32(median_ratio(truth[k][valid], pred[k][valid]))
+        return pred
+
+    def errors(self, pred: np.ndarray, truth: np.ndarray) -> list[dict[str, float]]:
+        """``abs_rel`` and ``rmse`` of each prediction (NaN where no true depth is valid)."""
+        out = []
+        for p, t in zip(pred, truth, strict=True):
+            if valid_mask(t, MIN_DEPTH, self.max_depth).any():
+                m = compute_metrics(t, p, median_scaling=False, max_depth=self.max_depth)
+                out.append({"abs_rel": float(m["abs_rel"]), "rmse": float(m["rmse"])})
+            else:
+                out.append({"abs_rel": math.nan, "rmse": math.nan})
+        return out
+
+    def apply(
+        self, obs: dict[str, np.ndarray], truth: np.ndarray | None
+    ) -> tuple[dict[str, np.ndarray], list[dict[str, float]] | None]:
+        """The batched observation ``obs`` (arrays with a leading ``N``) with the prediction
+        under :attr:`key`, and the per-image errors (None unless ``depth_error``)."""
+        if self.needs_truth and truth is None:
+            raise need_truth("the environment's info")
+        pred = self.metres(obs["rgb"], truth)
+        out = dict(obs)
+        out[self.key] = encode_depth(pred, self.encoding, self.max_depth)
+        return out, (self.errors(pred, truth) if self.depth_error else None)
+
+    def info_entries(self, error: dict[str, float] | None) -> dict[str, Any]:
+        entries: dict[str, Any] = {"depth_pred_scale": self.scale}
+        if error is not None:
+            entries["depth_error"] = error
+        return entries
+
+
+def max_depth_or_env(given: float | None, lookup) -> float | None:
+    if given is not None:
+        return given
+    try:
+        return float(lookup())
+    except AttributeError:
+        return None
+
+
+class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Replace (or add beside) the ``depth`` observation with the BDEdepth prediction from the
+    ``rgb`` observation, one image per forward pass. Arguments as :class:`DepthPrediction`;
+    ``max_depth`` defaults to the environment's.
+
+    >>> env = PredictedDepth(gym.make("SimDepth/PointNav-Indoor-v0"), "model.pth")  # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        estimator: DepthEstimator | str | os.PathLike[str],
+        scale: DepthScale = "metric",
+        mode: Literal["replace", "add"] = "replace",
+        encoding: DepthEncoding | None = None,
+        max_depth: float | None = None,
+        depth_error: bool = False,
+        check_aspect: bool = True,
+        threads: int | None = None,
+    ) -> None:
+        # What env.spec records to rebuild this wrapper (as Gymnasium's own wrappers do).
+        gym.utils.RecordConstructorArgs.__init__(
+            self, estimator=estimator, scale=scale, mode=mode, encoding=encoding,
+            max_depth=max_depth, depth_error=depth_error, check_aspect=check_aspect,
+            threads=threads,
+        )  # fmt: skip
+        gym.Wrapper.__init__(self, env)
+        self.prediction = DepthPrediction(
+            estimator,
+            env.observation_space,
+            scale,
+            mode,
+            encoding,
+            max_depth_or_env(max_depth, lambda: env.get_wrapper_attr("max_depth")),
+            depth_error,
+            check_aspect,
+            threads=threads,
+        )
+        self.observation_space = self.prediction.observation_space
+
+    def _apply(self, obs: dict, info: dict) -> tuple[dict, dict]:
+        truth = info.get("depth_true")
+        batch = {k: v[None] for k, v in obs.items()}
+        out, errors = self.prediction.apply(batch, None if truth is None else truth[None])
+        info = {**info, **self.prediction.info_entries(errors[0] if errors else None)}
+        return {k: v[0] for k, v in out.items()}, info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        return self._apply(obs, info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        obs, info = self._apply(obs, info)
+        return obs, reward, terminated, truncated, info
+
+
+class PredictedDepthVector(gym.vector.VectorWrapper):
+    """:class:`PredictedDepth` for a Gymnasium ``VectorEnv`` (sync or async): one forward pass
+    per step for all environments. ``info["depth_error"]`` holds arrays ``abs_rel``, ``rmse``."""
+
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        estimator: DepthEstimator | str | os.PathLike[str],
+        scale: DepthScale = "metric",
+        mode: Literal["replace", "add"] = "replace",
+        encoding: DepthEncoding | None = None,
+        max_depth: float | None = None,
+        depth_error: bool = False,
+        check_aspect: bool = True,
+        threads: int | None = None,
+    ) -> None:
+        super().__init__(env)
+        self.prediction = DepthPrediction(
+            estimator,
+            env.single_observation_space,
+            scale,
+            mode,
+            encoding,
+            max_depth_or_env(max_depth, lambda: env.get_attr("max_depth")[0]),
+            depth_error,
+            check_aspect,
+            threads=threads,
+        )
+        self.single_observation_space = self.prediction.observation_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
+    def _apply(self, obs: dict, infos: dict) -> tuple[dict, dict]:
+        truth = infos.get("depth_true")
+        out, errors = self.prediction.apply(obs, truth)
+        infos = dict(infos)
+        for i in range(self.num_envs):
+            infos = self._add_info(
+                infos, self.prediction.info_entries(errors[i] if errors else None), i
+            )
+        return out, infos
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return self._apply(obs, infos)
+
+    def step(self, actions):
+        obs, rewards, terminations, truncations, infos = self.env.step(actions)
+        obs, infos = self._apply(obs, infos)
+        return obs, rewards, terminations, truncations, infos
