@@ -34,17 +34,11 @@ class VecPredictedDepth(VecEnvWrapper):
         check_aspect: bool = True,
         threads: int | None = None,
     ) -> None:
+        max_depth = max_depth_or_env(max_depth, lambda: venv.get_attr("max_depth")[0])
         self.prediction = DepthPrediction(
-            estimator,
-            venv.observation_space,
-            scale,
-            mode,
-            encoding,
-            max_depth_or_env(max_depth, lambda: venv.get_attr("max_depth")[0]),
-            depth_error,
-            check_aspect,
-            threads=threads,
-        )
+            estimator, venv.observation_space, scale, mode, encoding, max_depth, depth_error,
+            check_aspect, threads=threads,
+        )  # fmt: skip
         super().__init__(venv, observation_space=self.prediction.observation_space)
 
     def _truth(self, infos: Sequence[dict], where: str) -> np.ndarray | None:

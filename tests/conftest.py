@@ -31,6 +31,16 @@ def street_data(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def street_train_data(tmp_path_factory):
+    """A generated street dataset with a little more to train on: 5 stereo sequences x 10
+    frames at 96x320 (3 training sequences, 48 training images: 12 steps an epoch at batch 4)."""
+    out = tmp_path_factory.mktemp("street_train")
+    generate(GenerateConfig(scene="street", **{**TINY, "sequences": 5, "frames": 10}), out,
+             progress=False)  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="session")
 def indoor_data(tmp_path_factory):
     """A generated indoor dataset: 3 stereo sequences x 6 frames at 96x320."""
     out = tmp_path_factory.mktemp("indoor")

@@ -225,12 +225,19 @@ def test_multi_scale_decoder_trains_every_view_at_every_scale(batch):
     assert grad.abs().sum() > 0  # distilled at the coarse scale too, both sides
 
 
-def test_short_training_grows_depth_structure_from_the_flat_start(street_data, tmp_path):
+def test_short_training_grows_depth_structure_from_the_flat_start(street_train_data, tmp_path):
     """The untrained BDEdepth DepthNet predicts an almost flat map (spread std / mean of the
-    depth about 2e-5); trained with the default objective and precision its validation
-    prediction gains structure instead of staying flat, while its error and its loss fall;
-    the run folder is complete and its checkpoint an inference checkpoint."""
+    depth about 2e-3 after its first epoch); trained with the default objective, learning rate
+    and precision, the maps it trains on gain the structure of a depth map (training-batch
+    spread about 0.1 from step 24 on, where a flat map is below 0.05) and keep it, and its
+    validation prediction gains structure too, while its error and its loss fall; the run
+    folder is complete and its checkpoint an inference checkpoint.
+
+    At the paper's 1e-4 the same run's validation spread ends below its first epoch's
+    (docs/training.md): the default rate of self-distillation from random weights is 3e-4."""
     import json
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from depth import DepthEstimator
     from depth.readers.sim import SimDataset
@@ -238,23 +245,28 @@ def test_short_training_grows_depth_structure_from_the_flat_start(street_data, t
 
     run = tmp_path / "run"
     cfg = TrainConfig(
-        data=str(street_data), out=str(run), height=64, width=96, batch_size=4,
-        max_steps=24, workers=0, preload=False, progress=False, threads=1, val_images=6,
-        checkpoint_every=1000,
+        data=str(street_train_data), out=str(run), height=64, width=96, batch_size=4,
+        max_steps=36, workers=0, preload=False, progress=False, threads=1, val_images=6,
+        checkpoint_every=1000, log_every=2,
     )  # fmt: skip
     losses = train(cfg)["losses"]
+    assert json.loads((run / "config.json").read_text())["lr"] == 3e-4
     log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
     first, last = log[0], log[-1]
-    assert first["spread"] < 0.005  # near-flat after one epoch of two steps
-    assert last["spread"] > 0.02, [round(x["spread"], 4) for x in log]
+    events = EventAccumulator(str(run / "tb"), size_guidance={"scalars": 0})
+    events.Reload()
+    spread = {e.step: e.value for e in events.Scalars("train/spread")}
+    assert spread[2] < 0.005  # flat at the start
+    late = [v for k, v in spread.items() if k > 24]
+    assert np.mean(late) > 0.05 and min(late) > 0.02, spread  # not flat, nor flattening again
+    assert first["spread"] < 0.005 < 0.02 < last["spread"], [round(x["spread"], 4) for x in log]
     assert last["abs_rel"] < first["abs_rel"]
-    assert len(losses) == 24 and all(np.isfinite(losses))
-    assert np.mean(losses[-6:]) < np.mean(losses[:6]), losses
-    assert json.loads((run / "config.json").read_text())["max_steps"] == 24
+    assert len(losses) == 36 and all(np.isfinite(losses))
+    assert np.mean(losses[-9:]) < np.mean(losses[:9]), losses
     assert (run / "last.pth").exists() and (run / "best.pth").exists()
-    assert {"abs_rel", "rmse", "delta1"} <= set(last) and list((run / "tb").glob("events.*"))
+    assert {"abs_rel", "rmse", "delta1"} <= set(last)
     est = DepthEstimator.from_checkpoint(run / "last.pth")
-    ds = SimDataset(street_data)
+    ds = SimDataset(street_train_data)
     rgb = ds.rgb(ds.sequences[0], 0)
     assert est.predict(rgb).shape == (1, *rgb.shape[:2])  # at the image's own size
     assert est.scale == "relative"

@@ -199,3 +199,19 @@ def test_native_bf16_is_read_off_the_cpu_flags(tmp_path, monkeypatch, flags, nat
         assert hardware.native_bf16("cpu") is native
     finally:
         hardware._cpu_has_native_bf16.cache_clear()
+
+
+def test_learning_rate_default_follows_the_measured_rule():
+    """From random weights the distillation terms train at 3e-4 (at 1e-4 the full method ended
+    flat in every seed, docs/training.md); without them, or from ImageNet weights, the paper's
+    1e-4; an explicit rate is kept."""
+    from depth.train import PAPER_LR, RANDOM_INIT_DISTILL_LR
+
+    assert (PAPER_LR, RANDOM_INIT_DISTILL_LR) == (1e-4, 3e-4)
+    assert _config().lr == 3e-4
+    assert _config(split_permute=False).lr == 3e-4  # distillation into the RC view alone
+    assert _config(distill=False).lr == 1e-4
+    assert _config(preset="monodepth2").lr == 1e-4
+    assert _config(preset="monodepth2", resize_crop=True, distill=True).lr == 3e-4
+    assert _config(pretrained="imagenet.pth").lr == 1e-4
+    assert _config(lr=5e-5).lr == 5e-5

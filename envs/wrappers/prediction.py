@@ -219,17 +219,11 @@ class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
             threads=threads,
         )  # fmt: skip
         gym.Wrapper.__init__(self, env)
+        max_depth = max_depth_or_env(max_depth, lambda: env.get_wrapper_attr("max_depth"))
         self.prediction = DepthPrediction(
-            estimator,
-            env.observation_space,
-            scale,
-            mode,
-            encoding,
-            max_depth_or_env(max_depth, lambda: env.get_wrapper_attr("max_depth")),
-            depth_error,
-            check_aspect,
-            threads=threads,
-        )
+            estimator, env.observation_space, scale, mode, encoding, max_depth, depth_error,
+            check_aspect, threads=threads,
+        )  # fmt: skip
         self.observation_space = self.prediction.observation_space
 
     def _apply(self, obs: dict, info: dict) -> tuple[dict, dict]:
@@ -266,17 +260,11 @@ class PredictedDepthVector(gym.vector.VectorWrapper):
         threads: int | None = None,
     ) -> None:
         super().__init__(env)
+        max_depth = max_depth_or_env(max_depth, lambda: env.get_attr("max_depth")[0])
         self.prediction = DepthPrediction(
-            estimator,
-            env.single_observation_space,
-            scale,
-            mode,
-            encoding,
-            max_depth_or_env(max_depth, lambda: env.get_attr("max_depth")[0]),
-            depth_error,
-            check_aspect,
-            threads=threads,
-        )
+            estimator, env.single_observation_space, scale, mode, encoding, max_depth, depth_error,
+            check_aspect, threads=threads,
+        )  # fmt: skip
         self.single_observation_space = self.prediction.observation_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
