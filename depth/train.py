@@ -45,8 +45,8 @@ FLAT_SPREAD = 0.05
 
 PAPER_LR = 1e-4
 """AdamW learning rate of the paper (from ImageNet weights)"""
-RANDOM_INIT_DISTILL_LR = 3e-4
-"""default learning rate of self-distillation from random weights (docs/training.md)"""
+RANDOM_INIT_FULL_LR = 3e-4
+"""default learning rate of the full BDEdepth from random weights (docs/training.md)"""
 
 
 class TrainingCollapsed(SimdepthError, RuntimeError):
@@ -132,8 +132,8 @@ class TrainConfig:
     """images per step and process (paper: 10)"""
     lr: float | None = None
     """AdamW learning rate, dropped 10x for the last quarter (paper: 1e-4). Default: 1e-4, but
-    3e-4 for self-distillation from random weights (no --pretrained), where at 1e-4 the full
-    BDEdepth ended near flat in every seed (docs/training.md)"""
+    3e-4 for the full BDEdepth (every component on) from random weights (no --pretrained),
+    which at 1e-4 ended near flat in every seed (docs/training.md)"""
     lr_drop: float = 0.75
     """fraction of training after which the LR drops 10x (paper: 15 of 20 epochs)"""
     warmup_steps: int = 0
@@ -230,12 +230,14 @@ class TrainConfig:
         # own rate (a run started before the default changed resumes at the rate it had).
         self._lr_default = self.lr is None
         if self.lr is None:
-            # Measured on the Table V rows from random weights (docs/training.md): with the
-            # distillation terms, 3e-4 kept the full method from ending flat in 3 of 3 seeds
-            # (AbsRel 0.58 mean against 0.66 at 1e-4); without them 3e-4 made the U-Net
-            # baseline and the grid baseline worse (one seed each far too deep). The paper's
-            # 1e-4 is for ImageNet weights, and stays the rate with --pretrained.
-            self.lr = RANDOM_INIT_DISTILL_LR if self.distill and not self.pretrained else PAPER_LR
+            # Measured on the Table V rows from random weights (docs/training.md): at 1e-4 the
+            # full method ended near flat in 3 of 3 seeds and every other row did not; at 3e-4
+            # the full method did not (AbsRel 0.58 mean against 0.66), while 3e-4 made the
+            # baselines worse (one seed each far too deep) and the row without resizing-
+            # cropping flat. The paper's 1e-4 is for ImageNet weights (--pretrained).
+            full = all((self.resize_crop, self.split_permute, self.distill, self.full_scale))
+            full = full and self.decoder == "grid" and not self.pretrained
+            self.lr = RANDOM_INIT_FULL_LR if full else PAPER_LR
 
     def _range_problems(self) -> list[str]:
         """What is wrong with the numeric options, the device and the objective's choices,
