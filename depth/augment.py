@@ -59,7 +59,7 @@ matrix. Findings against the paper's eq. (7):
 * the last entry of ``R_C`` is ``1 / f_s``, not the ``f_s`` printed in eq. (7). Only the ratio
   of the last entry to the upper-left ones matters for ``R^rc``, and its absolute value only
   scales ``t^rc``; with ``f_s`` the rectified pose is wrong whenever the camera translates
-  along z or rotates (``tests/test_augment.py`` measures both). This derivation agrees with the
+  along z or rotates (``tests/depth/test_augment.py`` measures both). This derivation agrees with the
   about-``1 / f_s`` the released code is reported to use.
 * ``c`` is the principal point of ``K`` and ``q`` its crop-view counterpart mapped back into
   the original image's pixels by (a). For a principal point at the image centre

@@ -34,7 +34,7 @@ class ImageInputError(SimdepthError, ValueError):
 class FastPath:
     """Opt-in speed-ups of inference. Each is measured against plain float32 eager execution
     in ``benchmarks/bench_depth_infer.py`` (figures in ``docs/benchmarks.md``) and bounded in
-    ``tests/test_estimator.py``."""
+    ``tests/depth/test_estimator.py``."""
 
     channels_last: bool = False
     """NHWC memory layout (oneDNN's preferred layout on CPU). Same result to float tolerance;

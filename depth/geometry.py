@@ -1,6 +1,6 @@
 """Camera geometry, in one place: intrinsics, poses, back-projection, projection, disparity.
 
-Conventions (see ``docs/conventions.md``, tested in ``tests/test_conventions.py``):
+Conventions (see ``docs/conventions.md``, tested in ``tests/envs/test_conventions.py``):
 
 * Camera frame is OpenCV's: x right, y down, z forward.
 * ``T_world_cam`` is a 4x4 camera-to-world transform. ``T_t_to_s`` maps points in the target

@@ -46,7 +46,7 @@ def camera_intrinsics(
     ``sensorsize``, from its focal length and principal-point offset (``intrinsic``), both in
     length units, as MuJoCo builds its frustum: ``fx = focal_x * W / sensor_w``,
     ``cx = W / 2 - principal_x * W / sensor_w - 0.5`` and ``cy = H / 2 - principal_y * H /
-    sensor_h - 0.5`` (signs measured against rendered markers in ``tests/test_conventions.py``).
+    sensor_h - 0.5`` (signs measured against rendered markers in ``tests/envs/test_conventions.py``).
     """
     cid = camera_id(model, camera)
     sensor = model.cam_sensorsize[cid]

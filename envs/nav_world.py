@@ -7,7 +7,7 @@ pose, in sub-steps of at most ``MAX_SUBSTEP_M`` / ``MAX_SUBSTEP_RAD``, and stops
 sub-step whose centre lies in free space (the occupancy grid grown by the robot's radius).
 That is deterministic, costs one ``mj_kinematics`` per step, and cannot tunnel or tip over; the
 grid is conservative, so a pose it calls free has no contact between the robot and the scene
-(``tests/test_pointnav.py`` checks this against MuJoCo's collision detection).
+(``tests/envs/test_pointnav.py`` checks this against MuJoCo's collision detection).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ from agents.train_agent import AgentConfig, train_agent
 from depth.checkpoint import save_checkpoint
 from depth.networks import build_depth_net
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 H, W = 48, 64  # camera; the tiny depth network runs at 96 x 128 (same aspect)
 TINY_ENV = dict(height=H, width=W, texture_size=16, rooms="1x1", max_episode_steps=40)
 TINY_PPO = dict(envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32)

@@ -36,7 +36,7 @@ from depth.readers.sim import SimDataset
 from envs.generate import GenerateConfig, generate
 from simdepth.cli import main
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 H, W = 64, 96
 
 

@@ -278,7 +278,7 @@ def test_native_and_fast_kernels_give_the_same_training_gradients(batch):
     import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
     from bench_train import native_kernels, with_native_prelu
 
     grads = []

@@ -18,7 +18,7 @@ from depth.checkpoint import save_checkpoint
 from depth.networks import build_depth_net
 from simdepth.cli import main
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(autouse=True, scope="module")

@@ -18,7 +18,7 @@ WORLDS = {"street": "street_data", "indoor": "indoor_data"}
 def test_every_shipped_model_has_a_world_and_a_card():
     from pathlib import Path
 
-    cards = (Path(__file__).resolve().parents[1] / "docs" / "models.md").read_text()
+    cards = (Path(__file__).resolve().parents[2] / "docs" / "models.md").read_text()
     for name in SHIPPED:
         assert name in WORLDS, f"shipped model {name!r} has no test world; add it to WORLDS"
         assert f"## `{name}`" in cards, f"docs/models.md has no card for {name!r}"

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LAYERS = ["simdepth", "depth", "envs", "agents"]
 # What each layer may not import: every layer above it, and what only agents need.
 FORBIDDEN = {
