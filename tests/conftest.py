@@ -57,3 +57,16 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+@pytest.fixture
+def inference_on_one_thread():
+    """For a module of inference tests (``pytestmark = pytest.mark.usefixtures(...)``): one
+    torch thread and no autograd, restored after each test, so that other modules keep both."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    with torch.no_grad():
+        yield
+    torch.set_num_threads(n)

@@ -18,11 +18,10 @@ from torch import nn
 from depth.networks.blocks import (
     BasicBlock,
     Bottleneck,
-    FullScaleBranch,
     init_backbone_,
     stack_blocks,
 )
-from depth.networks.resnet_encoder import IMAGE_MEAN, IMAGE_STD
+from depth.networks.resnet_encoder import FullScaleEncoder
 from depth.networks.weights import load_state_strict, read_weights_file, unwrap_state_dict
 
 HRNET_CLASSIFIER_PREFIXES = ("incre_modules.", "downsamp_modules.", "final_layer.", "classifier.")
@@ -174,7 +173,7 @@ def load_hrnet18_imagenet(trunk: HRNet18, path: str | os.PathLike[str]) -> list[
     return load_state_strict(trunk, state, "ImageNet HRNet18", HRNET_CLASSIFIER_PREFIXES)
 
 
-class HRNetEncoder(nn.Module):
+class HRNetEncoder(FullScaleEncoder):
     """HRNet18 encoder of the DepthNet.
 
     Input: images ``(B, 3, H, W)`` in [0, 1]; normalised here. Output, finest first: with the
@@ -194,18 +193,7 @@ class HRNetEncoder(nn.Module):
         self.ignored_pretrained_keys: list[str] = []
         if pretrained is not None:
             self.ignored_pretrained_keys = load_hrnet18_imagenet(self.backbone, pretrained)
-        self.full_scale = (
-            FullScaleBranch(self.backbone.conv1, self.backbone.bn1) if full_scale else None
-        )
-        self.channels: list[int] = ([64] if full_scale else []) + list(HRNet18.channels)
-        self.strides: list[int] = ([1] if full_scale else []) + [2, 4, 8, 16, 32]
-
-    def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
-        x = (image - IMAGE_MEAN) / IMAGE_STD
-        feats = self.backbone.features(x)
-        if self.full_scale is not None:
-            feats = [self.full_scale(x), *feats]
-        return feats
+        self._add_full_scale(full_scale, HRNet18.channels)
 
     def released_prefixes(self) -> dict[str, str]:
         """Our module prefixes -> those of the released BDEdepth files: trunk ``encoder.``,

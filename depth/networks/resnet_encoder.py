@@ -71,7 +71,28 @@ def load_resnet18_imagenet(
     return load_state_strict(trunk, state, "ImageNet ResNet18", RESNET_CLASSIFIER_PREFIXES)
 
 
-class ResNetEncoder(nn.Module):
+class FullScaleEncoder(nn.Module):
+    """What the ResNet18 and HRNet18 encoders share: an ImageNet trunk ``self.backbone`` (its
+    ``features(x)`` the features at strides 2-32, its stem ``conv1`` / ``bn1``) with the
+    optional full-scale branch in front (paper §III-C), and the input normalisation."""
+
+    def _add_full_scale(self, full_scale: bool, trunk_channels) -> None:
+        # Built after the ImageNet weights are in, so that it copies the pretrained stem.
+        self.full_scale = (
+            FullScaleBranch(self.backbone.conv1, self.backbone.bn1) if full_scale else None
+        )
+        self.channels: list[int] = ([64] if full_scale else []) + list(trunk_channels)
+        self.strides: list[int] = ([1] if full_scale else []) + [2, 4, 8, 16, 32]
+
+    def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
+        x = (image - IMAGE_MEAN) / IMAGE_STD
+        feats = self.backbone.features(x)
+        if self.full_scale is not None:
+            feats = [self.full_scale(x), *feats]
+        return feats
+
+
+class ResNetEncoder(FullScaleEncoder):
     """ResNet18 encoder of the DepthNet (and, with 6 input channels, of the PoseNet).
 
     Input: images ``(B, C_in, H, W)`` with values in [0, 1]; normalised here. Output: a list of
@@ -97,20 +118,7 @@ class ResNetEncoder(nn.Module):
             self.ignored_pretrained_keys = load_resnet18_imagenet(
                 self.backbone, pretrained, in_channels
             )
-        # Built after the ImageNet weights are in, so that it copies the pretrained stem.
-        self.full_scale = (
-            FullScaleBranch(self.backbone.conv1, self.backbone.bn1) if full_scale else None
-        )
-        trunk = list(ResNet18.channels)
-        self.channels: list[int] = ([64] if full_scale else []) + trunk
-        self.strides: list[int] = ([1] if full_scale else []) + [2, 4, 8, 16, 32]
-
-    def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
-        x = (image - IMAGE_MEAN) / IMAGE_STD
-        feats = self.backbone.features(x)
-        if self.full_scale is not None:
-            feats = [self.full_scale(x), *feats]
-        return feats
+        self._add_full_scale(full_scale, ResNet18.channels)
 
     def released_prefixes(self) -> dict[str, str]:
         """Our module prefixes -> those of the released BDEdepth / Monodepth2 files, where the

@@ -11,7 +11,6 @@ import torch
 import torch.nn.functional as F
 from _depth_helpers import (
     hrnet_w18_shapes,
-    one_torch_thread,
     random_state,
     released_grid_decoder_layout,
     spread_weights_,
@@ -29,18 +28,7 @@ from depth.checkpoint import (
 )
 from depth.networks import PoseNet, build_depth_net
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    with one_torch_thread():
-        yield
-
-
-@pytest.fixture(autouse=True)
-def _no_grad():
-    # Inference only; a fixture rather than a global switch, so other test modules keep autograd.
-    with torch.no_grad():
-        yield
+pytestmark = pytest.mark.usefixtures("inference_on_one_thread")
 
 
 X = torch.rand(2, 3, 64, 96, generator=torch.Generator().manual_seed(0))

@@ -7,7 +7,6 @@ import pytest
 import torch
 from _depth_helpers import (
     hrnet_w18_shapes,
-    one_torch_thread,
     random_state,
     torchvision_resnet18_shapes,
 )
@@ -20,18 +19,7 @@ from depth.networks.resnet_encoder import ResNet18, ResNetEncoder, load_resnet18
 from depth.networks.unet_decoder import scale_sizes
 from depth.networks.weights import CheckpointError
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    with one_torch_thread():
-        yield
-
-
-@pytest.fixture(autouse=True)
-def _no_grad():
-    # Inference only; a fixture rather than a global switch, so other test modules keep autograd.
-    with torch.no_grad():
-        yield
+pytestmark = pytest.mark.usefixtures("inference_on_one_thread")
 
 
 # (H, W): multiples of 32, and sizes that are not (odd, and off by a few pixels).
