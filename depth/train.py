@@ -43,12 +43,6 @@ FLAT_SPREAD = 0.05
 """A validation prediction whose depth spread (std / mean per image) is below this is flat."""
 
 
-PAPER_LR = 1e-4
-"""AdamW learning rate of the paper (from ImageNet weights)"""
-RANDOM_INIT_FULL_LR = 3e-4
-"""default learning rate of the full BDEdepth from random weights (docs/training.md)"""
-
-
 class TrainingCollapsed(SimdepthError, RuntimeError):
     """The disparity saturated at 0 or at 1 everywhere; the run cannot recover."""
 
@@ -130,10 +124,9 @@ class TrainConfig:
     """stop after this many minutes of training (0: no limit); the LR drop then follows time"""
     batch_size: int = 10
     """images per step and process (paper: 10)"""
-    lr: float | None = None
-    """AdamW learning rate, dropped 10x for the last quarter (paper: 1e-4). Default: 1e-4, but
-    3e-4 for the full BDEdepth (every component on) from random weights (no --pretrained),
-    which at 1e-4 ended near flat in every seed (docs/training.md)"""
+    lr: float = 1e-4
+    """AdamW learning rate, dropped 10x for the last quarter (paper: 1e-4; from random weights
+    the full method trains better at 3e-4 on the street data in M, docs/training.md)"""
     lr_drop: float = 0.75
     """fraction of training after which the LR drops 10x (paper: 15 of 20 epochs)"""
     warmup_steps: int = 0
@@ -226,18 +219,6 @@ class TrainConfig:
                     "--distill needs an augmented view to distil into: add --resize-crop "
                     "and/or --split-permute"
                 )
-        # Not a field: whether lr was left to its default, so that a resume adopts the run's
-        # own rate (a run started before the default changed resumes at the rate it had).
-        self._lr_default = self.lr is None
-        if self.lr is None:
-            # Measured on the Table V rows from random weights (docs/training.md): at 1e-4 the
-            # full method ended near flat in 3 of 3 seeds and every other row did not; at 3e-4
-            # the full method did not (AbsRel 0.58 mean against 0.66), while 3e-4 made the
-            # baselines worse (one seed each far too deep) and the row without resizing-
-            # cropping flat. The paper's 1e-4 is for ImageNet weights (--pretrained).
-            full = all((self.resize_crop, self.split_permute, self.distill, self.full_scale))
-            full = full and self.decoder == "grid" and not self.pretrained
-            self.lr = RANDOM_INIT_FULL_LR if full else PAPER_LR
 
     def _range_problems(self) -> list[str]:
         """What is wrong with the numeric options, the device and the objective's choices,
@@ -285,7 +266,7 @@ class TrainConfig:
                     f"--{name.replace('_', '-')} must be 0 or more ({what}), "
                     f"got {getattr(self, name)}"
                 )
-        if self.lr is not None and bad(self.lr, 0.0, inclusive=False):
+        if bad(self.lr, 0.0, inclusive=False):
             problems.append(f"--lr must be a positive number (paper: 1e-4), got {self.lr}")
         if bad(self.lr_drop, 0.0, inclusive=False) or self.lr_drop > 1:
             problems.append(
@@ -562,8 +543,6 @@ def check_run_folder(cfg: TrainConfig, resume: bool, or_start: bool = False) -> 
             f"nothing to resume: start it again with --resume-or-start, or without --resume "
             "in another --out"
         )
-    if getattr(cfg, "_lr_default", False) and isinstance(old.get("lr"), (int, float)):
-        cfg.lr = float(old["lr"])  # no --lr given: the run goes on at its own rate
     diff = resume_conflicts(old, cfg)
     if diff:
         raise ValueError(

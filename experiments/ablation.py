@@ -63,7 +63,9 @@ ROWS = [
         ["--decoder", "unet", "--no-full-scale"],
         0.106,
     ),
-    ("ours", "Ours", [], 0.102),
+    # From random weights the full method ends near flat at the paper's 1e-4 in every seed
+    # measured, and trains at 3e-4; every other row trains at 1e-4 (docs/training.md).
+    ("ours", "Ours (lr 3e-4)", ["--lr", "3e-4"], 0.102),
 ]
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "delta1", "dbe_acc", "spread")

@@ -35,7 +35,10 @@ from experiments.common import (  # noqa: E402
 )
 from simdepth.io import markdown_table  # noqa: E402
 
-MODELS = [("baseline", "Monodepth2", ["--preset", "monodepth2"]), ("ours", "BDEdepth", [])]
+MODELS = [
+    ("baseline", "Monodepth2", ["--preset", "monodepth2"]),
+    ("ours", "BDEdepth", ["--lr", "3e-4"]),
+]  # as the ablation's rows
 
 DATASETS = {
     "street": [

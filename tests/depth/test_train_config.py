@@ -199,19 +199,3 @@ def test_native_bf16_is_read_off_the_cpu_flags(tmp_path, monkeypatch, flags, nat
         assert hardware.native_bf16("cpu") is native
     finally:
         hardware._cpu_has_native_bf16.cache_clear()
-
-
-def test_learning_rate_default_follows_the_measured_rule():
-    """From random weights the full BDEdepth trains at 3e-4 (at 1e-4 it ended flat in every
-    seed, docs/training.md); every ablation row, the Monodepth2 preset and training from
-    ImageNet weights at the paper's 1e-4; an explicit rate is kept."""
-    from depth.train import PAPER_LR, RANDOM_INIT_FULL_LR
-
-    assert (PAPER_LR, RANDOM_INIT_FULL_LR) == (1e-4, 3e-4)
-    assert _config().lr == 3e-4
-    for row in ({"resize_crop": False}, {"split_permute": False}, {"distill": False},
-                {"decoder": "unet", "full_scale": False}, {"preset": "monodepth2"},
-                {"preset": "monodepth2", "decoder": "grid"}):  # fmt: skip
-        assert _config(**row).lr == 1e-4, row
-    assert _config(pretrained="imagenet.pth").lr == 1e-4
-    assert _config(lr=5e-5).lr == 5e-5

@@ -194,21 +194,10 @@ def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
     before = (run / "config.json").read_bytes()
     from dataclasses import replace
 
-    with pytest.raises(ValueError, match=r"--lr 0.0003 -> 0.001.*--seed 0 -> 5"):
+    with pytest.raises(ValueError, match=r"--lr 0.0001 -> 0.001.*--seed 0 -> 5"):
         train(replace(cfg, lr=1e-3, seed=5, max_steps=3), resume=True)
     assert (run / "config.json").read_bytes() == before  # untouched by the refusal
     train(replace(cfg, progress=False, workers=0, threads=1), resume=True)  # allowed changes
-    # A run made at another rate (as before the default of random-weight distillation became
-    # 3e-4) resumes, with no --lr given, at its own rate; a --lr that differs is refused.
-    old_rate = _tiny_config(tiny, tmp_path, out=str(tmp_path / "old_rate"), max_steps=2,
-                            checkpoint_every=1, val_split="", lr=1e-4)  # fmt: skip
-    train(old_rate)
-    resumed = _tiny_config(tiny, tmp_path, out=old_rate.out, max_steps=3, val_split="")
-    train(resumed, resume=True)
-    assert resumed.lr == 1e-4
-    assert json.loads(Path(old_rate.out, "config.json").read_text())["lr"] == 1e-4
-    with pytest.raises(ValueError, match=r"--lr 0.0001 -> 0.0003"):
-        train(replace(resumed, lr=3e-4, max_steps=4), resume=True)
     # A second writer: the lock of a live process refuses it; a stale one is taken over.
     holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
