@@ -33,7 +33,7 @@ from typing import Any
 from depth.eval_report import write_report
 from depth.evaluation import EvalSample, evaluate, sim_samples
 from depth.protocols import Protocol, get_protocol, protocol_names
-from simdepth.errors import SimdepthError, UserError
+from simdepth.errors import UserError
 
 # --------------------------------------------------------------------------------------------
 # Data sources
@@ -293,8 +293,6 @@ def run(args: argparse.Namespace) -> int:
             progress=args.progress,
         )
     except ValueError as err:  # a protocol the prediction cannot meet (sizes, scales)
-        if isinstance(err, SimdepthError):
-            raise
         raise UserError(str(err)) from None
     info = {
         "checkpoint": checkpoint_info(args.checkpoint, est),

@@ -970,8 +970,6 @@ def run(args) -> int:
         cfg = config_from_args(args)
         result = train(cfg, resume=args.resume, or_start=args.resume_or_start)
     except ValueError as err:  # bad options or data files
-        if isinstance(err, SimdepthError):
-            raise
         raise UserError(str(err)) from None
     except FloatingPointError as err:  # a loss that went non-finite
         raise UserError(str(err)) from None

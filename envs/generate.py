@@ -310,8 +310,6 @@ def run(args) -> int:
     from simdepth.errors import UserError
     from simdepth.options import dataclass_from_args
 
-    if args.overwrite and args.resume:
-        raise UserError("--overwrite and --resume exclude each other: choose one")
     cfg = dataclass_from_args(GenerateConfig, args)
     try:
         manifest = generate(

@@ -22,30 +22,29 @@ TINY = dict(
 )
 
 
+def _generated(tmp_path_factory, scene: str, **config):
+    out = tmp_path_factory.mktemp(scene)
+    generate(GenerateConfig(scene=scene, **{**TINY, **config}), out, progress=False)
+    return out
+
+
 @pytest.fixture(scope="session")
 def street_data(tmp_path_factory):
     """A generated street dataset: 3 stereo sequences x 6 frames at 96x320."""
-    out = tmp_path_factory.mktemp("street")
-    generate(GenerateConfig(scene="street", **TINY), out, progress=False)
-    return out
+    return _generated(tmp_path_factory, "street")
 
 
 @pytest.fixture(scope="session")
 def street_train_data(tmp_path_factory):
     """A generated street dataset with a little more to train on: 5 stereo sequences x 10
     frames at 96x320 (3 training sequences, 48 training images: 12 steps an epoch at batch 4)."""
-    out = tmp_path_factory.mktemp("street_train")
-    generate(GenerateConfig(scene="street", **{**TINY, "sequences": 5, "frames": 10}), out,
-             progress=False)  # fmt: skip
-    return out
+    return _generated(tmp_path_factory, "street", sequences=5, frames=10)
 
 
 @pytest.fixture(scope="session")
 def indoor_data(tmp_path_factory):
     """A generated indoor dataset: 3 stereo sequences x 6 frames at 96x320."""
-    out = tmp_path_factory.mktemp("indoor")
-    generate(GenerateConfig(scene="indoor", **TINY), out, progress=False)
-    return out
+    return _generated(tmp_path_factory, "indoor")
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +63,7 @@ def inference_on_one_thread():
     """For a module of inference tests (``pytestmark = pytest.mark.usefixtures(...)``): one
     torch thread and no autograd, restored after each test, so that other modules keep both."""
     import torch
+    from _depth_helpers import one_torch_thread
 
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    with torch.no_grad():
+    with one_torch_thread(), torch.no_grad():
         yield
-    torch.set_num_threads(n)
