@@ -10,16 +10,22 @@ Each step, :class:`MappingPlanner`
    points between ``min_height`` and ``max_height`` above the floor, the rest below it floor)
    onto a grid of ``map_resolution`` around the start; each cell the frame sees votes
    occupied when ``vote_share`` of its points stand above the floor, floor otherwise,
-   and a cell is an obstacle while its votes sum to ``min_hits`` or more (``votes``: what
-   keeps noisy depth from paving the floor with false obstacles); cells never seen are taken
+   and a cell becomes an obstacle when its votes sum to ``min_hits`` and stays one until they
+   fall below ``min_hits - 1`` (``votes``: what keeps noisy depth from paving the floor with
+   false obstacles; ``hysteresis``: what keeps the foot of an obstacle, floor from one side
+   and obstacle from the other, from flickering as the robot turns); cells never seen are taken
    as free (an optimistic planner), but cost
    ``unknown_cost`` times more to cross than seen floor: the camera looks ahead and down and
    cannot see a low obstacle close in front, so paths over floor it has looked at from
    further away are the safe ones;
 3. grows the obstacles by the robot's radius plus ``clearance`` and runs A* (8-connected, no
-   corner cutting) from its cell to the goal's;
-4. steers toward the path's point ``path_lookahead`` ahead, turning in place first when it points
-   more than ``turn_in_place`` away from it, so that it looks where it is about to drive.
+   corner cutting) from its cell to the goal's, a cell beside an obstacle costing up to
+   ``proximity_cost`` more (falling off to nothing at ``proximity_range``): the environment
+   counts a collision on its own 0.1 m grid, whose cells reach further than the obstacles in
+   them, so paths keep to the middle of a gap where they can;
+4. steers toward the path's point ``path_lookahead`` ahead (and at least ``min_target`` away),
+   turning in place first when it points more than ``turn_in_place`` away from it, so that it
+   looks where it is about to drive.
 
 Before it first drives it turns a full circle on the spot (``scan``): the camera looks ahead
 and down, and what stands beside or close in front of the start would otherwise be unknown,
@@ -69,13 +75,23 @@ class PlannerConfig:
     """share of a cell's points in a frame that must stand above the floor for it to vote
     occupied: a thin pole in a cell of floor has few of them, a lifted floor point alone
     fewer still"""
+    hysteresis: bool = True
+    """an obstacle cell is cleared only when its evidence falls below ``min_hits - 1``, not
+    already below ``min_hits``"""
     max_evidence: int = 3
     """bound of a cell's evidence, either way (with ``votes``)"""
     unknown_cost: float = 3.0
     """path cost of a cell never seen, against 1 for one whose floor was seen: the planner
     keeps to floor it has looked at, where low obstacles would have shown"""
+    proximity_cost: float = 2.0
+    """extra path cost of a cell beside an obstacle (against 1 for open floor), falling off
+    linearly to 0 at ``proximity_range``: paths keep to the middle of gaps"""
+    proximity_range: float = 0.8
+    """distance from an obstacle at which the proximity cost ends, m"""
     path_lookahead: float = 0.6
     """distance along the path to the point steered at, m"""
+    min_target: float = 0.25
+    """the point steered at is at least this far away when the path is, m"""
     turn_in_place: float = 0.25
     """heading error above which the robot turns on the spot, rad"""
     replan_every: int = 8
@@ -182,6 +198,7 @@ class MappingPlanner:
         self._x0 = self._y0 = -reach
         self._hits = np.zeros((n, n), np.int16)  # evidence: frames that saw an obstacle
         self._floor = np.zeros((n, n), bool)  # cells whose floor a depth ray reached
+        self._occupied = np.zeros((n, n), bool)  # the obstacle cells (evidence, hysteresis)
         self._goal_w = goal
 
     def _flat(self, pts: np.ndarray) -> np.ndarray:
@@ -212,6 +229,7 @@ class MappingPlanner:
             self._floor[floor[:, 0], floor[:, 1]] = True
             hit = self._cells(pts[above, :2])  # one hit per cell and frame
             self._hits[hit[:, 0], hit[:, 1]] += 1
+            self._classify()
             return
         n = self._hits.size
         floor_n = np.bincount(self._flat(pts[on_floor, :2]), minlength=n).reshape(self._hits.shape)
@@ -221,6 +239,17 @@ class MappingPlanner:
         vote = occupied.astype(np.int16) - (~occupied & (floor_n > 0))
         bound = self.config.max_evidence
         np.clip(self._hits + vote, -bound, bound, out=self._hits)
+        self._classify()
+
+    def _classify(self) -> None:
+        """Obstacle cells from the evidence: a cell becomes one at ``min_hits`` and, with
+        ``hysteresis``, stays one until its evidence falls below ``min_hits - 1`` (the foot of
+        an obstacle that one view sees as floor and the next as obstacle would otherwise come
+        and go as the robot turns between them, and its plan with it)."""
+        occupied = self._hits >= self.config.min_hits
+        if self.config.hysteresis:
+            occupied |= self._occupied & (self._hits >= self.config.min_hits - 1)
+        self._occupied = occupied
 
     def pose(self) -> tuple[np.ndarray, float]:
         """The estimated position (start frame, m) and heading (rad) after the last ``__call__``."""
@@ -232,7 +261,7 @@ class MappingPlanner:
             math.ceil((self.inflate if inflate is None else inflate) / self.config.map_resolution)
         )
         if k not in self._grown:  # each growth once per step: the map changes once per step
-            occupied = (self._hits >= self.config.min_hits).astype(np.uint8)
+            occupied = self._occupied.astype(np.uint8)
             disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1))
             self._grown[k] = cv2.dilate(occupied, disk).astype(bool)
         return self._grown[k]
@@ -265,6 +294,13 @@ class MappingPlanner:
     def _plan(self) -> np.ndarray:
         start, goal = self._cell(self._pos), self._cell(self._goal_w)
         costs = np.where(self._floor, 1.0, self.config.unknown_cost)
+        if self.config.proximity_cost > 0:
+            # Cells near obstacles cost more, falling off to nothing at `proximity_range`:
+            # paths keep to the middle of a gap, where the collision margin is largest.
+            free = (~self._occupied).astype(np.uint8)
+            d = cv2.distanceTransform(free, cv2.DIST_L2, 5) * self.config.map_resolution
+            near = np.clip(1.0 - d / self.config.proximity_range, 0.0, 1.0)
+            costs = costs + self.config.proximity_cost * near
         for inflate in (self.inflate, self.inflate - self.config.clearance, 0.5 * self.inflate):
             path = astar(self.blocked(inflate), start, goal, costs)
             if path is not None:
@@ -297,8 +333,7 @@ class MappingPlanner:
         i, j = self._cell(p)
         k = int(math.ceil(reach / r))
         i0, j0 = max(i - k, 0), max(j - k, 0)
-        window = self._hits[i0 : i + k + 1, j0 : j + k + 1]
-        cells = np.argwhere(window >= self.config.min_hits)
+        cells = np.argwhere(self._occupied[i0 : i + k + 1, j0 : j + k + 1])
         if len(cells) == 0:
             return reach
         x = self._x0 + (cells[:, 1] + j0 + 0.5) * r
@@ -323,10 +358,14 @@ class MappingPlanner:
         # Steer at the farthest path point within `path_lookahead` that a straight line
         # reaches without touching an obstacle grown by the robot's radius (plus a cell).
         hard = self.blocked(ROBOT_RADIUS + cfg.map_resolution)
+        # Points closer than `min_target` give no heading to steer by (the estimated position
+        # moves by rounding as the robot turns, and the nearest point with it).
         gaps = np.linalg.norm(self.path_w - self._pos, axis=1)
-        target = self.path_w[0]
-        for k in range(len(self.path_w)):
-            if gaps[k] > max(cfg.path_lookahead, gaps[0]):
+        far = np.flatnonzero(gaps >= cfg.min_target)
+        first = int(far[0]) if len(far) else len(self.path_w) - 1
+        target = self.path_w[first]
+        for k in range(first, len(self.path_w)):
+            if gaps[k] > max(cfg.path_lookahead, gaps[first]):
                 break
             if self._segment_free(self._pos, self.path_w[k], hard):
                 target = self.path_w[k]

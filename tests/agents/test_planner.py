@@ -79,18 +79,24 @@ def test_votes_outweigh_noise_and_keep_what_was_seen():
         planner._update_map(np.array(pts, float).reshape(-1, 3))
 
     def occupied(x, y):
-        return planner._hits[planner._cell(np.array([x + 0.05, y + 0.05]))] >= 1
+        return bool(planner._occupied[planner._cell(np.array([x + 0.05, y + 0.05]))])
 
     frame((1.0, 0.0, 10, 1), (2.0, 0.0, 0, 10))  # one lifted floor point; a box face
     assert not occupied(1.0, 0.0) and occupied(2.0, 0.0)
     frame()  # the box out of view (below the camera's lowest ray): it stays on the map
     assert occupied(2.0, 0.0)
-    # Noise wins one frame's vote in the floor cell, which the earlier floor vote cancels; the
-    # box cell seen as floor once is cleared, and the next sight of the box puts it back.
+    # Noise wins one frame's vote in the floor cell, which the earlier floor vote cancels. The
+    # box cell seen as floor once stays an obstacle (hysteresis: the foot of an obstacle that
+    # one view sees as floor and the next as obstacle does not come and go); seen as floor
+    # twice it is cleared, and sights of the box put it back.
     frame((1.0, 0.0, 2, 3), (2.0, 0.0, 8, 0))
-    assert not occupied(1.0, 0.0) and not occupied(2.0, 0.0)
+    assert not occupied(1.0, 0.0) and occupied(2.0, 0.0)
+    frame((2.0, 0.0, 8, 0))
+    assert not occupied(2.0, 0.0)
     frame((1.0, 0.0, 2, 3), (2.0, 0.0, 0, 9))
-    assert occupied(1.0, 0.0) and occupied(2.0, 0.0)
+    assert occupied(1.0, 0.0) and not occupied(2.0, 0.0)
+    frame((2.0, 0.0, 0, 9))
+    assert occupied(2.0, 0.0)
     for _ in range(5):
         frame((2.0, 0.0, 0, 9))
     assert planner._hits[planner._cell(np.array([2.05, 0.05]))] == planner.config.max_evidence
@@ -119,3 +125,31 @@ def test_an_unknown_policy_is_refused_with_the_known_ones():
 
     with pytest.raises(UserError, match=r"unknown --policy 'astar'.*gap, planner"):
         evaluate_baseline(ObsConfig(), EvalConfig(), GapFollowerConfig(), policy="astar")
+
+
+@pytest.mark.parametrize("proximity_cost", [0.0, 3.0])
+def test_the_proximity_cost_keeps_paths_off_obstacles(proximity_cost):
+    from envs.nav_world import ROBOT_RADIUS
+
+    cfg = PlannerConfig(proximity_cost=proximity_cost)
+    planner = MappingPlanner(cfg)
+    planner._start_map(np.array([5.0, 0.0]))
+    planner._pos, planner._yaw = np.zeros(2), 0.0
+    planner.inflate = ROBOT_RADIUS + cfg.clearance
+    planner._grown = {}
+    planner._floor[:] = True
+    for x in np.arange(2.0, 3.0, 0.1):  # a pillar beside the straight line, 2 m out
+        for y in np.arange(-0.05, 0.3, 0.1):
+            planner._hits[planner._cell(np.array([x + 0.05, y]))] = 3
+    planner._classify()
+    path = planner._plan()
+    assert np.linalg.norm(path[-1] - [5.0, 0.0]) < 1e-9
+    pillar = np.argwhere(planner._occupied)
+    pillar_xy = np.array([planner._world(i, j) for i, j in pillar])
+    gap = min(np.linalg.norm(pillar_xy - p, axis=1).min() for p in path)
+    # Without the cost the path skirts the grown pillar (its edge: 0.4 m from a cell centre);
+    # with it, it keeps further off where the room allows.
+    if proximity_cost == 0:
+        assert gap < 0.55
+    else:
+        assert gap > 0.65
