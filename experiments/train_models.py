@@ -14,7 +14,9 @@ stopped, the training resuming with what is left of its minutes):
 2. ``simdepth generate`` an unseen test set, ``OUT/data/{world}_unseen`` (run seed
    ``--unseen-seed``, whose scene seeds no training split has);
 3. ``simdepth train-depth`` (BDEdepth preset, ``--mode`` MS by default so that depth is
-   metric) for ``--minutes`` of wall clock, ``--train-extra`` adding options;
+   metric, without Splitting-Permuting unless ``--split-permute``: from random weights the
+   full method learned far less in the same steps, docs/models.md) for ``--minutes`` of wall
+   clock, ``--train-extra`` adding options;
 4. ``simdepth eval-depth`` of ``best.pth`` on the unseen test set (``sim`` protocol);
 5. ``simdepth export-model --name {world}`` into ``--model-dir`` (default: the package's), and
    ``OUT/{world}_card.json``, the model card's numbers (data, seeds, commands, steps, wall time,
@@ -75,7 +77,16 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=1, help="data-loader processes")
     p.add_argument("--gen-workers", type=int, default=2, help="rendering processes")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--train-extra", default="", help="more train-depth options, one string")
+    p.add_argument(
+        "--split-permute",
+        action="store_true",
+        help="train with Splitting-Permuting too (the full BDEdepth objective)",
+    )
+    p.add_argument(
+        "--train-extra",
+        default="",
+        help="more train-depth options, one string (--train-extra='--lr 3e-4')",
+    )
     p.add_argument("--model-dir", default=None, help="where to export (default: the package's)")
     args = p.parse_args(argv)
     if args.minutes <= 0 or args.sequences < 3 or args.unseen_sequences < 1:
@@ -103,7 +114,8 @@ def main(argv=None) -> int:
              "--time-budget-min", str(args.minutes), "--seed", str(args.seed),
              "--threads", str(args.threads), "--workers", str(args.workers),
              "--device", args.device, "--val-images", "80", "--checkpoint-every", "100",
-             "--no-progress", *args.train_extra.split()]  # fmt: skip
+             "--no-progress", *([] if args.split_permute else ["--no-split-permute"]),
+             *args.train_extra.split()]  # fmt: skip
     if trained_seconds(run) < args.minutes * 60:
         if (run / "last.pth").exists():
             train.append("--resume")

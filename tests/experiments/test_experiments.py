@@ -174,6 +174,8 @@ def test_train_models_generates_trains_scores_unseen_worlds_and_exports(tmp_path
     card = json.loads((out / "indoor_card.json").read_text())
     report = json.loads((out / "indoor_unseen_report" / "metrics.json").read_text())
     assert card["metrics"]["abs_rel"] == report["metrics"]["abs_rel"]
+    assert "--no-split-permute" in card["train_command"]  # the measured recipe (docs/models.md)
+    assert json.loads((out / "indoor" / "config.json").read_text())["split_permute"] is False
     assert report["checkpoint"]["path"].endswith("best.pth") and card["train_minutes"] >= 0.05
     train_seeds = {
         s["scene_seed"]
