@@ -145,17 +145,20 @@ class GapFollower:
         ``(H, W)`` in metres (0 = no reading; ``max_depth`` and beyond = nothing near)."""
         return self.points_and_tolerance(depth_m)[0]
 
-    def points_and_tolerance(self, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def points_and_tolerance(
+        self, depth_m: np.ndarray, relative_error: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`points`, and per point ``(N,)`` the height by which the depth encoding's
         rounding (half a level) can lift or lower it, m: a floor point on a ray that dips
-        steeply, near the robot, moves more than one far off."""
+        steeply, near the robot, moves more than one far off. With ``relative_error``, also
+        what a depth error of that fraction of the depth can lift it by."""
         from depth.geometry import transform_points
 
         s = self.config.stride
         z = depth_m[::s, ::s].reshape(-1)
         keep = (z > 0) & (z < 0.999 * self.max_depth)
         pts = transform_points(self.T_robot_cam, self._rays[keep] * z[keep, None])
-        return pts, self.half_level * self._rise[keep]
+        return pts, (self.half_level + relative_error * z[keep]) * self._rise[keep]
 
     def obstacles(self, depth_m: np.ndarray) -> np.ndarray:
         """Obstacle points ``(N, 2)`` (forward, left; m, robot frame) of a depth map: its

@@ -58,6 +58,10 @@ class PlannerConfig:
 
     map_resolution: float = 0.1
     """map cell, m"""
+    depth_error: float = 0.0
+    """the relative depth error the floor test allows for: a point counts as floor up to
+    ``min_height`` plus what an error of this fraction of its depth can lift it by (0 for
+    exact depth; about the depth's AbsRel for noisy or predicted depth)"""
     map_margin: float = 8.0
     """the map reaches this far beyond the start-goal distance around the start, m"""
     clearance: float = 0.15
@@ -280,7 +284,7 @@ class MappingPlanner:
 
         depth = decode_depth(obs["depth"], "uint8", self._sensor.max_depth)
         depth[obs["depth"][..., 0] == 0] = 0.0  # level 0: a dropped reading
-        self._update_map(*self._sensor.points_and_tolerance(depth))
+        self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))
         self._grown: dict[int, np.ndarray] = {}
 
         if self._scan_left > 0:

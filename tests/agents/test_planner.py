@@ -153,3 +153,25 @@ def test_the_proximity_cost_keeps_paths_off_obstacles(proximity_cost):
         assert gap < 0.55
     else:
         assert gap > 0.65
+
+
+def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
+    from envs.depth_encoding import decode_depth
+
+    env = make_eval_env(ObsConfig(obs="true-depth", rooms="1x1", scene_seeds="100",
+                                  texture_size=16))  # fmt: skip
+    obs, _ = env.reset(seed=0)
+    planner = MappingPlanner()
+    planner.reset(env)
+    sensor = planner._sensor
+    depth = decode_depth(obs["depth"], "uint8", sensor.max_depth)
+    env.close()
+    low = sensor.config.min_height
+    pts, tol = sensor.points_and_tolerance(depth)
+    floor = pts[:, 2] <= low + tol
+    assert floor.sum() > 1000  # the camera looks down at the room's floor
+    # Depth 10 % short: a floor point on a ray that dips below the horizon comes up.
+    short, tol_exact = sensor.points_and_tolerance(0.9 * depth)
+    assert (short[floor, 2] > low + tol_exact[floor]).mean() > 0.2
+    _, tol_allowed = sensor.points_and_tolerance(0.9 * depth, relative_error=0.12)
+    assert (short[floor, 2] <= low + tol_allowed[floor]).all()
