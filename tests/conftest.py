@@ -47,6 +47,19 @@ def indoor_data(tmp_path_factory):
     return _generated(tmp_path_factory, "indoor")
 
 
+@pytest.fixture(scope="session")
+def street_robot_data(tmp_path_factory):
+    """:func:`street_data` from the navigation robot's camera rig (the view the shipped models
+    were trained on and the agents see)."""
+    return _generated(tmp_path_factory, "street", camera="robot")
+
+
+@pytest.fixture(scope="session")
+def indoor_robot_data(tmp_path_factory):
+    """:func:`indoor_data` from the navigation robot's camera rig."""
+    return _generated(tmp_path_factory, "indoor", camera="robot")
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread():
     """One torch thread for a test module (restored after it)."""

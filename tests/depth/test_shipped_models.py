@@ -12,7 +12,9 @@ import pytest
 from depth.pretrained import known_models
 
 SHIPPED = sorted(known_models())
-WORLDS = {"street": "street_data", "indoor": "indoor_data"}
+#: Each world's test data, from the robot's camera rig the models are trained on
+#: (scene seeds 7000-7002: no training split's).
+WORLDS = {"street": "street_robot_data", "indoor": "indoor_robot_data"}
 
 
 def test_every_shipped_model_has_a_world_and_a_card():
