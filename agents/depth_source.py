@@ -8,11 +8,10 @@ import os
 import sys
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 import envs  # noqa: F401  (registers the SimDepth ids)
 from agents.observations import ObsConfig
 from depth.estimator import DepthEstimator
+from depth.evaluation import calibrate_scale  # noqa: F401  (re-exported: agents use it)
 from simdepth.errors import UserError
 
 _CALIBRATIONS: dict[tuple, float] = {}
@@ -80,30 +79,3 @@ def load_depth_source(cfg: ObsConfig) -> DepthSource:
             "--depth-scale-factor calibration, or the privileged median-true"
         )
     return DepthSource(est, scale)
-
-
-def calibrate_scale(estimator, data: str | os.PathLike[str], split: str = "val", n: int = 40):
-    """One global metres-per-unit factor for a relative-scale estimator: the median over ``n``
-    images of a generated dataset's ``split`` of ``median(true) / median(predicted)``.
-
-    A calibration done once on data with known depth; the agent then runs without the exact
-    depth (unlike the per-frame ``median-true`` scale)."""
-    from depth.metrics import EVAL_MAX_DEPTH, MIN_DEPTH, median_ratio, valid_mask
-    from depth.readers.sim import SimDataset
-
-    ds = SimDataset(data)
-    cap = EVAL_MAX_DEPTH[ds.scene]
-    entries = ds.split(split)
-    if not entries:
-        raise UserError(f"split {split!r} of {data} is empty")
-    ratios = []
-    for k in np.linspace(0, len(entries) - 1, min(n, len(entries))).round().astype(int):
-        seq, i, side = entries[int(k)]
-        gt = ds.depth(seq, i, side)
-        pred = estimator.predict(ds.rgb(seq, i, side))[0]
-        valid = valid_mask(gt, MIN_DEPTH, cap)
-        if valid.any():
-            ratios.append(float(median_ratio(gt[valid], pred[valid])))
-    if not ratios:
-        raise UserError(f"no image of {data} split {split!r} has valid depth")
-    return float(np.median(ratios))

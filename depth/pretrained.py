@@ -146,6 +146,7 @@ def export_model(
     model_dir: Path | None = None,
     description: str = "",
     storage: str = "int8",
+    calibrate: str | os.PathLike[str] | None = None,
 ) -> Path:
     """Write ``model_dir/{name}.pth`` from a training checkpoint (the DepthNet only, with the
     checkpoint's metadata, training config, step and validation numbers) and record it in the
@@ -155,7 +156,13 @@ def export_model(
     default, keeps a ResNet18 DepthNet with the full-scale branch and the grid decoder at about
     18 MB (its convolution weights quantized per output channel, the rest in half precision);
     ``float16`` makes it 36 MB. Refuses to replace a file the manifest does not list (simdepth
-    did not write it)."""
+    did not write it).
+
+    ``calibrate``: a generated dataset whose ``val`` split gives one metres-per-unit factor
+    (:func:`depth.evaluation.calibrate_scale`, median over its images of the median true /
+    predicted depth), multiplied into the file's ``depth_scale`` and recorded in the
+    manifest: for a model whose own scale is not the world's (an M model, or an MS one whose
+    stereo term has not yet anchored it)."""
     from depth.checkpoint import STORAGES, load_checkpoint, save_checkpoint
 
     if storage not in STORAGES:
@@ -174,10 +181,16 @@ def export_model(
     ck = load_checkpoint(checkpoint)
     net = ck.build_depth_net()
     m = ck.meta
+    factor = 1.0
+    if calibrate:
+        from depth.estimator import DepthEstimator
+        from depth.evaluation import calibrate_scale
+
+        factor = calibrate_scale(DepthEstimator.from_checkpoint(checkpoint), calibrate)
     extra = {k: ck.extra[k] for k in ("step", "val") if k in ck.extra}
     save_checkpoint(
         out, net, height=m.height, width=m.width, use_stereo=m.use_stereo,
-        min_depth=m.min_depth, max_depth=m.max_depth, depth_scale=m.depth_scale,
+        min_depth=m.min_depth, max_depth=m.max_depth, depth_scale=m.depth_scale * factor,
         config=m.config, extra=extra, storage=storage,
     )  # fmt: skip
     models[name] = {
@@ -190,6 +203,8 @@ def export_model(
         "input_size": [m.width, m.height],
         "source": str(checkpoint),
     }
+    if calibrate:
+        models[name]["calibration"] = {"data": str(calibrate), "split": "val", "factor": factor}
     _write_json_atomic(model_dir / MANIFEST, {"models": models})
     return out
 
@@ -214,6 +229,9 @@ class ExportModelOptions:
     storage: str = field(default="int8", metadata={"choices": ("int8", "float16", "float32")})
     """how the weights are stored (int8: convolution weights per output channel, 18 MB for the
     BDEdepth ResNet18 DepthNet; float16: 36 MB)"""
+    calibrate: str = ""
+    """a generated dataset whose val split calibrates a metres-per-unit factor into the file
+    (for a model whose own scale is not the world's)"""
     list: bool = False
     """list the shipped models and stop"""
 
@@ -240,6 +258,9 @@ def run(args) -> int:
         return 0
     if not args.checkpoint or not args.name:
         raise UserError("give --checkpoint and --name (or --list)")
-    out = export_model(args.checkpoint, args.name, model_dir, args.description, args.storage)
+    out = export_model(
+        args.checkpoint, args.name, model_dir, args.description, args.storage,
+        args.calibrate or None,
+    )  # fmt: skip
     print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MB); load it as {args.name!r}")
     return 0
