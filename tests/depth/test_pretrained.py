@@ -168,3 +168,20 @@ def test_the_command_line_takes_model_names(model_dir, tmp_path, capsys):
     assert main(["export-model", "--list"]) == 0
     assert "tiny" in capsys.readouterr().out
     assert json.loads((model_dir / P.MANIFEST).read_text())["models"]["tiny"]["file"] == "tiny.pth"
+
+
+def test_export_calibrates_the_scale_on_a_val_split(model_dir, tmp_path, street_data):
+    from depth.evaluation import calibrate_scale
+
+    run = tmp_path / "run" / "best.pth"
+    raw = DepthEstimator.from_checkpoint(run)
+    factor = calibrate_scale(raw, street_data)
+    assert not 0.9 < factor < 1.1  # an untrained net's scale is not the street's
+    P.export_model(run, "calibrated", calibrate=street_data, storage="float32")
+    entry = P.known_models()["calibrated"]
+    assert entry["calibration"]["split"] == "val"
+    assert entry["calibration"]["factor"] == pytest.approx(factor, rel=1e-6)
+    est = DepthEstimator.from_pretrained("calibrated")
+    assert est.meta.depth_scale == pytest.approx(raw.meta.depth_scale * factor, rel=1e-6)
+    # The calibrated file's own median ratio on the same split is one.
+    assert calibrate_scale(est, street_data) == pytest.approx(1.0, rel=1e-4)
