@@ -11,7 +11,7 @@ from dataclasses import dataclass, replace
 import envs  # noqa: F401  (registers the SimDepth ids)
 from agents.observations import ObsConfig
 from depth.estimator import DepthEstimator
-from depth.evaluation import calibrate_scale  # noqa: F401  (re-exported: agents use it)
+from depth.evaluation import calibrate_scale
 from simdepth.errors import UserError
 
 _CALIBRATIONS: dict[tuple, float] = {}

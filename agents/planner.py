@@ -354,16 +354,12 @@ class MappingPlanner:
                 return False
         return True
 
-    def _drive(self, dist: float) -> np.ndarray:
-        from envs.nav_world import ROBOT_RADIUS
-
-        self.path_w = self._current_path()
+    def _target(self, hard: np.ndarray) -> np.ndarray:
+        """The path point to steer at: the farthest within ``path_lookahead`` that a straight
+        line from the robot reaches off the ``hard`` cells, else the first at least
+        ``min_target`` away (a nearer one gives no heading to steer by: the estimated position
+        moves by rounding as the robot turns, and the nearest point with it)."""
         cfg = self.config
-        # Steer at the farthest path point within `path_lookahead` that a straight line
-        # reaches without touching an obstacle grown by the robot's radius (plus a cell).
-        hard = self.blocked(ROBOT_RADIUS + cfg.map_resolution)
-        # Points closer than `min_target` give no heading to steer by (the estimated position
-        # moves by rounding as the robot turns, and the nearest point with it).
         gaps = np.linalg.norm(self.path_w - self._pos, axis=1)
         far = np.flatnonzero(gaps >= cfg.min_target)
         first = int(far[0]) if len(far) else len(self.path_w) - 1
@@ -373,7 +369,14 @@ class MappingPlanner:
                 break
             if self._segment_free(self._pos, self.path_w[k], hard):
                 target = self.path_w[k]
-        d = target - self._pos
+        return target
+
+    def _drive(self, dist: float) -> np.ndarray:
+        from envs.nav_world import ROBOT_RADIUS
+
+        self.path_w = self._current_path()
+        cfg = self.config
+        d = self._target(self.blocked(ROBOT_RADIUS + cfg.map_resolution)) - self._pos
         error = math.atan2(d[1], d[0]) - self._yaw
         error = math.atan2(math.sin(error), math.cos(error))
         turn = float(np.clip(error / self._sensor.step_turn, -1.0, 1.0))

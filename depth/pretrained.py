@@ -186,7 +186,7 @@ def export_model(
         from depth.estimator import DepthEstimator
         from depth.evaluation import calibrate_scale
 
-        factor = calibrate_scale(DepthEstimator.from_checkpoint(checkpoint), calibrate)
+        factor = calibrate_scale(DepthEstimator(net, m, fast=False), calibrate)
     extra = {k: ck.extra[k] for k in ("step", "val") if k in ck.extra}
     save_checkpoint(
         out, net, height=m.height, width=m.width, use_stereo=m.use_stereo,

@@ -156,7 +156,7 @@ def test_the_proximity_cost_keeps_paths_off_obstacles(proximity_cost):
 
 
 def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
-    from envs.depth_encoding import decode_depth
+    from envs.depth_encoding import decode_depth, encode_depth
 
     env = make_eval_env(ObsConfig(obs="true-depth", rooms="1x1", scene_seeds="100",
                                   texture_size=16))  # fmt: skip
@@ -165,7 +165,6 @@ def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
     planner.reset(env)
     sensor = planner._sensor
     depth = decode_depth(obs["depth"], "uint8", sensor.max_depth)
-    env.close()
     low = sensor.config.min_height
     pts, tol = sensor.points_and_tolerance(depth)
     floor = pts[:, 2] <= low + tol
@@ -175,3 +174,33 @@ def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
     assert (short[floor, 2] > low + tol_exact[floor]).mean() > 0.2
     _, tol_allowed = sensor.points_and_tolerance(0.9 * depth, relative_error=0.12)
     assert (short[floor, 2] <= low + tol_allowed[floor]).all()
+
+    # The planner maps with it: the shrunk floor paves its map unless --depth-error allows it.
+    shrunk = dict(obs, depth=encode_depth(0.9 * depth, "uint8", sensor.max_depth))
+    occupied = {}
+    for error in (0.0, 0.12):
+        mapper = MappingPlanner(PlannerConfig(depth_error=error))
+        mapper.reset(env)
+        mapper(shrunk)
+        occupied[error] = int(mapper._occupied.sum())
+    exact = MappingPlanner()
+    exact.reset(env)
+    exact(obs)
+    env.close()
+    assert occupied[0.0] > 2 * int(exact._occupied.sum()), occupied
+    # (the obstacles' own points come nearer too: a few cells more than on exact depth)
+    assert occupied[0.12] < 1.2 * int(exact._occupied.sum())
+
+
+@pytest.mark.parametrize("min_target", [0.0, 0.25])
+def test_the_robot_steers_at_a_point_that_gives_a_heading(min_target):
+    planner = MappingPlanner(PlannerConfig(min_target=min_target))
+    planner._start_map(np.array([1.0, 0.0]))
+    planner._pos = np.zeros(2)
+    # The path's first point sits 7 cm ahead and to the right (the cell the robot is in, as
+    # its estimated position rounds); the path then turns left. No straight line is free (the
+    # robot stands inside the grown obstacles), so the first usable point is steered at.
+    planner.path_w = np.array([[0.05, -0.05], [0.0, 0.3], [0.0, 0.6]])
+    target = planner._target(np.ones_like(planner._occupied))
+    expected = planner.path_w[0] if min_target == 0 else planner.path_w[1]
+    assert np.array_equal(target, expected)
