@@ -102,13 +102,16 @@ def make_train_env(cfg: ObsConfig, n_envs: int, seed: int, subprocess: bool) -> 
 def make_eval_env(
     cfg: ObsConfig, render: bool = False, source: DepthSource | None = None
 ) -> gym.Env:
-    """One environment of ``cfg`` for fixed-episode evaluation: ``rgb``, the delivered
-    ``depth`` (true, noisy or predicted) and ``pointgoal``, the exact depth in
-    ``info["depth_true"]``, and with ``render`` the top-down map. ``source``: an already
-    loaded :class:`~agents.depth_source.DepthSource` to reuse."""
+    """One environment of ``cfg`` for fixed-episode evaluation: the delivered ``depth``
+    (true, noisy or predicted) and ``pointgoal``, the exact depth in ``info["depth_true"]``,
+    and with ``render`` the top-down map and ``rgb`` for the videos. ``rgb`` is rendered
+    only where something reads it (a video, the depth network, an RGB agent): it is half of
+    a step's time. ``source``: an already loaded :class:`~agents.depth_source.DepthSource`
+    to reuse."""
+    rgb = render or cfg.obs in ("pred-depth", "rgb")
     kwargs = env_kwargs(
         cfg,
-        ("rgb", "depth", "pointgoal"),
+        ("rgb", "depth", "pointgoal") if rgb else ("depth", "pointgoal"),
         info_depth_true=True,
         render_mode="rgb_array" if render else None,
         terminate_on_collision=cfg.terminate_on_collision is not False,

@@ -11,7 +11,7 @@ behind ``pred-depth`` ``agents.depth_source``, the policy's feature extractor
 | ``rgb`` | the RGB image itself | ``rgb`` |
 
 Every kind also sees ``pointgoal`` (distance and bearing to the goal). The policy observation
-holds only those two keys; the evaluation environment (:func:`agents.env_factory.make_eval_env`) keeps ``rgb``,
+holds only those two keys; the evaluation environment (:func:`agents.env_factory.make_eval_env`) keeps ``rgb`` (where a video or the depth network reads it),
 the delivered ``depth`` and the exact depth (``info["depth_true"]``) for the videos.
 """
 

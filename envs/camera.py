@@ -146,14 +146,26 @@ class CameraRenderer:
 
     def render(self, data: mujoco.MjData, camera: int | str) -> Frame:
         """Render ``camera`` for the state in ``data`` (kinematics must be up to date)."""
+        self._update_scene(data, camera)
+        mujoco.mjr_render(self._rect, self._scene, self._ctx)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._ctx)
+        return Frame(rgb=np.flipud(self._rgb).copy(), depth=self._depth_pass())
+
+    def render_depth(self, data: mujoco.MjData, camera: int | str) -> np.ndarray:
+        """The depth of :meth:`render` alone (the same pass, the same values), without the
+        lit RGB pass: about half the time of a frame."""
+        self._update_scene(data, camera)
+        return self._depth_pass()
+
+    def _update_scene(self, data: mujoco.MjData, camera: int | str) -> None:
         self._cam.fixedcamid = camera_id(self.model, camera)
         self._gl.make_current()
         mujoco.mjv_updateScene(
             self.model, data, self._option, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
         )
-        mujoco.mjr_render(self._rect, self._scene, self._ctx)
-        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._ctx)
-        # Depth from a second, flat-shaded pass: the lit pass draws planes with a polygon
+
+    def _depth_pass(self) -> np.ndarray:
+        # Depth from its own flat-shaded pass: the lit pass draws planes with a polygon
         # offset (for shadows and reflections) that biases their depth by up to ~1 %, and it
         # draws the skybox into the depth buffer. The segmentation pass does neither.
         flags = self._scene.flags
@@ -161,13 +173,12 @@ class CameraRenderer:
         mujoco.mjr_render(self._rect, self._scene, self._ctx)
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
         mujoco.mjr_readPixels(None, self._zbuf, self._rect, self._ctx)
-        rgb = np.flipud(self._rgb).copy()
         z = np.flipud(self._zbuf).astype(np.float64)
         with np.errstate(divide="ignore"):
             depth = self._b / (z + self._a)
         # Nothing drawn (z at the far plane, i.e. 0 in reversed z) means sky: depth 0.
         depth[(z <= 0.0) | ~np.isfinite(depth) | (depth >= self.far * (1 - 1e-6))] = 0.0
-        return Frame(rgb=rgb, depth=depth.astype(np.float32))
+        return depth.astype(np.float32)
 
     def close(self) -> None:
         if getattr(self, "_gl", None) is not None:

@@ -438,14 +438,17 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
 
     def _get_obs(self) -> dict[str, np.ndarray]:
         assert self.world is not None and self._renderer is not None
-        frame = self._renderer.render(self.world.data, "robot/cam2")
-        self._frame_depth = frame.depth
+        if "rgb" in self.obs_keys:
+            frame = self._renderer.render(self.world.data, "robot/cam2")
+            rgb, self._frame_depth = frame.rgb, frame.depth
+        else:  # the lit pass is half of a step's time
+            self._frame_depth = self._renderer.render_depth(self.world.data, "robot/cam2")
         obs: dict[str, np.ndarray] = {}
         for key in self.obs_keys:
             if key == "rgb":
-                obs[key] = frame.rgb
+                obs[key] = rgb
             elif key == "depth":
-                obs[key] = encode_depth(frame.depth, self.depth_encoding, self.max_depth)
+                obs[key] = encode_depth(self._frame_depth, self.depth_encoding, self.max_depth)
             elif key == "pointgoal":
                 obs[key] = self._pointgoal()
             else:

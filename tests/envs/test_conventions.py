@@ -98,6 +98,8 @@ def test_rendered_depth_matches_ray_casting(scene):
             close = np.isclose(got[both], ray[both], rtol=1e-3)
             assert both.sum() > 100 and close.mean() > 0.97, (cam, close.mean())
             assert np.mean((ray > 0) == (got > 0)) > 0.97
+            # The depth-only render (environments without an RGB key) is the same pass.
+            np.testing.assert_array_equal(r.render_depth(data, cam), depth)
 
 
 def test_marker_projects_onto_its_rendered_pixel():
