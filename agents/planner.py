@@ -118,41 +118,57 @@ def astar(
     """Cells of a cheapest 8-connected path from ``start`` to ``goal`` over the cells that are
     not ``blocked`` (diagonals only between two free side cells), or None. A move costs its
     length in cells times ``cost_map`` of the cell entered (>= 1; default 1 everywhere).
-    ``start`` may be blocked (the robot stands where the grown map says it cannot)."""
+    ``start`` may be blocked (the robot stands where the grown map says it cannot), not
+    outside the grid."""
     h, w = blocked.shape
     if not (0 <= goal[0] < h and 0 <= goal[1] < w) or blocked[goal]:
         return None
-    gi, gj = goal
-
-    def heuristic(i: int, j: int) -> float:  # octile distance: admissible and consistent
-        di, dj = abs(i - gi), abs(j - gj)
-        return max(di, dj) + (math.sqrt(2) - 1) * min(di, dj)
-
-    cost = {start: 0.0}
-    parent: dict[tuple[int, int], tuple[int, int]] = {}
-    heap = [(heuristic(*start), 0.0, start)]
+    if not (0 <= start[0] < h and 0 <= start[1] < w):
+        return None
+    # Flat indices into the grid framed by blocked cells (no bounds checks in the loop); they
+    # order as the (i, j) pairs do, so ties break as they would on pairs.
+    W = w + 2
+    wall = np.ones((h + 2, W), bool)
+    wall[1:-1, 1:-1] = blocked
+    wall = wall.ravel().tolist()
+    if cost_map is None:
+        enter = None
+    else:
+        framed = np.ones((h + 2, W))
+        framed[1:-1, 1:-1] = cost_map
+        enter = framed.ravel().tolist()
+    moves = [(di * W + dj, di * W, dj, c) for di, dj, c in _MOVES]
+    gi, gj = goal[0] + 1, goal[1] + 1
+    target = gi * W + gj
+    diag = math.sqrt(2) - 1
+    first = (start[0] + 1) * W + start[1] + 1
+    cost = [math.inf] * len(wall)
+    parent = [-1] * len(wall)
+    cost[first] = 0.0
+    di, dj = abs(start[0] + 1 - gi), abs(start[1] + 1 - gj)
+    heap = [(max(di, dj) + diag * min(di, dj), 0.0, first)]  # octile distance: consistent
+    pop, push = heapq.heappop, heapq.heappush
     while heap:
-        _, g, cell = heapq.heappop(heap)
-        if cell == goal:
-            path = [cell]
-            while cell in parent:
-                cell = parent[cell]
-                path.append(cell)
+        _, g, k = pop(heap)
+        if k == target:
+            path = []
+            while k != -1:
+                path.append((k // W - 1, k % W - 1))
+                k = parent[k]
             return path[::-1]
-        if g > cost[cell]:
+        if g > cost[k]:
             continue
-        i, j = cell
-        for di, dj, c in _MOVES:
-            a, b = i + di, j + dj
-            if not (0 <= a < h and 0 <= b < w) or blocked[a, b]:
+        for step, side_i, side_j, c in moves:
+            n = k + step
+            if wall[n] or (side_i and side_j and (wall[k + side_j] or wall[k + side_i])):
                 continue
-            if di and dj and (blocked[i, b] or blocked[a, j]):
-                continue
-            ng = g + c * (1.0 if cost_map is None else cost_map[a, b])
-            if ng < cost.get((a, b), math.inf):
-                cost[(a, b)] = ng
-                parent[(a, b)] = cell
-                heapq.heappush(heap, (ng + heuristic(a, b), ng, (a, b)))
+            ng = g + c * (1.0 if enter is None else enter[n])
+            if ng < cost[n]:
+                cost[n] = ng
+                parent[n] = k
+                a, b = divmod(n, W)
+                di, dj = abs(a - gi), abs(b - gj)
+                push(heap, (ng + (max(di, dj) + diag * min(di, dj)), ng, n))
     return None
 
 
@@ -271,8 +287,23 @@ class MappingPlanner:
         return self._grown[k]
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        self.observe(obs)
+        if self._scan_left > 0:
+            self._scan_left -= 1
+            action = np.array([0.0, 1.0], np.float32)
+        else:
+            action = self._drive(float(obs["pointgoal"][0]))
+        self._last_action = action
+        return action
+
+    def observe(self, obs: dict[str, np.ndarray], last_action: np.ndarray | None = None) -> None:
+        """Dead-reckon the heading through the last action (``last_action``, when someone
+        else drove: :class:`agents.waypoint.PlannerWaypoint`; else the planner's own) and add
+        ``obs``'s depth to the map."""
         from envs.depth_encoding import decode_depth
 
+        if last_action is not None:
+            self._last_action = np.asarray(last_action, np.float32)
         dist, bearing = float(obs["pointgoal"][0]), float(obs["pointgoal"][1])
         if self._goal_w is None:
             self._start_map(dist * np.array([math.cos(bearing), math.sin(bearing)]))
@@ -287,13 +318,17 @@ class MappingPlanner:
         self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))
         self._grown: dict[int, np.ndarray] = {}
 
-        if self._scan_left > 0:
-            self._scan_left -= 1
-            action = np.array([0.0, 1.0], np.float32)
-        else:
-            action = self._drive(dist)
-        self._last_action = action
-        return action
+    def waypoint(self) -> np.ndarray:
+        """The point the planner would steer at now, as the distance (m) and bearing (rad,
+        left positive) from the robot: float32 ``(2,)``. Call after :meth:`observe`."""
+        from envs.nav_world import ROBOT_RADIUS
+
+        self.path_w = self._current_path()
+        d = self._target(self.blocked(ROBOT_RADIUS + self.config.map_resolution)) - self._pos
+        bearing = math.atan2(d[1], d[0]) - self._yaw
+        return np.array(
+            [np.linalg.norm(d), math.atan2(math.sin(bearing), math.cos(bearing))], np.float32
+        )
 
     def _plan(self) -> np.ndarray:
         start, goal = self._cell(self._pos), self._cell(self._goal_w)

@@ -40,6 +40,55 @@ def test_astar_prefers_cheap_cells_and_is_optimal_on_an_open_grid():
     assert not any(1 <= i <= 3 and 1 <= j <= 3 for i, j in path)
 
 
+def _dijkstra_cost(blocked, start, goal, costs) -> float:
+    """The cheapest path's cost by plain Dijkstra over the same moves (no heuristic)."""
+    import heapq
+
+    h, w = blocked.shape
+    best, heap = {start: 0.0}, [(0.0, start)]
+    while heap:
+        g, (i, j) = heapq.heappop(heap)
+        if (i, j) == goal:
+            return g
+        if g > best[(i, j)]:
+            continue
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                a, b = i + di, j + dj
+                if (di, dj) == (0, 0) or not (0 <= a < h and 0 <= b < w) or blocked[a, b]:
+                    continue
+                if di and dj and (blocked[i, b] or blocked[a, j]):
+                    continue
+                ng = g + math.hypot(di, dj) * costs[a, b]
+                if ng < best.get((a, b), math.inf):
+                    best[(a, b)] = ng
+                    heapq.heappush(heap, (ng, (a, b)))
+    return math.inf
+
+
+def test_astar_finds_the_cheapest_path_on_random_grids():
+    rng = np.random.default_rng(0)
+    found = 0
+    for _ in range(30):
+        h, w = (int(v) for v in rng.integers(5, 40, 2))
+        blocked = rng.random((h, w)) < 0.3
+        costs = 1.0 + 3.0 * rng.random((h, w))
+        start = (int(rng.integers(h)), int(rng.integers(w)))
+        goal = (int(rng.integers(h)), int(rng.integers(w)))
+        path = astar(blocked, start, goal, costs)
+        want = _dijkstra_cost(blocked, start, goal, costs) if not blocked[goal] else math.inf
+        if path is None:
+            assert want == math.inf
+            continue
+        found += 1
+        assert path[0] == start and path[-1] == goal
+        steps = np.diff(np.array(path), axis=0)
+        assert np.abs(steps).max() == 1 and not any(blocked[c] for c in path[1:])
+        got = sum(math.hypot(*d) * costs[c] for d, c in zip(steps, path[1:], strict=True))
+        assert got == pytest.approx(want, rel=1e-9)
+    assert found > 10
+
+
 def test_the_map_marks_only_true_obstacles_and_the_pose_is_exact():
     env = make_eval_env(ObsConfig(obs="true-depth", scene_seeds="100", texture_size=16))
     planner = MappingPlanner()
