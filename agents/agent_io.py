@@ -58,9 +58,15 @@ def policy_spaces_env(obs: ObsConfig) -> VecEnv:
 
     from agents.observations import env_kwargs
 
-    env = gym.make(obs.env_id, **env_kwargs(obs, obs.policy_keys))  # builds no scene
+    env = gym.make(obs.env_id, **env_kwargs(obs, (obs.image_key, "pointgoal")))  # no scene
     spaces = (env.observation_space, env.action_space)
     env.close()
+    if obs.waypoint:
+        from gymnasium.spaces import Dict
+
+        from agents.waypoint import WAYPOINT_SPACE
+
+        spaces = (Dict({**spaces[0].spaces, "waypoint": WAYPOINT_SPACE}), spaces[1])
     return DummyVecEnv([lambda: _Spaces(*spaces)])
 
 

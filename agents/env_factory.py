@@ -67,11 +67,15 @@ class _EnvFactory:
             keys: tuple[str, ...] = ("rgb", "pointgoal")
             extra = {"info_depth_true": cfg.pred_scale == "median-true"}
         else:
-            keys, extra = cfg.policy_keys, {}
+            keys, extra = (cfg.image_key, "pointgoal"), {}
         extra = {"terminate_on_collision": bool(cfg.terminate_on_collision), **extra}
         env = gym.make(cfg.env_id, **env_kwargs(cfg, keys, **extra))
         if cfg.obs == "noisy-depth":
             env = _noise(env, cfg, self.seed)
+        if cfg.waypoint:
+            from agents.waypoint import PlannerWaypoint
+
+            env = PlannerWaypoint(env)
         env = Monitor(env, info_keywords=("is_success", "spl", "collisions"))
         env.reset(seed=self.seed)
         env.action_space.seed(self.seed)
@@ -83,6 +87,12 @@ def make_train_env(cfg: ObsConfig, n_envs: int, seed: int, subprocess: bool) -> 
     rank``; predicted depth runs once per step for all of them in this process."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    if cfg.waypoint and cfg.obs == "pred-depth":
+        raise UserError(
+            "--waypoint trains on true-depth or noisy-depth: in training the depth network "
+            "runs batched over all environments, after the planner would need its depth; "
+            "evaluate a waypoint agent on predicted depth with eval-agent instead"
+        )
     fns = [_EnvFactory(cfg, seed + rank) for rank in range(n_envs)]
     venv: VecEnv = SubprocVecEnv(fns, start_method="spawn") if subprocess else DummyVecEnv(fns)
     venv.seed(seed)
@@ -128,4 +138,8 @@ def make_eval_env(
         except ValueError as err:
             env.close()
             raise UserError(str(err)) from None
+    if cfg.waypoint:
+        from agents.waypoint import PlannerWaypoint
+
+        env = PlannerWaypoint(env)
     return env

@@ -16,7 +16,8 @@ class DepthGoalExtractor(BaseFeaturesExtractor):
     Input (after SB3's preprocessing): the image ``(B, C, H, W)`` in [0, 1] (depth: ``d /
     max_depth``; C = 1 for depth, 3 for RGB) and ``pointgoal`` ``(B, 2)`` (metres, radians).
     Output ``(B, cnn_dim + 32)``: the CNN's features and ``(log1p(distance), cos, sin of the
-    bearing)`` through a linear layer. Any image of at least 16 x 16 works (adaptive pooling).
+    bearing)`` of the goal (and of the planner's ``waypoint``, where the space has one)
+    through a linear layer. Any image of at least 16 x 16 works (adaptive pooling).
     """
 
     def __init__(self, observation_space: spaces.Dict, cnn_dim: int = 256) -> None:
@@ -36,9 +37,15 @@ class DepthGoalExtractor(BaseFeaturesExtractor):
             torch.nn.Linear(64 * 3 * 8, cnn_dim),
             torch.nn.ReLU(),
         )
-        self.goal = torch.nn.Sequential(torch.nn.Linear(3, 32), torch.nn.ReLU())
+        self.vectors = (
+            ("pointgoal", "waypoint") if "waypoint" in observation_space.spaces else ("pointgoal",)
+        )
+        self.goal = torch.nn.Sequential(torch.nn.Linear(3 * len(self.vectors), 32), torch.nn.ReLU())
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        dist, bearing = obs["pointgoal"][:, 0], obs["pointgoal"][:, 1]
-        goal = torch.stack([torch.log1p(dist), torch.cos(bearing), torch.sin(bearing)], 1)
+        polar = []
+        for key in self.vectors:
+            dist, bearing = obs[key][:, 0], obs[key][:, 1]
+            polar += [torch.log1p(dist), torch.cos(bearing), torch.sin(bearing)]
+        goal = torch.stack(polar, 1)
         return torch.cat([self.cnn(obs[self.image_key]), self.goal(goal)], 1)

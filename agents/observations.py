@@ -10,8 +10,9 @@ behind ``pred-depth`` ``agents.depth_source``, the policy's feature extractor
 | ``pred-depth`` | BDEdepth's depth from the RGB image (:mod:`envs.wrappers`) | ``rgb`` |
 | ``rgb`` | the RGB image itself | ``rgb`` |
 
-Every kind also sees ``pointgoal`` (distance and bearing to the goal). The policy observation
-holds only those two keys; the evaluation environment (:func:`agents.env_factory.make_eval_env`) keeps ``rgb`` (where a video or the depth network reads it),
+Every kind also sees ``pointgoal`` (distance and bearing to the goal), and with ``waypoint``
+the mapping planner's next waypoint (:mod:`agents.waypoint`). The policy observation holds
+only those keys; the evaluation environment (:func:`agents.env_factory.make_eval_env`) keeps ``rgb`` (where a video or the depth network reads it),
 the delivered ``depth`` and the exact depth (``info["depth_true"]``) for the videos.
 """
 
@@ -77,6 +78,8 @@ class ObsConfig:
     """a collision ends the episode as a failure (default: on in evaluation, as in Habitat's, off in training)"""
     device: str = "cpu"
     """torch device of the depth network"""
+    waypoint: bool = False
+    """the policy also sees the mapping planner's next waypoint (distance, bearing) on the occupancy map it builds from the delivered depth (agents.waypoint; not with --obs pred-depth in training)"""
     depth_fast: bool = True
     """run the depth network channels-last, with bf16 autocast where the device has native bf16 (depth.estimator.FastPath.recommended; about 1 % depth difference)"""
 
@@ -109,6 +112,8 @@ class ObsConfig:
 
             if not torch.cuda.is_available():
                 problems.append("--device cuda: PyTorch sees no CUDA device here; use --device cpu")
+        if self.waypoint and self.obs == "rgb":
+            problems.append("--waypoint maps the depth: choose a depth --obs, not rgb")
         if problems:
             raise UserError("; ".join(problems))
         parse_seeds(self.scene_seeds)
@@ -121,7 +126,7 @@ class ObsConfig:
 
     @property
     def policy_keys(self) -> tuple[str, ...]:
-        return (self.image_key, "pointgoal")
+        return (self.image_key, "pointgoal", *(("waypoint",) if self.waypoint else ()))
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:

@@ -1,0 +1,63 @@
+"""The mapping planner's next waypoint as an observation (``--waypoint``): a learned policy
+that drives on what the planner makes of the depth.
+
+:class:`PlannerWaypoint` runs :class:`~agents.planner.MappingPlanner` beside the policy: every
+observation's depth goes into the planner's occupancy map (registered by dead reckoning
+through the actions the policy took, and the goal vector, as the planner does itself), and
+``obs["waypoint"]`` is the distance and bearing of the point the planner would steer at, on
+the path it plans over that map. Nothing privileged: the waypoint comes from the same depth
+and goal vector the policy sees, so without depth (or with bad depth) the map stays empty
+(or wrong) and the waypoint is the goal's straight line. This is the modular split of
+Active Neural SLAM (a planner on a depth-built map gives short-range goals, a learned local
+policy reaches them), with the map from geometry instead of a learned mapper.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from agents.planner import MappingPlanner, PlannerConfig
+
+WAYPOINT_SPACE = spaces.Box(
+    np.array([0.0, -math.pi], np.float32), np.array([1000.0, math.pi], np.float32)
+)
+
+
+class PlannerWaypoint(gym.Wrapper):
+    """Add ``waypoint`` (distance m, bearing rad; float32 ``(2,)``) to a PointNav env's
+    ``Dict`` observation, from a :class:`MappingPlanner` fed its ``depth`` (uint8) and
+    ``pointgoal``. The depth must be the one the policy gets (wrap after any noise or
+    depth-prediction wrapper)."""
+
+    def __init__(self, env: gym.Env, config: PlannerConfig | None = None) -> None:
+        super().__init__(env)
+        space = env.observation_space
+        if not isinstance(space, spaces.Dict) or not {"depth", "pointgoal"} <= set(space):
+            raise ValueError(
+                "PlannerWaypoint needs the depth and pointgoal observations; got "
+                f"{list(space.spaces) if isinstance(space, spaces.Dict) else space}"
+            )
+        if not (isinstance(env.action_space, spaces.Box) and env.action_space.shape == (2,)):
+            raise ValueError("PlannerWaypoint drives continuous actions (forward, turn)")
+        if space["depth"].dtype != np.uint8:
+            raise ValueError("PlannerWaypoint reads uint8 depth (the default depth_encoding)")
+        self.observation_space = spaces.Dict({**space.spaces, "waypoint": WAYPOINT_SPACE})
+        self.planner = MappingPlanner(config or PlannerConfig(scan=False))
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.planner.reset(self.env)
+        self.planner.observe(obs)
+        return self._with_waypoint(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.planner.observe(obs, last_action=np.asarray(action, np.float32).reshape(2))
+        return self._with_waypoint(obs), reward, terminated, truncated, info
+
+    def _with_waypoint(self, obs: dict) -> dict:
+        return {**obs, "waypoint": self.planner.waypoint()}

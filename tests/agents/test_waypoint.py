@@ -1,0 +1,98 @@
+"""The planner's waypoint as an observation: a controller that only steers at it reaches the
+goal, without depth it is the goal's straight line, and PPO trains and evaluates with it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.env_factory import make_eval_env, make_train_env
+from agents.observations import ObsConfig
+from agents.planner import MappingPlanner, PlannerConfig
+from agents.waypoint import PlannerWaypoint
+from envs.nav_world import ROBOT_RADIUS
+from simdepth.errors import UserError
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+ROOM = dict(rooms="1x1", texture_size=16, max_episode_steps=150, scene_seeds="100")
+
+
+def _steer(waypoint: np.ndarray) -> np.ndarray:
+    """Turn towards the waypoint; drive when facing it."""
+    bearing = float(waypoint[1])
+    turn = float(np.clip(bearing / math.radians(22.5), -1, 1))
+    return np.array([max(0.0, math.cos(bearing)) ** 4, turn], np.float32)
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_steering_at_the_waypoint_reaches_the_goal(seed):
+    env = make_eval_env(ObsConfig(obs="true-depth", waypoint=True, **ROOM))
+    assert isinstance(env, PlannerWaypoint)
+    obs, info = env.reset(seed=seed)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(_steer(obs["waypoint"]))
+        done = terminated or truncated
+    env.close()
+    assert info["is_success"] and info["collisions"] == 0, info
+
+
+def test_the_waypoint_is_the_planners_own_steering_point():
+    # The wrapper's planner, fed the same observations and actions, steers where it points.
+    env = make_eval_env(ObsConfig(obs="true-depth", waypoint=True, **ROOM))
+    obs, _ = env.reset(seed=1)
+    twin = MappingPlanner(PlannerConfig(scan=False))
+    twin.reset(env)
+    for _ in range(12):
+        action = twin(obs)  # the twin's own update and drive, from the same depth
+        pos, yaw = twin.pose()
+        d = twin._target(twin.blocked(ROBOT_RADIUS + twin.config.map_resolution)) - pos
+        bearing = math.atan2(d[1], d[0]) - yaw
+        got = obs["waypoint"]
+        assert got[0] == pytest.approx(np.linalg.norm(d), abs=1e-5)
+        assert math.cos(got[1] - bearing) == pytest.approx(1.0, abs=1e-9)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            break
+    env.close()
+
+
+def test_without_depth_the_waypoint_is_the_goal_line():
+    cfg = ObsConfig(obs="noisy-depth", noise_missing=1.0, waypoint=True, **ROOM)
+    env = make_eval_env(cfg)
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        dist, bearing = obs["pointgoal"]
+        # An empty map: the path runs straight at the goal (to within a map cell's angle).
+        cell = env.planner.config.map_resolution
+        assert abs(math.sin(obs["waypoint"][1] - bearing)) <= 2 * cell / min(1.0, dist) + 1e-6
+        obs, *_ = env.step(np.array([0.0, 0.5], np.float32))
+    env.close()
+
+
+def test_ppo_trains_and_evaluates_on_the_waypoint(tmp_path):
+    from agents.baseline import EvalConfig
+    from agents.eval_agent import evaluate_agent, load_agent
+    from agents.train_agent import AgentConfig, train_agent
+
+    obs = ObsConfig(obs="true-depth", waypoint=True, height=48, width=64, **ROOM)
+    cfg = AgentConfig(out=str(tmp_path / "run"), steps=128, eval_every=0, progress=False,
+                      envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32)  # fmt: skip
+    train_agent(obs, cfg)
+    model, loaded = load_agent(tmp_path / "run")
+    assert set(model.observation_space.spaces) == {"depth", "pointgoal", "waypoint"}
+    assert loaded.waypoint
+    ev = EvalConfig(episodes=1, seed=0, eval_scene_seeds="100", out=str(tmp_path / "ev"),
+                    video_episodes=0, progress=False)  # fmt: skip
+    result = evaluate_agent(tmp_path / "run", ev)
+    assert result["summary"]["episodes"] == 1
+
+
+def test_waypoint_training_on_predicted_depth_is_refused():
+    cfg = ObsConfig(obs="pred-depth", depth_checkpoint="street", waypoint=True, **ROOM)
+    with pytest.raises(UserError, match="true-depth or noisy-depth"):
+        make_train_env(cfg, 1, 0, subprocess=False)
+    with pytest.raises(UserError, match="not rgb"):
+        ObsConfig(obs="rgb", waypoint=True)
