@@ -89,7 +89,7 @@ def new_model(agent: AgentConfig, venv: VecEnv, tensorboard_log: str | None = No
         ent_coef=agent.ent_coef,
         policy_kwargs=dict(
             features_extractor_class=DepthGoalExtractor,
-            features_extractor_kwargs=dict(cnn_dim=agent.cnn_dim),
+            features_extractor_kwargs=dict(cnn_dim=agent.cnn_dim, pool=agent.image_pool),
         ),
         tensorboard_log=tensorboard_log,
         seed=agent.seed,

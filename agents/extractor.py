@@ -17,14 +17,21 @@ class DepthGoalExtractor(BaseFeaturesExtractor):
     max_depth``; C = 1 for depth, 3 for RGB) and ``pointgoal`` ``(B, 2)`` (metres, radians).
     Output ``(B, cnn_dim + 32)``: the CNN's features and ``(log1p(distance), cos, sin of the
     bearing)`` of the goal (and of the planner's ``waypoint``, where the space has one)
-    through a linear layer. Any image of at least 16 x 16 works (adaptive pooling).
+    through a linear layer. ``pool`` > 1: the CNN reads the image pooled by that factor
+    (depth: each block's nearest reading, level 0 being none, so that a thin obstacle is not
+    averaged away). Any image of at least 16 x 16 after pooling works (adaptive pooling).
     """
 
-    def __init__(self, observation_space: spaces.Dict, cnn_dim: int = 256) -> None:
+    def __init__(self, observation_space: spaces.Dict, cnn_dim: int = 256, pool: int = 1) -> None:
         image_key = "depth" if "depth" in observation_space.spaces else "rgb"
-        c = observation_space[image_key].shape[0]
+        c, h, w = observation_space[image_key].shape
+        if pool < 1 or h // pool < 16 or w // pool < 16:
+            raise ValueError(
+                f"--image-pool {pool} leaves the {h}x{w} image smaller than 16x16; use 1 to "
+                f"{max(1, min(h, w) // 16)}"
+            )
         super().__init__(observation_space, features_dim=cnn_dim + 32)
-        self.image_key = image_key
+        self.image_key, self.pool = image_key, int(pool)
         self.cnn = torch.nn.Sequential(
             torch.nn.Conv2d(c, 32, 8, stride=4, padding=2),
             torch.nn.ReLU(),
@@ -48,4 +55,11 @@ class DepthGoalExtractor(BaseFeaturesExtractor):
             dist, bearing = obs[key][:, 0], obs[key][:, 1]
             polar += [torch.log1p(dist), torch.cos(bearing), torch.sin(bearing)]
         goal = torch.stack(polar, 1)
-        return torch.cat([self.cnn(obs[self.image_key]), self.goal(goal)], 1)
+        image = obs[self.image_key]
+        if self.pool > 1:
+            if self.image_key == "depth":  # the nearest reading of each block (0: none)
+                image = torch.where(image > 0, image, torch.ones_like(image))
+                image = -torch.nn.functional.max_pool2d(-image, self.pool, ceil_mode=True)
+            else:
+                image = torch.nn.functional.avg_pool2d(image, self.pool, ceil_mode=True)
+        return torch.cat([self.cnn(image), self.goal(goal)], 1)

@@ -68,6 +68,8 @@ class AgentConfig:
     """entropy bonus"""
     cnn_dim: int = 256
     """features of the image CNN"""
+    image_pool: int = 1
+    """the CNN reads the image pooled by this factor (depth: the nearest reading of each block, so a thin obstacle stays; 4 turns 96x320 into 24x80, 16x less CNN work)"""
     eval_every: int = 5000
     """steps between evaluations (0: none)"""
     eval_episodes: int = 5

@@ -370,18 +370,25 @@ def scatter_plot(
     y_label: str,
     title: str,
     size: tuple[int, int] = (440, 720),
+    joined: bool = False,
 ) -> np.ndarray:
     """Labelled points: ``series`` is ``[(name, [(x, y, label), ...]), ...]``, one colour and
     a legend entry per series, each point marked and its label written beside it (points
-    beyond ``x_max`` are drawn at the right edge with an arrow). Returns RGB ``size``."""
+    beyond ``x_max`` are drawn at the right edge with an arrow); ``joined``: each series'
+    points joined by a line in their order (curves). Returns RGB ``size``."""
     canvas, px = _axes(size, x_max, y_max, x_label, y_label, title)
     for k, (name, points) in enumerate(series):
         colour = SERIES_COLOURS[k % len(SERIES_COLOURS)]
+        if joined:
+            line = [px(min(float(xv), x_max), float(yv)) for xv, yv, _ in points
+                    if math.isfinite(xv) and math.isfinite(yv)]  # fmt: skip
+            if len(line) > 1:
+                cv2.polylines(canvas, [np.array(line, np.int32)], False, colour, 2, cv2.LINE_AA)
         for xv, yv, label in points:
             if not (math.isfinite(xv) and math.isfinite(yv)):
                 continue
             u, v = px(min(float(xv), x_max), float(yv))
-            cv2.circle(canvas, (u, v), 5, colour, -1, cv2.LINE_AA)
+            cv2.circle(canvas, (u, v), 3 if joined else 5, colour, -1, cv2.LINE_AA)
             if xv > x_max:
                 cv2.arrowedLine(canvas, (u - 14, v), (u - 2, v), colour, 1, cv2.LINE_AA)
             if label:

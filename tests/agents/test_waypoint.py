@@ -96,3 +96,28 @@ def test_waypoint_training_on_predicted_depth_is_refused():
         make_train_env(cfg, 1, 0, subprocess=False)
     with pytest.raises(UserError, match="not rgb"):
         ObsConfig(obs="rgb", waypoint=True)
+
+
+def test_the_policy_reads_depth_pooled_to_its_nearest_readings():
+    import torch
+    from gymnasium import spaces
+
+    from agents.extractor import DepthGoalExtractor
+
+    space = spaces.Dict({"depth": spaces.Box(0, 255, (1, 64, 96), np.uint8),
+                         "pointgoal": spaces.Box(-1e3, 1e3, (2,), np.float32)})  # fmt: skip
+    ext = DepthGoalExtractor(space, cnn_dim=8, pool=4)
+    seen = []
+    ext.cnn.register_forward_hook(lambda m, i, o: seen.append(i[0]))
+    depth = torch.full((1, 1, 64, 96), 0.8)
+    depth[..., 10] = 0.2  # a one-pixel pole
+    depth[..., 40:44, 40:44] = 0.0  # a block with no reading at all
+    depth[..., 0, 0] = 0.0  # one missing pixel among readings
+    ext({"depth": depth, "pointgoal": torch.tensor([[2.0, 0.3]])})
+    (pooled,) = seen
+    assert pooled.shape == (1, 1, 16, 24)
+    assert torch.all(pooled[..., 2] == 0.2)  # the pole's column keeps its depth
+    assert pooled[0, 0, 10, 10] == 1.0  # no reading: far, not near
+    assert pooled[0, 0, 0, 0] == 0.8
+    with pytest.raises(ValueError, match="smaller than 16x16"):
+        DepthGoalExtractor(space, pool=8)

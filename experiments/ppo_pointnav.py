@@ -1,0 +1,191 @@
+"""PPO on PointNav with and without depth: learning curves and the fixed-episode evaluation.
+
+For every condition and seed, ``simdepth train-agent`` trains a PPO agent (by default with
+``--waypoint``: the policy sees the mapping planner's next waypoint on the map it builds
+from the delivered depth, beside the depth image and the goal vector; ``--end-to-end`` drops
+it), then ``simdepth eval-agent`` drives the trained agent through the same fixed evaluation
+episodes as the baselines (unseen scenes, collisions end an episode). Conditions:
+
+- ``exact``: the simulator's exact depth (``--obs true-depth``);
+- ``no depth``: every depth pixel dropped (``--obs noisy-depth --noise-missing 1``): the
+  same agent, the same map and planner, with nothing to see.
+
+Writes ``OUT/ppo_pointnav.md`` / ``.json`` (the evaluation per run, and mean and spread over
+the seeds) and ``OUT/ppo_pointnav.png`` (success and SPL of the training episodes against
+environment steps, a curve per run). Every command is printed and run as a subprocess; a
+finished step is skipped and a killed training continues (``--resume``) when run again::
+
+    python experiments/ppo_pointnav.py --seeds 0 1 2 --steps 100000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments.common import SIMDEPTH, write_result  # noqa: E402
+from simdepth.io import markdown_table  # noqa: E402
+
+CONDITIONS = {
+    "exact": ["--obs", "true-depth"],
+    "no depth": ["--obs", "noisy-depth", "--noise-std", "0", "--noise-std-per-m", "0",
+                 "--noise-edge-dropout", "0", "--noise-missing", "1"],
+}  # fmt: skip
+METRICS = ("success_rate", "collision_free_success", "spl", "collisions")
+
+
+def slug(name: str) -> str:
+    return name.replace(" ", "_")
+
+
+def run(cmd: list[str]) -> None:
+    print("+", " ".join(cmd), file=sys.stderr, flush=True)
+    subprocess.run(cmd, check=True)
+
+
+def train(folder: Path, condition: str, seed: int, args) -> None:
+    """Train one agent into ``folder`` (skipped when its model.zip exists; resumed when a
+    last.zip does)."""
+    if (folder / "model.zip").is_file():
+        return
+    cmd = [*SIMDEPTH, "train-agent", *CONDITIONS[condition], "--env-id", args.env_id,
+           "--steps", str(args.steps), "--envs", str(args.envs), "--vec", "dummy",
+           "--max-episode-steps", str(args.max_episode_steps), "--terminate-on-collision",
+           "--eval-every", str(args.eval_every), "--eval-episodes", "10",
+           "--checkpoint-every", "5000", "--seed", str(seed), "--out", str(folder),
+           "--waypoint" if args.waypoint else "--no-waypoint", *args.train_extra]  # fmt: skip
+    if not args.progress:
+        cmd.append("--no-progress")
+    if (folder / "last.zip").is_file():
+        cmd.append("--resume")
+    run(cmd)
+
+
+def evaluate(folder: Path, args) -> dict:
+    """The agent's summary on the fixed evaluation episodes (kept in ``folder/eval50``)."""
+    out = folder / f"eval{args.episodes}"
+    done = out / "results.json"
+    if not done.is_file():
+        cmd = [*SIMDEPTH, "eval-agent", "--agent", str(folder), "--episodes", str(args.episodes),
+               "--seed", str(args.seed), "--eval-scene-seeds", args.scene_seeds,
+               "--video-episodes", "0", "--out", str(out)]  # fmt: skip
+        if not args.progress:
+            cmd.append("--no-progress")
+        run(cmd)
+    return json.loads(done.read_text(encoding="utf-8"))["summary"]
+
+
+def curves(folder: Path) -> dict[str, list[tuple[int, float]]]:
+    """Training-episode success and SPL (SB3's last 100 episodes) after every rollout, from
+    the run's TensorBoard log."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out: dict[str, dict[int, float]] = {"success_rate": {}, "spl": {}}
+    for log in sorted((folder / "tb").glob("*")):
+        acc = EventAccumulator(str(log), size_guidance={"scalars": 0})
+        acc.Reload()
+        for key, tag in (("success_rate", "rollout/success_rate"), ("spl", "rollout/spl")):
+            if tag in acc.Tags()["scalars"]:
+                out[key].update({e.step: e.value for e in acc.Scalars(tag)})  # resumes: last
+    return {k: sorted(v.items()) for k, v in out.items()}
+
+
+def figure(runs: list[dict], title: str) -> np.ndarray:
+    from depth.figures import scatter_plot
+
+    x_max = max([1] + [s for r in runs for s, _ in r["curves"]["success_rate"]])
+    panels = []
+    for key, label in (("success_rate", "success"), ("spl", "SPL")):
+        series = [(f"{r['condition']} seed {r['seed']}",
+                   [(s, v, "") for s, v in r["curves"][key]]) for r in runs]  # fmt: skip
+        panels.append(scatter_plot(series, x_max=x_max, y_max=1.0, joined=True,
+                                   x_label="environment steps", y_label=f"training {label}",
+                                   title=f"{title}: {label} of the training episodes"))  # fmt: skip
+    return np.concatenate(panels, axis=1)
+
+
+def _fmt(v: float, digits: int = 2) -> str:
+    return "–" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def tables(runs: list[dict]) -> str:
+    head = ["condition", "seed", "steps", "success", "collision-free success", "SPL",
+            "collisions / ep."]  # fmt: skip
+    rows = [[r["condition"], str(r["seed"]), str(r["steps"]),
+             *(_fmt(r["eval"][k], 3 if k == "spl" else 2) for k in METRICS)]
+            for r in runs]  # fmt: skip
+    text = "\n".join(markdown_table(head, rows))
+    head = ["condition", "seeds", *("mean ± std " + k for k in ("success", "SPL"))]
+    agg = []
+    for cond in dict.fromkeys(r["condition"] for r in runs):
+        mine = [r["eval"] for r in runs if r["condition"] == cond]
+        cells = [f"{np.mean([m[k] for m in mine]):.2f} ± {np.std([m[k] for m in mine]):.2f}"
+                 for k in ("success_rate", "spl")]  # fmt: skip
+        agg.append([cond, str(len(mine)), *cells])
+    return text + "\n\n" + "\n".join(markdown_table(head, agg))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--env-id", default="SimDepth/PointNav-Indoor-v0", help="environment id")
+    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    p.add_argument("--steps", type=int, default=100_000, help="environment steps per agent")
+    p.add_argument("--envs", type=int, default=4, help="environments per agent (one process)")
+    p.add_argument("--eval-every", type=int, default=10_000, help="train-agent's evaluations")
+    p.add_argument("--episodes", type=int, default=50, help="fixed evaluation episodes")
+    p.add_argument("--seed", type=int, default=1000, help="evaluation episode i: seed + i")
+    p.add_argument("--scene-seeds", default="100-107", help="unseen evaluation scenes")
+    p.add_argument("--max-episode-steps", type=int, default=300, help="time limit, steps")
+    p.add_argument("--end-to-end", dest="waypoint", action="store_false",
+                   help="no planner waypoint: depth and goal vector only")  # fmt: skip
+    p.add_argument("--train-extra", nargs=argparse.REMAINDER, default=[],
+                   help="more train-agent options, last on the line")  # fmt: skip
+    p.add_argument("--out", type=Path, default=Path("runs/ppo_pointnav"), help="output folder")
+    p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.steps, args.episodes, args.eval_every, args.seeds = 128, 1, 0, args.seeds[:1]
+        args.max_episode_steps = 20
+        args.train_extra = [*args.train_extra, "--height", "48", "--width", "64",
+                            "--texture-size", "16", "--n-steps", "32", "--batch-size", "32",
+                            "--n-epochs", "1", "--cnn-dim", "32"]  # fmt: skip
+    runs = []
+    for cond in args.conditions:
+        for seed in args.seeds:
+            folder = args.out / f"{slug(cond)}__seed{seed}"
+            train(folder, cond, seed, args)
+            summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+            runs.append({"condition": cond, "seed": seed, "run": str(folder),
+                         "steps": summary["steps"], "minutes": summary["seconds"] / 60,
+                         "eval": evaluate(folder, args), "curves": curves(folder)})  # fmt: skip
+    from depth.figures import write_png
+
+    kind = "waypoint" if args.waypoint else "end-to-end"
+    title = f"PPO ({kind}), {args.env_id.split('/')[-1]}"
+    write_png(args.out / "ppo_pointnav.png", figure(runs, title))
+    text = (
+        f"{title}: {args.steps} environment steps per agent, evaluated on {args.episodes} "
+        f"fixed episodes (seed {args.seed}, scenes {args.scene_seeds}), collisions end an "
+        f"episode.\n\n{tables(runs)}\n\n![learning curves](ppo_pointnav.png)\n"
+    )
+    write_result(
+        args.out,
+        "ppo_pointnav",
+        text,
+        {"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs},
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
