@@ -360,7 +360,7 @@ class MappingPlanner:
             near = int(np.argmin(np.linalg.norm(path - self._pos, axis=1)))
             rest = path[near:]
             if np.linalg.norm(rest[0] - self._pos) < 2 * self.config.map_resolution:
-                cells = np.array([self._cell(p) for p in rest[:-1]]).reshape(-1, 2)
+                cells = np.array([self._cell(p) for p in rest[:-1]], int).reshape(-1, 2)
                 if not self.blocked()[cells[:, 0], cells[:, 1]].any():
                     return rest
         self._since_plan = 0

@@ -121,3 +121,16 @@ def test_the_policy_reads_depth_pooled_to_its_nearest_readings():
     assert pooled[0, 0, 0, 0] == 0.8
     with pytest.raises(ValueError, match="smaller than 16x16"):
         DepthGoalExtractor(space, pool=8)
+
+
+def test_a_path_down_to_its_last_point_is_kept():
+    # Only the goal left, beside the robot: the check of the path ahead has no cells to check
+    # (an empty index array once raised IndexError here).
+    env = make_eval_env(ObsConfig(obs="true-depth", waypoint=True, **ROOM))
+    env.reset(seed=0)
+    planner = env.planner
+    pos, _ = planner.pose()
+    planner.path_w = pos[None] + np.array([[0.05, 0.0]])
+    planner._since_plan, planner._no_path = 0, False
+    assert planner.waypoint()[0] == pytest.approx(0.05, abs=1e-6)
+    env.close()
