@@ -62,6 +62,10 @@ class PlannerConfig:
     """the relative depth error the floor test allows for: a point counts as floor up to
     ``min_height`` plus what an error of this fraction of its depth can lift it by (0 for
     exact depth; about the depth's AbsRel for noisy or predicted depth)"""
+    depth_filter: int = 0
+    """median filter of the depth image before it is mapped, pixels (odd; 0: none): depth
+    noise independent from pixel to pixel lifts floor points into obstacles and scatters
+    walls into gaps; a median keeps edges, but removes objects thinner than half of it"""
     map_margin: float = 8.0
     """the map reaches this far beyond the start-goal distance around the start, m"""
     clearance: float = 0.15
@@ -107,6 +111,19 @@ class PlannerConfig:
     scan: bool = True
     """turn a full circle on the spot before driving, mapping the surroundings (turning adds
     nothing to the path length that SPL counts)"""
+
+    def __post_init__(self) -> None:
+        from simdepth.errors import UserError
+
+        if self.depth_filter not in (0, 1) and (
+            self.depth_filter < 3 or self.depth_filter % 2 == 0
+        ):
+            raise UserError(
+                f"--depth-filter must be 0 (none) or an odd number of pixels >= 3, got "
+                f"{self.depth_filter}"
+            )
+        if self.depth_error < 0:
+            raise UserError(f"--depth-error must be >= 0, got {self.depth_error}")
 
 
 def astar(
@@ -313,8 +330,11 @@ class MappingPlanner:
         ang = self._yaw + bearing
         self._pos = self._goal_w - dist * np.array([math.cos(ang), math.sin(ang)])
 
-        depth = decode_depth(obs["depth"], "uint8", self._sensor.max_depth)
-        depth[obs["depth"][..., 0] == 0] = 0.0  # level 0: a dropped reading
+        levels = obs["depth"][..., 0]
+        if self.config.depth_filter > 1:
+            levels = cv2.medianBlur(np.ascontiguousarray(levels), self.config.depth_filter)
+        depth = decode_depth(levels[..., None], "uint8", self._sensor.max_depth)
+        depth[levels == 0] = 0.0  # level 0: a dropped reading
         self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))
         self._grown: dict[int, np.ndarray] = {}
 

@@ -97,6 +97,7 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
     from agents.depth_source import load_depth_source
     from agents.observations import ObsConfig
+    from agents.planner import PlannerConfig
     from simdepth.errors import UserError
     from simdepth.io import atomic_write_json
 
@@ -104,7 +105,8 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     settings = {k: getattr(args, k) for k in SETTINGS} | {"obs": cond.obs}
     if done.is_file():  # kept from an earlier run, if that ran these very episodes
         row = json.loads(done.read_text(encoding="utf-8"))
-        if row.get("settings") == settings:
+        kept = {**PLANNER_DEFAULTS, **row.get("settings", {})}  # rows from before the knobs
+        if kept == settings:
             return row
     obs = ObsConfig(env_id=args.env_id, height=args.height, width=args.width,
                     max_episode_steps=args.max_episode_steps, texture_size=args.texture_size,
@@ -118,7 +120,9 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
             raise SystemExit(f"{cond.name}: {err}") from None
     ev = EvalConfig(episodes=args.episodes, seed=args.seed, eval_scene_seeds=args.scene_seeds,
                     video_episodes=0, progress=args.progress)  # fmt: skip
-    result = evaluate_baseline(obs, ev, GapFollowerConfig(), source=source, policy=policy)
+    planner = PlannerConfig(depth_filter=args.depth_filter, depth_error=args.depth_error)
+    result = evaluate_baseline(obs, ev, GapFollowerConfig(), source=source, policy=policy,
+                               planner=planner)  # fmt: skip
     row = {"condition": cond.name, "family": cond.family, "policy": policy,
            **{k: result["summary"][k] for k in SUMMARY}, "settings": settings}  # fmt: skip
     folder.mkdir(parents=True, exist_ok=True)
@@ -127,8 +131,11 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
 
 
 SETTINGS = ("env_id", "episodes", "seed", "scene_seeds", "height", "width",
-            "max_episode_steps", "texture_size", "start_clearance")  # fmt: skip
-"""What makes a condition's episodes: a kept result is reused only where these agree."""
+            "max_episode_steps", "texture_size", "start_clearance", "depth_filter",
+            "depth_error")  # fmt: skip
+"""What makes a condition's episodes and the planner: a kept result is reused only where
+these agree."""
+PLANNER_DEFAULTS = {"depth_filter": 0, "depth_error": 0.0}
 SUMMARY = ("episodes", "success_rate", "collision_free_success", "spl", "collisions",
            "depth_abs_rel", "depth_coverage", "steps_per_s")  # fmt: skip
 
@@ -190,6 +197,10 @@ def main(argv=None) -> int:
     p.add_argument(
         "--start-clearance", type=float, default=0.0, help="starts this far from obstacles, m"
     )
+    p.add_argument("--depth-filter", type=int, default=0,
+                   help="planner: median filter of the depth, pixels (0: none)")  # fmt: skip
+    p.add_argument("--depth-error", type=float, default=0.0,
+                   help="planner: relative depth error its floor test allows for")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("runs/depth_vs_task"), help="output folder")
     p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
@@ -226,7 +237,8 @@ def main(argv=None) -> int:
     text = (
         f"Depth against task success: {args.env_id}, {args.episodes} fixed episodes (seed "
         f"{args.seed}, scenes {args.scene_seeds}), collisions end an episode, camera "
-        f"{args.width}x{args.height}.\n\n{table(rows)}\n\n![depth vs task](depth_vs_task.png)\n"
+        f"{args.width}x{args.height}; planner depth filter {args.depth_filter} px, depth "
+        f"error allowed {args.depth_error:g}.\n\n{table(rows)}\n\n![depth vs task](depth_vs_task.png)\n"
     )
     from depth.figures import write_png
 
