@@ -11,6 +11,7 @@ import pytest
 from agents.env_factory import make_eval_env
 from agents.observations import ObsConfig
 from agents.planner import MappingPlanner, PlannerConfig, astar
+from simdepth.errors import UserError
 
 
 def _length(path) -> float:
@@ -239,6 +240,36 @@ def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
     assert occupied[0.0] > 2 * int(exact._occupied.sum()), occupied
     # (the obstacles' own points come nearer too: a few cells more than on exact depth)
     assert occupied[0.12] < 1.2 * int(exact._occupied.sum())
+
+
+def test_a_median_filter_keeps_noisy_depth_off_the_floor():
+    from envs.depth_encoding import decode_depth, encode_depth
+
+    env = make_eval_env(ObsConfig(obs="true-depth", rooms="1x1", scene_seeds="100",
+                                  texture_size=16))  # fmt: skip
+    obs, _ = env.reset(seed=0)
+    exact = MappingPlanner()
+    exact.reset(env)
+    exact(obs)
+    truth = int(exact._occupied.sum())
+    # Noise of 5 % of the depth, independent per pixel (the noisy-depth sensor's kind).
+    depth = decode_depth(obs["depth"], "uint8", exact._sensor.max_depth)
+    rng = np.random.default_rng(0)
+    noisy = depth * (1 + 0.05 * rng.standard_normal(depth.shape)).astype(np.float32)
+    noisy_obs = dict(obs, depth=encode_depth(noisy, "uint8", exact._sensor.max_depth))
+    occupied = {}
+    for filt in (0, 5):
+        mapper = MappingPlanner(PlannerConfig(depth_filter=filt, depth_error=0.1))
+        mapper.reset(env)
+        mapper(noisy_obs)
+        occupied[filt] = int(mapper._occupied.sum())
+    env.close()
+    # Without the filter lifted floor points pave the room (4x the true cells in one frame);
+    # the filter takes away most of the false cells (measured: 384 and 145 against 89).
+    assert occupied[0] > 3 * truth, (occupied, truth)
+    assert occupied[5] - truth < 0.25 * (occupied[0] - truth), (occupied, truth)
+    with pytest.raises(UserError, match="odd number"):
+        PlannerConfig(depth_filter=4)
 
 
 @pytest.mark.parametrize("min_target", [0.0, 0.25])
