@@ -205,12 +205,26 @@ def test_the_proximity_cost_keeps_paths_off_obstacles(proximity_cost):
         assert gap > 0.65
 
 
-def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
-    from envs.depth_encoding import decode_depth, encode_depth
-
+def _room_view():
+    """The open test room and its first view (episode 0)."""
     env = make_eval_env(ObsConfig(obs="true-depth", rooms="1x1", scene_seeds="100",
                                   texture_size=16))  # fmt: skip
     obs, _ = env.reset(seed=0)
+    return env, obs
+
+
+def _occupied_after(env, obs, **config) -> int:
+    """Obstacle cells of a planner's map (``config``) after the one frame ``obs``."""
+    mapper = MappingPlanner(PlannerConfig(**config))
+    mapper.reset(env)
+    mapper(obs)
+    return int(mapper._occupied.sum())
+
+
+def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
+    from envs.depth_encoding import decode_depth, encode_depth
+
+    env, obs = _room_view()
     planner = MappingPlanner()
     planner.reset(env)
     sensor = planner._sensor
@@ -227,42 +241,27 @@ def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
 
     # The planner maps with it: the shrunk floor paves its map unless --depth-error allows it.
     shrunk = dict(obs, depth=encode_depth(0.9 * depth, "uint8", sensor.max_depth))
-    occupied = {}
-    for error in (0.0, 0.12):
-        mapper = MappingPlanner(PlannerConfig(depth_error=error))
-        mapper.reset(env)
-        mapper(shrunk)
-        occupied[error] = int(mapper._occupied.sum())
-    exact = MappingPlanner()
-    exact.reset(env)
-    exact(obs)
+    occupied = {e: _occupied_after(env, shrunk, depth_error=e) for e in (0.0, 0.12)}
+    truth = _occupied_after(env, obs)
     env.close()
-    assert occupied[0.0] > 2 * int(exact._occupied.sum()), occupied
+    assert occupied[0.0] > 2 * truth, occupied
     # (the obstacles' own points come nearer too: a few cells more than on exact depth)
-    assert occupied[0.12] < 1.2 * int(exact._occupied.sum())
+    assert occupied[0.12] < 1.2 * truth
 
 
 def test_a_median_filter_keeps_noisy_depth_off_the_floor():
     from envs.depth_encoding import decode_depth, encode_depth
 
-    env = make_eval_env(ObsConfig(obs="true-depth", rooms="1x1", scene_seeds="100",
-                                  texture_size=16))  # fmt: skip
-    obs, _ = env.reset(seed=0)
-    exact = MappingPlanner()
-    exact.reset(env)
-    exact(obs)
-    truth = int(exact._occupied.sum())
+    env, obs = _room_view()
+    truth = _occupied_after(env, obs)
     # Noise of 5 % of the depth, independent per pixel (the noisy-depth sensor's kind).
-    depth = decode_depth(obs["depth"], "uint8", exact._sensor.max_depth)
+    far = env.unwrapped.max_depth
+    depth = decode_depth(obs["depth"], "uint8", far)
     rng = np.random.default_rng(0)
     noisy = depth * (1 + 0.05 * rng.standard_normal(depth.shape)).astype(np.float32)
-    noisy_obs = dict(obs, depth=encode_depth(noisy, "uint8", exact._sensor.max_depth))
-    occupied = {}
-    for filt in (0, 5):
-        mapper = MappingPlanner(PlannerConfig(depth_filter=filt, depth_error=0.1))
-        mapper.reset(env)
-        mapper(noisy_obs)
-        occupied[filt] = int(mapper._occupied.sum())
+    noisy_obs = dict(obs, depth=encode_depth(noisy, "uint8", far))
+    occupied = {f: _occupied_after(env, noisy_obs, depth_filter=f, depth_error=0.1)
+                for f in (0, 5)}  # fmt: skip
     env.close()
     # Without the filter lifted floor points pave the room (4x the true cells in one frame);
     # the filter takes away most of the false cells (measured: 384 and 145 against 89).
