@@ -90,6 +90,7 @@ def new_model(agent: AgentConfig, venv: VecEnv, tensorboard_log: str | None = No
         policy_kwargs=dict(
             features_extractor_class=DepthGoalExtractor,
             features_extractor_kwargs=dict(cnn_dim=agent.cnn_dim, pool=agent.image_pool),
+            log_std_init=agent.log_std_init,
         ),
         tensorboard_log=tensorboard_log,
         seed=agent.seed,

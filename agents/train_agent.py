@@ -66,6 +66,8 @@ class AgentConfig:
     """PPO clip range"""
     ent_coef: float = 0.0
     """entropy bonus"""
+    log_std_init: float = 0.0
+    """initial log standard deviation of the Gaussian policy's actions (0: SB3's default, std 1 over actions in [-1, 1], near random driving; -1: std 0.37)"""
     cnn_dim: int = 256
     """features of the image CNN"""
     image_pool: int = 1

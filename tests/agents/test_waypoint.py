@@ -79,11 +79,15 @@ def test_ppo_trains_and_evaluates_on_the_waypoint(tmp_path):
 
     obs = ObsConfig(obs="true-depth", waypoint=True, height=48, width=64, **ROOM)
     cfg = AgentConfig(out=str(tmp_path / "run"), steps=128, eval_every=0, progress=False,
-                      envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32)  # fmt: skip
+                      envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32,
+                      log_std_init=-1.0, image_pool=2)  # fmt: skip
     train_agent(obs, cfg)
     model, loaded = load_agent(tmp_path / "run")
     assert set(model.observation_space.spaces) == {"depth", "pointgoal", "waypoint"}
     assert loaded.waypoint
+    # The Gaussian's log std starts where asked (two minibatch steps move it a little).
+    assert model.policy.log_std.detach().mean().item() == pytest.approx(-1.0, abs=0.05)
+    assert model.policy.features_extractor.pool == 2
     ev = EvalConfig(episodes=1, seed=0, eval_scene_seeds="100", out=str(tmp_path / "ev"),
                     video_episodes=0, progress=False)  # fmt: skip
     result = evaluate_agent(tmp_path / "run", ev)
