@@ -52,6 +52,25 @@ _MOVES = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
           (1, 1, math.sqrt(2))]  # fmt: skip
 
 
+def masked_median(levels: np.ndarray, k: int) -> np.ndarray:
+    """The ``k`` x ``k`` median of uint8 depth ``levels`` (H, W) over the readings only (level
+    0: none), edges replicated; a pixel without a reading keeps none. Where every pixel has
+    one it is OpenCV's ``medianBlur`` (and runs as that); with dropped pixels in a window the
+    median of the rest, not one pulled towards the zeros (towards near depth)."""
+    levels = np.ascontiguousarray(levels)
+    if levels.all():
+        return cv2.medianBlur(levels, k)
+    h, w = levels.shape
+    window = np.lib.stride_tricks.sliding_window_view(np.pad(levels, k // 2, mode="edge"), (k, k))
+    window = window.reshape(h, w, k * k)
+    n = np.count_nonzero(window, axis=-1)
+    # Sorted, the zeros come first: the readings' median sits n // 2 places past them.
+    rank = np.minimum(k * k - n + np.maximum(n - 1, 0) // 2, k * k - 1)
+    out = np.take_along_axis(np.sort(window, axis=-1), rank[..., None], -1)[..., 0]
+    out[levels == 0] = 0
+    return out
+
+
 @dataclass
 class PlannerConfig:
     """Knobs of the mapping planner."""
@@ -63,9 +82,10 @@ class PlannerConfig:
     ``min_height`` plus what an error of this fraction of its depth can lift it by (0 for
     exact depth; about the depth's AbsRel for noisy or predicted depth)"""
     depth_filter: int = 0
-    """median filter of the depth image before it is mapped, pixels (odd; 0: none): depth
-    noise independent from pixel to pixel lifts floor points into obstacles and scatters
-    walls into gaps; a median keeps edges, but removes objects thinner than half of it"""
+    """median filter of the depth image before it is mapped, pixels (odd; 0: none), over the
+    readings only (:func:`masked_median`): depth noise independent from pixel to pixel lifts
+    floor points into obstacles and scatters walls into gaps; a median keeps edges, but
+    removes objects thinner than half of it"""
     map_margin: float = 8.0
     """the map reaches this far beyond the start-goal distance around the start, m"""
     clearance: float = 0.15
@@ -332,7 +352,7 @@ class MappingPlanner:
 
         levels = obs["depth"][..., 0]
         if self.config.depth_filter > 1:
-            levels = cv2.medianBlur(np.ascontiguousarray(levels), self.config.depth_filter)
+            levels = masked_median(levels, self.config.depth_filter)
         depth = decode_depth(levels[..., None], "uint8", self._sensor.max_depth)
         depth[levels == 0] = 0.0  # level 0: a dropped reading
         self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))

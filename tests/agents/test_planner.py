@@ -283,3 +283,21 @@ def test_the_robot_steers_at_a_point_that_gives_a_heading(min_target):
     target = planner._target(np.ones_like(planner._occupied))
     expected = planner.path_w[0] if min_target == 0 else planner.path_w[1]
     assert np.array_equal(target, expected)
+
+
+def test_the_masked_median_ignores_dropped_readings():
+    import cv2
+
+    from agents.planner import masked_median
+
+    rng = np.random.default_rng(0)
+    levels = rng.integers(1, 256, (24, 40)).astype(np.uint8)
+    assert np.array_equal(masked_median(levels, 5), cv2.medianBlur(levels, 5))
+    flat = np.full((24, 40), 100, np.uint8)
+    dropped = rng.random(flat.shape) < 0.6  # most readings gone
+    flat[dropped] = 0
+    out = masked_median(flat, 5)
+    # The readings' median is 100 wherever there is one; OpenCV's would pull it to 0.
+    assert (out[~dropped] == 100).all() and (out[dropped] == 0).all()
+    assert (cv2.medianBlur(flat, 5)[~dropped] == 0).any()
+    assert not masked_median(np.zeros((8, 8), np.uint8), 3).any()
