@@ -75,7 +75,7 @@ class _EnvFactory:
         if cfg.waypoint:
             from agents.waypoint import PlannerWaypoint
 
-            env = PlannerWaypoint(env)
+            env = PlannerWaypoint(env, shield=cfg.shield)
         env = Monitor(env, info_keywords=("is_success", "spl", "collisions"))
         env.reset(seed=self.seed)
         env.action_space.seed(self.seed)
@@ -141,5 +141,5 @@ def make_eval_env(
     if cfg.waypoint:
         from agents.waypoint import PlannerWaypoint
 
-        env = PlannerWaypoint(env)
+        env = PlannerWaypoint(env, shield=cfg.shield)
     return env

@@ -80,6 +80,8 @@ class ObsConfig:
     """torch device of the depth network"""
     waypoint: bool = False
     """the policy also sees the mapping planner's next waypoint (distance, bearing) on the occupancy map it builds from the delivered depth (agents.waypoint; not with --obs pred-depth in training)"""
+    shield: bool = False
+    """with --waypoint: a forward command the planner's step check refuses (into its mapped obstacles grown by the robot's radius) is driven as a turn on the spot"""
     depth_fast: bool = True
     """run the depth network channels-last, with bf16 autocast where the device has native bf16 (depth.estimator.FastPath.recommended; about 1 % depth difference)"""
 
@@ -112,6 +114,8 @@ class ObsConfig:
 
             if not torch.cuda.is_available():
                 problems.append("--device cuda: PyTorch sees no CUDA device here; use --device cpu")
+        if self.shield and not self.waypoint:
+            problems.append("--shield is the waypoint planner's step check: add --waypoint")
         if self.waypoint and self.obs == "rgb":
             problems.append("--waypoint maps the depth: choose a depth --obs, not rgb")
         if problems:

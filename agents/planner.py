@@ -446,6 +446,25 @@ class MappingPlanner:
                 target = self.path_w[k]
         return target
 
+    def refuses(self, speed: float) -> bool:
+        """Whether the step check refuses a forward step of ``speed`` (times the step length)
+        from the pose of the last :meth:`observe`: the straight step enters the mapped
+        obstacles grown by the robot's radius and half a cell, coming nearer to them."""
+        from envs.nav_world import ROBOT_RADIUS
+
+        if speed <= 0:
+            return False
+        ahead = self._pos + speed * self._sensor.step_forward * np.array(
+            [math.cos(self._yaw), math.sin(self._yaw)]
+        )
+        # A map cell stands for a point anywhere in it: after `held_steps` refusals in a row
+        # (a gap that the cells make narrower than it is), the robot's radius alone counts.
+        margin = 0.0 if self._held >= self.config.held_steps else 0.5 * self.config.map_resolution
+        touch = self.blocked(ROBOT_RADIUS + margin)
+        # A robot already that close (an obstacle seen late, beside it) may still step away.
+        into = not self._segment_free(self._pos, ahead, touch)
+        return into and self._clearance(ahead) < self._clearance(self._pos)
+
     def _drive(self, dist: float) -> np.ndarray:
         from envs.nav_world import ROBOT_RADIUS
 
@@ -465,19 +484,7 @@ class MappingPlanner:
         speed *= math.cos(error) ** 2
         # Never drive into a mapped obstacle: where the step would end on one (the robot's
         # radius grown by half a cell), turn on the spot instead.
-        ahead = self._pos + speed * self._sensor.step_forward * np.array(
-            [math.cos(self._yaw), math.sin(self._yaw)]
-        )
-        # A map cell stands for a point anywhere in it: after `held_steps` refusals in a row
-        # (a gap that the cells make narrower than it is), the robot's radius alone counts.
-        margin = 0.0 if self._held >= cfg.held_steps else 0.5 * cfg.map_resolution
-        touch = self.blocked(ROBOT_RADIUS + margin)
-        # A robot already that close (an obstacle seen late, beside it) may still step away.
-        if (
-            speed > 0
-            and not self._segment_free(self._pos, ahead, touch)
-            and self._clearance(ahead) < self._clearance(self._pos)
-        ):
+        if self.refuses(speed):
             self._held += 1
             return np.array(
                 [0.0, turn if abs(turn) > 0.1 else math.copysign(1.0, turn)], np.float32

@@ -31,9 +31,13 @@ class PlannerWaypoint(gym.Wrapper):
     """Add ``waypoint`` (distance m, bearing rad; float32 ``(2,)``) to a PointNav env's
     ``Dict`` observation, from a :class:`MappingPlanner` fed its ``depth`` (uint8) and
     ``pointgoal``. The depth must be the one the policy gets (wrap after any noise or
-    depth-prediction wrapper)."""
+    depth-prediction wrapper). ``shield``: a forward command that the planner's own step
+    check refuses (into the mapped obstacles grown by the robot's radius) is driven as a
+    turn on the spot, as the planner drives it (safe RL's shielding)."""
 
-    def __init__(self, env: gym.Env, config: PlannerConfig | None = None) -> None:
+    def __init__(
+        self, env: gym.Env, config: PlannerConfig | None = None, shield: bool = False
+    ) -> None:
         super().__init__(env)
         space = env.observation_space
         if not isinstance(space, spaces.Dict) or not {"depth", "pointgoal"} <= set(space):
@@ -47,6 +51,7 @@ class PlannerWaypoint(gym.Wrapper):
             raise ValueError("PlannerWaypoint reads uint8 depth (the default depth_encoding)")
         self.observation_space = spaces.Dict({**space.spaces, "waypoint": WAYPOINT_SPACE})
         self.planner = MappingPlanner(config or PlannerConfig(scan=False))
+        self.shield = shield
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -55,8 +60,11 @@ class PlannerWaypoint(gym.Wrapper):
         return self._with_waypoint(obs), info
 
     def step(self, action):
+        action = np.clip(np.asarray(action, np.float32).reshape(2), -1.0, 1.0)
+        if self.shield and self.planner.refuses(float(action[0])):
+            action = np.array([0.0, action[1]], np.float32)  # turn on the spot instead
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self.planner.observe(obs, last_action=np.asarray(action, np.float32).reshape(2))
+        self.planner.observe(obs, last_action=action)
         return self._with_waypoint(obs), reward, terminated, truncated, info
 
     def _with_waypoint(self, obs: dict) -> dict:

@@ -138,3 +138,21 @@ def test_a_path_down_to_its_last_point_is_kept():
     planner._since_plan, planner._no_path = 0, False
     assert planner.waypoint()[0] == pytest.approx(0.05, abs=1e-6)
     env.close()
+
+
+@pytest.mark.parametrize("shield", [False, True])
+def test_the_shield_keeps_a_robot_driving_at_a_wall_off_it(shield):
+    cfg = ObsConfig(obs="true-depth", waypoint=True, shield=shield, terminate_on_collision=False,
+                    **ROOM)  # fmt: skip
+    env = make_eval_env(cfg)
+    env.reset(seed=0)
+    collisions = 0
+    for _ in range(60):  # full speed ahead, whatever is there
+        _, _, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
+        collisions = info["collisions"]
+        if terminated or truncated:
+            break
+    env.close()
+    assert (collisions == 0) if shield else (collisions > 0)
+    with pytest.raises(UserError, match="add --waypoint"):
+        ObsConfig(shield=True)
