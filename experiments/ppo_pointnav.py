@@ -176,7 +176,8 @@ def main(argv=None) -> int:
     text = (
         f"{title}: {args.steps} environment steps per agent, evaluated on {args.episodes} "
         f"fixed episodes (seed {args.seed}, scenes {args.scene_seeds}), collisions end an "
-        f"episode.\n\n{tables(runs)}\n\n![learning curves](ppo_pointnav.png)\n"
+        f"episode; train-agent options beyond the defaults: "
+        f"`{' '.join(args.train_extra) or 'none'}`.\n\n{tables(runs)}\n\n![learning curves](ppo_pointnav.png)\n"
     )
     write_result(
         args.out,
