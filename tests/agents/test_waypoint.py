@@ -156,3 +156,34 @@ def test_the_shield_keeps_a_robot_driving_at_a_wall_off_it(shield):
     assert (collisions == 0) if shield else (collisions > 0)
     with pytest.raises(UserError, match="add --waypoint"):
         ObsConfig(shield=True)
+
+
+def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / "ppo"
+    argv = [sys.executable, "experiments/ppo_pointnav.py", "--quick", "--no-progress",
+            "--out", str(out)]  # fmt: skip
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    r = subprocess.run(argv, cwd=root, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    runs = json.loads((out / "ppo_pointnav.json").read_text())["runs"]
+    assert [x["condition"] for x in runs] == ["exact", "no depth"]
+    for x in runs:
+        assert x["steps"] >= 128 and x["eval"]["episodes"] == 1
+        assert x["curves"]["success_rate"]  # read back from the run's TensorBoard log
+    blind = json.loads((out / "no_depth__seed0" / "config.json").read_text())["obs"]
+    assert blind["obs"] == "noisy-depth" and blind["noise_missing"] == 1.0 and blind["waypoint"]
+    assert (out / "ppo_pointnav.png").is_file()
+    assert "| exact | 0 |" in (out / "ppo_pointnav.md").read_text()
+    # Run again, it trains and evaluates nothing anew.
+    kept = {p: p.stat().st_mtime_ns for p in out.rglob("*.zip")}
+    r = subprocess.run(argv, cwd=root, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "train-agent" not in r.stderr and "eval-agent" not in r.stderr
+    assert kept == {p: p.stat().st_mtime_ns for p in out.rglob("*.zip")}
