@@ -56,7 +56,8 @@ def masked_median(levels: np.ndarray, k: int) -> np.ndarray:
     """The ``k`` x ``k`` median of uint8 depth ``levels`` (H, W) over the readings only (level
     0: none), edges replicated; a pixel without a reading keeps none. Where every pixel has
     one it is OpenCV's ``medianBlur`` (and runs as that); with dropped pixels in a window the
-    median of the rest, not one pulled towards the zeros (towards near depth)."""
+    median of the rest, not one pulled towards the zeros (towards near depth), and where
+    fewer than half of the window have a reading, the pixel's own."""
     levels = np.ascontiguousarray(levels)
     if levels.all():
         return cv2.medianBlur(levels, k)
@@ -67,6 +68,10 @@ def masked_median(levels: np.ndarray, k: int) -> np.ndarray:
     # Sorted, the zeros come first: the readings' median sits n // 2 places past them.
     rank = np.minimum(k * k - n + np.maximum(n - 1, 0) // 2, k * k - 1)
     out = np.take_along_axis(np.sort(window, axis=-1), rank[..., None], -1)[..., 0]
+    # A median of a few scattered readings is one of them picked by rank: keep the pixel's
+    # own reading where less than half of its window has one.
+    sparse = n < (k * k + 1) // 2
+    out[sparse] = levels[sparse]
     out[levels == 0] = 0
     return out
 

@@ -301,3 +301,10 @@ def test_the_masked_median_ignores_dropped_readings():
     assert (out[~dropped] == 100).all() and (out[dropped] == 0).all()
     assert (cv2.medianBlur(flat, 5)[~dropped] == 0).any()
     assert not masked_median(np.zeros((8, 8), np.uint8), 3).any()
+    # Sparse readings are kept as they are; a dense window takes its readings' median.
+    sparse = np.zeros((9, 9), np.uint8)
+    sparse[4, 4], sparse[4, 5] = 50, 200
+    assert masked_median(sparse, 5)[4, 4] == 50 and masked_median(sparse, 5)[4, 5] == 200
+    dense = np.full((9, 9), 100, np.uint8)
+    dense[4, 4], dense[0, :] = 250, 0
+    assert masked_median(dense, 5)[4, 4] == 100
