@@ -32,8 +32,9 @@ class PlannerWaypoint(gym.Wrapper):
     ``Dict`` observation, from a :class:`MappingPlanner` fed its ``depth`` (uint8) and
     ``pointgoal``. The depth must be the one the policy gets (wrap after any noise or
     depth-prediction wrapper). ``shield``: a forward command that the planner's own step
-    check refuses (into the mapped obstacles grown by the robot's radius) is driven as a
-    turn on the spot, as the planner drives it (safe RL's shielding)."""
+    check refuses (into the mapped obstacles grown by the robot's radius), and any backward
+    one (the camera does not see behind), is driven as a turn on the spot, as the planner
+    drives it (safe RL's shielding)."""
 
     def __init__(
         self, env: gym.Env, config: PlannerConfig | None = None, shield: bool = False
@@ -61,7 +62,8 @@ class PlannerWaypoint(gym.Wrapper):
 
     def step(self, action):
         action = np.clip(np.asarray(action, np.float32).reshape(2), -1.0, 1.0)
-        if self.shield and self.planner.refuses(float(action[0])):
+        # Backwards is blind (the camera looks ahead): the shield allows no reversing either.
+        if self.shield and (action[0] < 0 or self.planner.refuses(float(action[0]))):
             action = np.array([0.0, action[1]], np.float32)  # turn on the spot instead
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.planner.observe(obs, last_action=action)

@@ -154,6 +154,12 @@ def test_the_shield_keeps_a_robot_driving_at_a_wall_off_it(shield):
             break
     env.close()
     assert (collisions == 0) if shield else (collisions > 0)
+    if shield:  # nor does it reverse, blind, into what is behind
+        env = make_eval_env(cfg)
+        env.reset(seed=0)
+        _, _, _, _, info = env.step(np.array([-1.0, 0.3], np.float32))
+        assert info["path_length"] == 0.0
+        env.close()
     with pytest.raises(UserError, match="add --waypoint"):
         ObsConfig(shield=True)
 
