@@ -13,7 +13,8 @@ episodes as the baselines (unseen scenes, collisions end an episode). Conditions
 Writes ``OUT/ppo_pointnav.md`` / ``.json`` (the evaluation per run, and mean and spread over
 the seeds) and ``OUT/ppo_pointnav.png`` (success and SPL of the training episodes against
 environment steps, a curve per run). Every command is printed and run as a subprocess; a
-finished step is skipped and a killed training continues (``--resume``) when run again::
+finished step is skipped, and a killed training, or one that a larger ``--steps`` extends,
+continues (``--resume``) when run again::
 
     python experiments/ppo_pointnav.py --seeds 0 1 2 --steps 100000
 """
@@ -52,10 +53,12 @@ def run(cmd: list[str]) -> None:
 
 
 def train(folder: Path, condition: str, seed: int, args) -> None:
-    """Train one agent into ``folder`` (skipped when its model.zip exists; resumed when a
-    last.zip does)."""
-    if (folder / "model.zip").is_file():
-        return
+    """Train one agent into ``folder``: skipped when it has finished ``args.steps``, resumed
+    from its last.zip otherwise (a finished run trains on to a larger ``--steps``)."""
+    done = folder / "summary.json"
+    if (folder / "model.zip").is_file() and done.is_file():
+        if json.loads(done.read_text(encoding="utf-8"))["steps"] >= args.steps:
+            return
     cmd = [*SIMDEPTH, "train-agent", *CONDITIONS[condition], "--env-id", args.env_id,
            "--steps", str(args.steps), "--envs", str(args.envs), "--vec", "dummy",
            "--max-episode-steps", str(args.max_episode_steps), "--terminate-on-collision",
@@ -69,9 +72,10 @@ def train(folder: Path, condition: str, seed: int, args) -> None:
     run(cmd)
 
 
-def evaluate(folder: Path, args) -> dict:
-    """The agent's summary on the fixed evaluation episodes (kept in ``folder/eval50``)."""
-    out = folder / f"eval{args.episodes}"
+def evaluate(folder: Path, steps: int, args) -> dict:
+    """The summary of the agent trained for ``steps`` on the fixed evaluation episodes (kept
+    in ``folder/eval{episodes}_step{steps}``)."""
+    out = folder / f"eval{args.episodes}_step{steps}"
     done = out / "results.json"
     if not done.is_file():
         cmd = [*SIMDEPTH, "eval-agent", "--agent", str(folder), "--episodes", str(args.episodes),
@@ -138,7 +142,8 @@ def main(argv=None) -> int:
     p.add_argument("--env-id", default="SimDepth/PointNav-Indoor-v0", help="environment id")
     p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
-    p.add_argument("--steps", type=int, default=100_000, help="environment steps per agent")
+    p.add_argument("--steps", type=int, default=None,
+                   help="environment steps per agent (default 100000; 128 with --quick)")  # fmt: skip
     p.add_argument("--envs", type=int, default=4, help="environments per agent (one process)")
     p.add_argument("--eval-every", type=int, default=10_000, help="train-agent's evaluations")
     p.add_argument("--episodes", type=int, default=50, help="fixed evaluation episodes")
@@ -154,11 +159,13 @@ def main(argv=None) -> int:
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
     args = p.parse_args(argv)
     if args.quick:
-        args.steps, args.episodes, args.eval_every, args.seeds = 128, 1, 0, args.seeds[:1]
+        args.steps = args.steps or 128
+        args.episodes, args.eval_every, args.seeds = 1, 0, args.seeds[:1]
         args.max_episode_steps = 20
         args.train_extra = [*args.train_extra, "--height", "48", "--width", "64",
                             "--texture-size", "16", "--n-steps", "32", "--batch-size", "32",
                             "--n-epochs", "1", "--cnn-dim", "32"]  # fmt: skip
+    args.steps = args.steps or 100_000
     runs = []
     for cond in args.conditions:
         for seed in args.seeds:
@@ -167,7 +174,7 @@ def main(argv=None) -> int:
             summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
             runs.append({"condition": cond, "seed": seed, "run": str(folder),
                          "steps": summary["steps"], "minutes": summary["seconds"] / 60,
-                         "eval": evaluate(folder, args), "curves": curves(folder)})  # fmt: skip
+                         "eval": evaluate(folder, summary["steps"], args), "curves": curves(folder)})  # fmt: skip
     from depth.figures import write_png
 
     kind = "waypoint" if args.waypoint else "end-to-end"

@@ -193,3 +193,10 @@ def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     assert "train-agent" not in r.stderr and "eval-agent" not in r.stderr
     assert kept == {p: p.stat().st_mtime_ns for p in out.rglob("*.zip")}
+    # A larger budget trains the same agents on and evaluates them again.
+    more = [*argv, "--conditions", "exact", "--steps", "256"]
+    r = subprocess.run(more, cwd=root, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "--resume" in r.stderr
+    (run,) = json.loads((out / "ppo_pointnav.json").read_text())["runs"]
+    assert run["steps"] >= 256 and (out / "exact__seed0" / "eval1_step256").is_dir()
