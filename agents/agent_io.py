@@ -62,11 +62,9 @@ def policy_spaces_env(obs: ObsConfig) -> VecEnv:
     spaces = (env.observation_space, env.action_space)
     env.close()
     if obs.waypoint:
-        from gymnasium.spaces import Dict
+        from agents.waypoint import with_waypoint
 
-        from agents.waypoint import WAYPOINT_SPACE
-
-        spaces = (Dict({**spaces[0].spaces, "waypoint": WAYPOINT_SPACE}), spaces[1])
+        spaces = (with_waypoint(spaces[0]), spaces[1])
     return DummyVecEnv([lambda: _Spaces(*spaces)])
 
 

@@ -52,6 +52,16 @@ def _noise(env: gym.Env, cfg: ObsConfig, seed: int | None) -> gym.Env:
     )
 
 
+def _waypoint(env: gym.Env, cfg: ObsConfig) -> gym.Env:
+    """``env`` with the planner's waypoint (and shield) where ``cfg`` asks for them: on the
+    depth the agent is handed, so after any noise or depth-prediction wrapper."""
+    if not cfg.waypoint:
+        return env
+    from agents.waypoint import PlannerWaypoint
+
+    return PlannerWaypoint(env, shield=cfg.shield)
+
+
 class _EnvFactory:
     """A picklable ``() -> env`` for SB3's subprocess environments (one training env)."""
 
@@ -72,10 +82,7 @@ class _EnvFactory:
         env = gym.make(cfg.env_id, **env_kwargs(cfg, keys, **extra))
         if cfg.obs == "noisy-depth":
             env = _noise(env, cfg, self.seed)
-        if cfg.waypoint:
-            from agents.waypoint import PlannerWaypoint
-
-            env = PlannerWaypoint(env, shield=cfg.shield)
+        env = _waypoint(env, cfg)
         env = Monitor(env, info_keywords=("is_success", "spl", "collisions"))
         env.reset(seed=self.seed)
         env.action_space.seed(self.seed)
@@ -138,8 +145,4 @@ def make_eval_env(
         except ValueError as err:
             env.close()
             raise UserError(str(err)) from None
-    if cfg.waypoint:
-        from agents.waypoint import PlannerWaypoint
-
-        env = PlannerWaypoint(env, shield=cfg.shield)
-    return env
+    return _waypoint(env, cfg)

@@ -366,14 +366,18 @@ class MappingPlanner:
     def waypoint(self) -> np.ndarray:
         """The point the planner would steer at now, as the distance (m) and bearing (rad,
         left positive) from the robot: float32 ``(2,)``. Call after :meth:`observe`."""
+        d, bearing = self._steer()
+        return np.array([np.linalg.norm(d), bearing], np.float32)
+
+    def _steer(self) -> tuple[np.ndarray, float]:
+        """Replan as needed; the offset (m) to the path point to steer at, and its bearing
+        from the heading (rad, in (-pi, pi])."""
         from envs.nav_world import ROBOT_RADIUS
 
         self.path_w = self._current_path()
         d = self._target(self.blocked(ROBOT_RADIUS + self.config.map_resolution)) - self._pos
-        bearing = math.atan2(d[1], d[0]) - self._yaw
-        return np.array(
-            [np.linalg.norm(d), math.atan2(math.sin(bearing), math.cos(bearing))], np.float32
-        )
+        error = math.atan2(d[1], d[0]) - self._yaw
+        return d, math.atan2(math.sin(error), math.cos(error))
 
     def _plan(self) -> np.ndarray:
         start, goal = self._cell(self._pos), self._cell(self._goal_w)
@@ -471,13 +475,8 @@ class MappingPlanner:
         return into and self._clearance(ahead) < self._clearance(self._pos)
 
     def _drive(self, dist: float) -> np.ndarray:
-        from envs.nav_world import ROBOT_RADIUS
-
-        self.path_w = self._current_path()
         cfg = self.config
-        d = self._target(self.blocked(ROBOT_RADIUS + cfg.map_resolution)) - self._pos
-        error = math.atan2(d[1], d[0]) - self._yaw
-        error = math.atan2(math.sin(error), math.cos(error))
+        d, error = self._steer()
         turn = float(np.clip(error / self._sensor.step_turn, -1.0, 1.0))
         if abs(error) > cfg.turn_in_place:
             return np.array([0.0, turn], np.float32)

@@ -27,6 +27,11 @@ WAYPOINT_SPACE = spaces.Box(
 )
 
 
+def with_waypoint(space: spaces.Dict) -> spaces.Dict:
+    """``space`` with the ``waypoint`` key that :class:`PlannerWaypoint` adds."""
+    return spaces.Dict({**space.spaces, "waypoint": WAYPOINT_SPACE})
+
+
 class PlannerWaypoint(gym.Wrapper):
     """Add ``waypoint`` (distance m, bearing rad; float32 ``(2,)``) to a PointNav env's
     ``Dict`` observation, from a :class:`MappingPlanner` fed its ``depth`` (uint8) and
@@ -50,7 +55,7 @@ class PlannerWaypoint(gym.Wrapper):
             raise ValueError("PlannerWaypoint drives continuous actions (forward, turn)")
         if space["depth"].dtype != np.uint8:
             raise ValueError("PlannerWaypoint reads uint8 depth (the default depth_encoding)")
-        self.observation_space = spaces.Dict({**space.spaces, "waypoint": WAYPOINT_SPACE})
+        self.observation_space = with_waypoint(space)
         self.planner = MappingPlanner(config or PlannerConfig(scan=False))
         self.shield = shield
 

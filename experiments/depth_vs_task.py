@@ -105,7 +105,7 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     settings = {k: getattr(args, k) for k in SETTINGS} | {"obs": cond.obs}
     if done.is_file():  # kept from an earlier run, if that ran these very episodes
         row = json.loads(done.read_text(encoding="utf-8"))
-        kept = {**PLANNER_DEFAULTS, **row.get("settings", {})}  # rows from before the knobs
+        kept = {**planner_defaults(), **row.get("settings", {})}  # rows from before the knobs
         if kept == settings:
             return row
     obs = ObsConfig(env_id=args.env_id, height=args.height, width=args.width,
@@ -120,7 +120,7 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
             raise SystemExit(f"{cond.name}: {err}") from None
     ev = EvalConfig(episodes=args.episodes, seed=args.seed, eval_scene_seeds=args.scene_seeds,
                     video_episodes=0, progress=args.progress)  # fmt: skip
-    planner = PlannerConfig(depth_filter=args.depth_filter, depth_error=args.depth_error)
+    planner = PlannerConfig(**{k: getattr(args, k) for k in PLANNER_KNOBS})
     result = evaluate_baseline(obs, ev, GapFollowerConfig(), source=source, policy=policy,
                                planner=planner)  # fmt: skip
     row = {"condition": cond.name, "family": cond.family, "policy": policy,
@@ -130,12 +130,20 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     return row
 
 
+PLANNER_KNOBS = ("depth_filter", "depth_error")
+"""The planner's settings the command takes (rows from before they existed had defaults)."""
+
+
+def planner_defaults() -> dict:
+    from agents.planner import PlannerConfig
+
+    return {k: getattr(PlannerConfig(), k) for k in PLANNER_KNOBS}
+
+
 SETTINGS = ("env_id", "episodes", "seed", "scene_seeds", "height", "width",
-            "max_episode_steps", "texture_size", "start_clearance", "depth_filter",
-            "depth_error")  # fmt: skip
+            "max_episode_steps", "texture_size", "start_clearance", *PLANNER_KNOBS)  # fmt: skip
 """What makes a condition's episodes and the planner: a kept result is reused only where
 these agree."""
-PLANNER_DEFAULTS = {"depth_filter": 0, "depth_error": 0.0}
 SUMMARY = ("episodes", "success_rate", "collision_free_success", "spl", "collisions",
            "depth_abs_rel", "depth_coverage", "steps_per_s")  # fmt: skip
 
@@ -197,9 +205,10 @@ def main(argv=None) -> int:
     p.add_argument(
         "--start-clearance", type=float, default=0.0, help="starts this far from obstacles, m"
     )
-    p.add_argument("--depth-filter", type=int, default=0,
+    defaults = planner_defaults()
+    p.add_argument("--depth-filter", type=int, default=defaults["depth_filter"],
                    help="planner: median filter of the depth, pixels (0: none)")  # fmt: skip
-    p.add_argument("--depth-error", type=float, default=0.0,
+    p.add_argument("--depth-error", type=float, default=defaults["depth_error"],
                    help="planner: relative depth error its floor test allows for")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("runs/depth_vs_task"), help="output folder")
     p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
