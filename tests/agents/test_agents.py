@@ -149,6 +149,17 @@ def test_eval_agent_matches_a_hand_run(runs, tmp_path):
     cap.release()
 
 
+def test_evaluation_renders_rgb_only_where_something_reads_it():
+    # The lit pass is half of a step: a depth agent's evaluation without videos skips it.
+    for kind, render, rgb in (("true-depth", False, False), ("true-depth", True, True),
+                              ("rgb", False, True)):  # fmt: skip
+        env = make_eval_env(_obs(kind, height=48, width=160), render=render)
+        assert ("rgb" in env.observation_space.spaces) == rgb, (kind, render)
+        obs, _ = env.reset(seed=0)
+        assert ("rgb" in obs) == rgb
+        env.close()
+
+
 def test_baseline_geometry_against_known_depth():
     env = make_eval_env(_obs("true-depth", height=48, width=160))
     env.reset(seed=0)
@@ -469,6 +480,13 @@ def test_depth_vs_task_runs_end_to_end(tmp_path):
     exact = out / "conditions" / "planner__exact.json"
     assert exact.stat().st_mtime_ns != done[exact]
     assert json.loads(exact.read_text())["episodes"] == 2
+    # So is another planner (the rows are keyed by its settings too).
+    before = exact.stat().st_mtime_ns
+    r = subprocess.run([*argv, "--conditions", "exact", "--episodes", "2", "--depth-filter", "3"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert exact.stat().st_mtime_ns != before
+    assert json.loads(exact.read_text())["settings"]["depth_filter"] == 3
 
 
 class _Marker:

@@ -26,17 +26,25 @@ def _steer(waypoint: np.ndarray) -> np.ndarray:
     return np.array([max(0.0, math.cos(bearing)) ** 4, turn], np.float32)
 
 
-@pytest.mark.parametrize("seed", [0, 2])
+@pytest.mark.parametrize("seed", [2, 3])
 def test_steering_at_the_waypoint_reaches_the_goal(seed):
-    env = make_eval_env(ObsConfig(obs="true-depth", waypoint=True, **ROOM))
+    # Multi-room episodes whose goal lies behind walls: the same controller steering at the
+    # goal's own bearing collides, steering at the waypoint gets there.
+    cfg = ObsConfig(obs="true-depth", waypoint=True, texture_size=16, max_episode_steps=200,
+                    scene_seeds="100")  # fmt: skip
+    env = make_eval_env(cfg)
     assert isinstance(env, PlannerWaypoint)
-    obs, info = env.reset(seed=seed)
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(_steer(obs["waypoint"]))
-        done = terminated or truncated
+    outcome = {}
+    for key in ("pointgoal", "waypoint"):
+        obs, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(_steer(obs[key]))
+            done = terminated or truncated
+        outcome[key] = (info["is_success"], info["collisions"])
     env.close()
-    assert info["is_success"] and info["collisions"] == 0, info
+    assert outcome["waypoint"] == (True, 0), outcome
+    assert outcome["pointgoal"][0] is False, outcome
 
 
 def test_the_waypoint_is_the_planners_own_steering_point():
