@@ -47,6 +47,10 @@ import numpy as np
 
 from agents.baseline import GapFollower, GapFollowerConfig
 
+#: The step check measures clearance to obstacle points on a grid this many times finer than
+#: the map (a map cell stands for a surface anywhere in it; a fine cell to a quarter of that).
+FINE = 4
+
 _MOVES = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
           (-1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)),
           (1, 1, math.sqrt(2))]  # fmt: skip
@@ -130,9 +134,11 @@ class PlannerConfig:
     replan_every: int = 8
     """steps between full replans while the path ahead stays clear (it is replanned at once
     when the map blocks it)"""
+    step_margin: float = 0.05
+    """the step check refuses a forward step that comes nearer than the robot's radius plus
+    this to a mapped obstacle point (and nearer than the robot is), m"""
     held_steps: int = 4
-    """refusals in a row of a step into the mapped obstacles grown by the robot's radius and
-    half a cell, after which they are grown by the radius alone"""
+    """refusals in a row after which the step check allows half of ``step_margin``"""
     scan: bool = True
     """turn a full circle on the spot before driving, mapping the surroundings (turning adds
     nothing to the path length that SPL counts)"""
@@ -242,6 +248,7 @@ class MappingPlanner:
         self._since_plan = 0
         self._no_path = False
         self._held = 0  # steps in a row the obstacle check refused to drive
+        self._escape_heading: float | None = None  # a heading turned to, to drive next step
         turns = math.ceil(2 * math.pi / self._sensor.step_turn) if self.config.scan else 0
         self._scan_left = turns
 
@@ -261,15 +268,17 @@ class MappingPlanner:
         self._hits = np.zeros((n, n), np.int16)  # evidence: frames that saw an obstacle
         self._floor = np.zeros((n, n), bool)  # cells whose floor a depth ray reached
         self._occupied = np.zeros((n, n), bool)  # the obstacle cells (evidence, hysteresis)
+        self._points = np.zeros((n * FINE, n * FINE), bool)  # fine cells an obstacle point hit
         self._goal_w = goal
 
-    def _flat(self, pts: np.ndarray) -> np.ndarray:
-        """The flat map-cell index of each robot-frame point ``(N, 2)`` inside the map."""
+    def _flat(self, pts: np.ndarray, fine: int = 1) -> np.ndarray:
+        """The flat map-cell index of each robot-frame point ``(N, 2)`` inside the map (on the
+        grid ``fine`` times finer)."""
         c, s = math.cos(self._yaw), math.sin(self._yaw)
         world = pts @ np.array([[c, s], [-s, c]]) + self._pos
-        r = self.config.map_resolution
+        r = self.config.map_resolution / fine
         ij = np.floor((world[:, ::-1] - [self._y0, self._x0]) / r).astype(int)
-        h, w = self._hits.shape
+        h, w = self._hits.shape[0] * fine, self._hits.shape[1] * fine
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < h) & (ij[:, 1] >= 0) & (ij[:, 1] < w)
         return ij[ok, 0] * w + ij[ok, 1]
 
@@ -286,6 +295,7 @@ class MappingPlanner:
         low = self._sensor.config.min_height + tolerance
         high = self._sensor.config.max_height
         on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
+        self._points.ravel()[self._flat(pts[above, :2], FINE)] = True
         if not self.config.votes:
             floor = self._cells(pts[on_floor, :2])
             self._floor[floor[:, 0], floor[:, 1]] = True
@@ -416,16 +426,24 @@ class MappingPlanner:
         return self._plan()
 
     def _clearance(self, p: np.ndarray, reach: float = 1.0) -> float:
-        """Distance from ``p`` (m) to the nearest obstacle cell's centre, up to ``reach``."""
+        """Distance from ``p`` (m) to the nearest obstacle point of the map, up to ``reach``:
+        to the centre of the nearest fine cell that an obstacle point hit in an obstacle cell
+        (so it is as far from the surface as a quarter cell's diagonal at most)."""
         r = self.config.map_resolution
         i, j = self._cell(p)
         k = int(math.ceil(reach / r))
         i0, j0 = max(i - k, 0), max(j - k, 0)
-        cells = np.argwhere(self._occupied[i0 : i + k + 1, j0 : j + k + 1])
+        occupied = self._occupied[i0 : i + k + 1, j0 : j + k + 1]
+        if not occupied.any():
+            return reach
+        gate = np.repeat(np.repeat(occupied, FINE, 0), FINE, 1)
+        window = self._points[i0 * FINE : (i + k + 1) * FINE, j0 * FINE : (j + k + 1) * FINE]
+        cells = np.argwhere(window[: gate.shape[0], : gate.shape[1]] & gate)
         if len(cells) == 0:
             return reach
-        x = self._x0 + (cells[:, 1] + j0 + 0.5) * r
-        y = self._y0 + (cells[:, 0] + i0 + 0.5) * r
+        f = r / FINE
+        x = self._x0 + (cells[:, 1] + j0 * FINE + 0.5) * f
+        y = self._y0 + (cells[:, 0] + i0 * FINE + 0.5) * f
         return float(min(reach, np.hypot(x - p[0], y - p[1]).min()))
 
     def _segment_free(self, a: np.ndarray, b: np.ndarray, hard: np.ndarray) -> bool:
@@ -455,44 +473,73 @@ class MappingPlanner:
                 target = self.path_w[k]
         return target
 
-    def refuses(self, speed: float) -> bool:
+    def refuses(self, speed: float, heading: float | None = None) -> bool:
         """Whether the step check refuses a forward step of ``speed`` (times the step length)
-        from the pose of the last :meth:`observe`: the straight step enters the mapped
-        obstacles grown by the robot's radius and half a cell, coming nearer to them."""
+        from the pose of the last :meth:`observe`, straight ahead or toward ``heading`` (rad,
+        map frame): along the straight step the robot would come nearer to a mapped obstacle
+        point (:meth:`_clearance`) than its radius plus ``step_margin``, and nearer than it
+        is now."""
         from envs.nav_world import ROBOT_RADIUS
 
         if speed <= 0:
             return False
-        ahead = self._pos + speed * self._sensor.step_forward * np.array(
-            [math.cos(self._yaw), math.sin(self._yaw)]
-        )
-        # A map cell stands for a point anywhere in it: after `held_steps` refusals in a row
-        # (a gap that the cells make narrower than it is), the robot's radius alone counts.
-        margin = 0.0 if self._held >= self.config.held_steps else 0.5 * self.config.map_resolution
-        touch = self.blocked(ROBOT_RADIUS + margin)
-        # A robot already that close (an obstacle seen late, beside it) may still step away.
-        into = not self._segment_free(self._pos, ahead, touch)
-        return into and self._clearance(ahead) < self._clearance(self._pos)
+        yaw = self._yaw if heading is None else heading
+        heading = np.array([math.cos(yaw), math.sin(yaw)])
+        step = speed * self._sensor.step_forward
+        # After `held_steps` refusals in a row (a gap that is narrow for the margin), half of it.
+        margin = self.config.step_margin
+        need = ROBOT_RADIUS + (0.5 * margin if self._held >= self.config.held_steps else margin)
+        now = self._clearance(self._pos)
+        r = self.config.map_resolution
+        for t in np.linspace(0.0, step, max(2, int(math.ceil(step / (0.5 * r))) + 1))[1:]:
+            c = self._clearance(self._pos + t * heading)
+            if c < need and c < now:
+                return True
+        return False
 
     def _drive(self, dist: float) -> np.ndarray:
         cfg = self.config
         d, error = self._steer()
         turn = float(np.clip(error / self._sensor.step_turn, -1.0, 1.0))
-        if abs(error) > cfg.turn_in_place:
-            return np.array([0.0, turn], np.float32)
         # Success needs the centre within success_distance: no need to go all the way.
         need = max(dist - 0.5 * self.success_distance, 0.0)
         speed = min(
             1.0, need / self._sensor.step_forward, np.linalg.norm(d) / self._sensor.step_forward
         )
-        speed *= math.cos(error) ** 2
-        # Never drive into a mapped obstacle: where the step would end on one (the robot's
-        # radius grown by half a cell), turn on the spot instead.
-        if self.refuses(speed):
+        escape, self._escape_heading = self._escape_heading, None
+        if escape is not None:  # turned to an escape heading last step: drive it now
+            delta = math.remainder(escape - self._yaw, 2 * math.pi)
+            if abs(delta) <= 0.5 * self._sensor.step_turn and not self.refuses(speed, escape):
+                return self._arc(speed, delta)
+        if abs(error) > cfg.turn_in_place:
+            return np.array([0.0, turn], np.float32)
+        # Never drive nearer to a mapped obstacle than the step check allows: steer around it.
+        if self.refuses(speed * math.cos(error) ** 2):
             self._held += 1
-            return np.array(
-                [0.0, turn if abs(turn) > 0.1 else math.copysign(1.0, turn)], np.float32
-            )
+            return self._escape(speed, error, turn)
         if speed > 0:
             self._held = 0
-        return np.array([speed, turn], np.float32)
+        return np.array([speed * math.cos(error) ** 2, turn], np.float32)
+
+    def _arc(self, speed: float, delta: float) -> np.ndarray:
+        """A step of ``speed`` whose chord points ``delta`` (rad) off the heading: an arc that
+        turns by twice that (``|delta|`` at most half a turn step)."""
+        return np.array([speed, 2.0 * delta / self._sensor.step_turn], np.float32)
+
+    def _escape(self, speed: float, error: float, turn: float) -> np.ndarray:
+        """The step where the one toward the target (``error`` off the heading) is refused:
+        toward the heading nearest the target's, within a quarter turn either side, whose step
+        the check allows: along an arc when it is within half a turn step, else turned to on
+        the spot and driven the next step (the target would turn the robot back before it
+        drove, and the two would take turns for ever); with none, a turn toward the target."""
+        step_turn = self._sensor.step_turn
+        for delta in sorted(
+            np.linspace(-0.5 * math.pi, 0.5 * math.pi, 33), key=lambda a: abs(a - error)
+        ):
+            if self.refuses(speed, self._yaw + delta):
+                continue
+            if abs(delta) <= 0.5 * step_turn:
+                return self._arc(speed, float(delta))
+            self._escape_heading = self._yaw + float(delta)
+            return np.array([0.0, float(np.clip(delta / step_turn, -1.0, 1.0))], np.float32)
+        return np.array([0.0, turn if abs(turn) > 0.1 else math.copysign(1.0, turn)], np.float32)

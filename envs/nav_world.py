@@ -4,10 +4,14 @@ occupancy grid, kinematic motion with collision checks, and shortest-path distan
 
 The robot is moved kinematically: each step sets its free joint to the integrated unicycle
 pose, in sub-steps of at most ``MAX_SUBSTEP_M`` / ``MAX_SUBSTEP_RAD``, and stops at the last
-sub-step whose centre lies in free space (the occupancy grid grown by the robot's radius).
-That is deterministic, costs one ``mj_kinematics`` per step, and cannot tunnel or tip over; the
-grid is conservative, so a pose it calls free has no contact between the robot and the scene
+sub-step whose centre keeps the robot's disc clear of the scene's geometry (a clearance field on
+a fine grid, ``collision_resolution``). That is deterministic, costs one ``mj_kinematics`` per
+step, and cannot tunnel or tip over; the test is conservative by at most two fine cells, so a
+pose it calls free has no contact between the robot and the scene
 (``tests/envs/test_pointnav.py`` checks this against MuJoCo's collision detection).
+
+The coarser occupancy grid (``grid_resolution``, obstacles grown by the radius plus half a cell:
+:attr:`NavWorld.free_space`) is where starts and goals are drawn and shortest paths measured.
 """
 
 from __future__ import annotations
@@ -132,6 +136,9 @@ class NavWorld:
         street_length: length of the street segment the robot may use, metres.
         street_obstacles: cones, barrels and crates placed in the street's lanes.
         rooms: indoor room grid ``(nx, ny)``; None draws it from the seed.
+        collision_resolution: cell of the clearance field that collisions are tested on,
+            metres; 0 tests them on :attr:`free_space` instead, which takes up to about
+            0.15 m more room than the geometry (the behaviour before the field existed).
     """
 
     def __init__(
@@ -144,7 +151,10 @@ class NavWorld:
         street_length: float = 30.0,
         street_obstacles: int = 8,
         rooms: tuple[int, int] | None = None,
+        collision_resolution: float = 0.02,
     ) -> None:
+        if collision_resolution < 0:
+            raise ValueError(f"collision_resolution must be >= 0, got {collision_resolution}")
         kwargs = {"length": street_length} if scene == "street" else {"rooms": rooms}
         config = SceneConfig(
             scene=scene,
@@ -198,6 +208,19 @@ class NavWorld:
         # Free space for the robot's centre: obstacles grown by the robot's radius plus half a
         # cell (a centre anywhere inside a free cell keeps the disc clear of what was drawn).
         self.free_space = self.occupancy.inflate(ROBOT_RADIUS + 0.5 * grid_resolution)
+        self._collision: tuple[OccupancyGrid, np.ndarray] | None = None
+        if collision_resolution > 0:
+            fine = occupancy_from_model(
+                self.model,
+                self.data,
+                bounds,
+                res=collision_resolution,
+                z_range=(GROUND_TOP, 2.0),
+                exclude_bodies=robot_bodies,
+            )
+            free = (~fine.occupied).astype(np.uint8)
+            clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            self._collision = (fine, clearance.astype(np.float32) * collision_resolution)
         self.episode_area = self._episode_area(scene, street_length)
         self.pose = Pose2D(0.0, 0.0, 0.0)
         self._wheel_angles = np.zeros(2)
@@ -232,8 +255,15 @@ class NavWorld:
     # Robot pose and motion
 
     def is_free(self, x: float, y: float) -> bool:
-        """Whether the robot's centre may be at ``(x, y)`` without touching an obstacle."""
-        return self.free_space.is_free(x, y)
+        """Whether the robot's centre may be at ``(x, y)`` without touching an obstacle: its
+        fine cell's distance to the nearest drawn obstacle cell is at least the robot's radius
+        plus one and a half cells (the most that the rounding of both to cell centres can hide;
+        with ``collision_resolution=0``: whether the cell of :attr:`free_space` is free)."""
+        if self._collision is None:
+            return self.free_space.is_free(x, y)
+        grid, clearance = self._collision
+        i, j = grid.to_cell(x, y)
+        return grid.inside(i, j) and clearance[i, j] >= ROBOT_RADIUS + 1.5 * grid.res
 
     def set_pose(self, pose: Pose2D) -> None:
         """Place the robot at ``pose`` and update the kinematics (camera poses included)."""

@@ -141,7 +141,8 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     | ``episodes_per_scene`` | 4 | resets between scene changes (building one takes ~0.2 s) |
     | ``rooms`` | None | indoor room grid ``(nx, ny)``; None: drawn per scene |
     | ``street_length``, ``street_obstacles`` | 30, 8 | street segment (m) and props in its lanes |
-    | ``grid_resolution`` | 0.1 | occupancy-grid cell, m |
+    | ``grid_resolution`` | 0.1 | occupancy-grid cell (starts, goals, shortest paths), m |
+    | ``collision_resolution`` | 0.02 | cell of the clearance field collisions are tested on: the robot's disc against the scene's geometry, to a few centimetres; 0: on the occupancy grid's free space, up to 0.15 m more room than the geometry (the behaviour before 2026-12-17) |
     | ``texture_size`` | 128 | scene texture side, pixels |
     | ``info_depth_true`` | False | add the exact depth to ``info`` |
     | ``terminate_on_collision`` | False | a collision ends the episode, unsuccessful (Habitat's evaluations); evaluation turns it on |
@@ -180,6 +181,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         street_length: float = 30.0,
         street_obstacles: int = 8,
         grid_resolution: float = 0.1,
+        collision_resolution: float = 0.02,
         texture_size: int = 128,
         info_depth_true: bool = False,
         terminate_on_collision: bool = False,
@@ -233,6 +235,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self._world_kwargs = dict(
             texture_size=texture_size,
             grid_resolution=grid_resolution,
+            collision_resolution=collision_resolution,
             street_length=street_length,
             street_obstacles=street_obstacles,
             rooms=rooms,

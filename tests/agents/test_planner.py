@@ -169,6 +169,69 @@ def test_planner_reaches_goals_in_an_open_room_with_exact_depth(seed):
     assert episode["spl"] > 0.8
 
 
+def _corridor(y_low: float, y_high: float) -> MappingPlanner:
+    """A planner at the origin heading along +x, between two walls of obstacle points (their
+    surfaces at ``y_low`` and ``y_high``) from x = -2 to 3 m."""
+    planner = MappingPlanner()
+    planner._start_map(np.array([3.0, 0.0]))
+    planner._pos, planner._yaw = np.zeros(2), 0.0
+    planner._held, planner._escape_heading = 0, None
+    # The environment's default step: 1 m/s and pi/2 rad/s for 0.25 s.
+    planner._sensor.step_forward, planner._sensor.step_turn = 0.25, math.pi / 8
+    x = np.arange(-2.0, 3.0, 0.01)
+    walls = [np.stack([x, np.full_like(x, y), np.full_like(x, 0.5)], 1) for y in (y_low, y_high)]
+    planner._update_map(np.concatenate(walls))
+    planner._grown = {}
+    return planner
+
+
+def test_the_step_check_measures_clearance_to_the_surface_not_to_cell_centres():
+    # The wall's surface 1 mm into a map cell: the cell's centre lies 5 cm behind it.
+    planner = _corridor(-3.0, 0.501)
+    assert planner._occupied[planner._cell(np.array([0.0, 0.55]))]
+    assert planner._clearance(np.zeros(2)) == pytest.approx(0.501, abs=0.015)
+
+
+def test_a_refused_step_is_steered_around_not_turned_back_and_forth():
+    from envs.nav_world import ROBOT_RADIUS
+
+    # 0.31 m from the lower wall, heading 0.2 rad toward it: that step would come within the
+    # radius and the margin (0.30 m), one along the wall keeps its distance.
+    planner = _corridor(-0.31, 0.45)
+    yaw = -0.2
+    planner._yaw = yaw
+    assert planner.refuses(1.0)
+    action = planner._escape(1.0, error=0.0, turn=0.0)
+    speed, turn = float(action[0]), float(action[1])
+    chord = yaw + 0.5 * turn * planner._sensor.step_turn
+    assert speed == 1.0 and 0.0 < chord - yaw <= 0.5 * planner._sensor.step_turn + 1e-6
+    assert not planner.refuses(1.0, chord)
+    ahead = planner._pos + planner._sensor.step_forward * np.array(
+        [math.cos(chord), math.sin(chord)]
+    )
+    assert planner._clearance(ahead) >= min(ROBOT_RADIUS + 0.05, planner._clearance(planner._pos))
+    # Facing the wall square on, the nearest step allowed is more than half a turn step away:
+    # the robot turns to it on the spot and drives it on the next step.
+    planner._yaw = -0.5 * math.pi
+    action = planner._escape(1.0, error=0.1, turn=0.0)
+    assert action[0] == 0.0 and action[1] == 1.0
+    assert planner._escape_heading is not None
+    assert not planner.refuses(1.0, planner._escape_heading)
+
+
+def test_the_planner_passes_a_doorway_it_used_to_stop_in():
+    # Episode 1004 on the evaluation scenes: the way leads through two 0.9-1.3 m doorways and
+    # past furniture 0.7 m from a wall, where the step check refused every step and the robot
+    # turned left and right until the time ran out.
+    from agents.evaluation import run_episodes
+
+    cfg = ObsConfig(obs="true-depth", max_episode_steps=300, terminate_on_collision=True)
+    res = run_episodes(cfg, MappingPlanner(PlannerConfig()), 1, seed=1004,
+                       scene_seeds="100-107", progress=False)  # fmt: skip
+    (episode,) = res["episodes"]
+    assert episode["success"] and episode["collisions"] == 0, episode
+
+
 def test_an_unknown_policy_is_refused_with_the_known_ones():
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
     from simdepth.errors import UserError

@@ -317,6 +317,57 @@ def test_free_poses_have_no_contacts_and_blocked_moves_stop_short():
     env.close()
 
 
+def test_poses_on_the_edge_of_free_space_have_no_contacts():
+    """Collisions are tested on the geometry's clearance field: the poses it calls free nearest
+    to the obstacles still have no contact, and those well inside the robot's radius have."""
+    from envs.nav_world import ROBOT_RADIUS, Pose2D
+
+    env = _make()
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    grid, clearance = world._collision
+    rng = np.random.default_rng(0)
+    edge = np.argwhere((clearance >= ROBOT_RADIUS + 1.5 * grid.res)
+                       & (clearance < ROBOT_RADIUS + 2.5 * grid.res))  # fmt: skip
+    for i, j in edge[rng.choice(len(edge), 60, replace=False)]:
+        x, y = grid.to_world(i, j)
+        assert world.is_free(x, y)
+        world.set_pose(Pose2D(x, y, rng.uniform(-np.pi, np.pi)))
+        assert world.robot_contacts() == 0, (x, y)
+    inside = np.argwhere((clearance > 0) & (clearance < 0.1))
+    for i, j in inside[rng.choice(len(inside), 20, replace=False)]:
+        x, y = grid.to_world(i, j)
+        assert not world.is_free(x, y)
+        world.set_pose(Pose2D(x, y, rng.uniform(-np.pi, np.pi)))
+        assert world.robot_contacts() > 0, (x, y)
+    env.close()
+
+
+def test_collisions_keep_the_robot_a_radius_from_a_wall_not_a_grid_cell_more():
+    """Beside the room's outer wall (inner face at x = WALL_T / 2), the robot's centre may come
+    to its radius and a few centimetres; the old occupancy-grid test kept it 0.1 m further."""
+    from envs.nav_world import ROBOT_RADIUS, NavWorld
+    from envs.scenes.indoor import WALL_T
+
+    exact = NavWorld("indoor", 100, texture_size=16, rooms=(1, 1))
+    grid = NavWorld("indoor", 100, texture_size=16, rooms=(1, 1), collision_resolution=0)
+    face = WALL_T / 2
+    occ = exact.occupancy
+    x0, y1 = exact.scene.layout["bounds"][0], exact.scene.layout["bounds"][3]
+    # A stretch of the wall with nothing else within a metre of it.
+    ys = [y for y in np.arange(1.0, y1 - 1.0, 0.1)
+          if not any(not occ.is_free(x, y + dy) for x in np.arange(0.2, 1.2, 0.05)
+                     for dy in np.arange(-1.0, 1.01, 0.1))]  # fmt: skip
+    assert ys, "no clear stretch of wall in the test scene"
+    y = ys[len(ys) // 2]
+    assert exact.is_free(x0 + face + ROBOT_RADIUS + 0.06, y)
+    assert not exact.is_free(x0 + face + ROBOT_RADIUS - 0.01, y)
+    assert not grid.is_free(x0 + face + ROBOT_RADIUS + 0.06, y)
+    assert grid.is_free(x0 + face + ROBOT_RADIUS + 0.2, y)
+    with pytest.raises(ValueError, match="collision_resolution"):
+        NavWorld("indoor", 100, texture_size=16, rooms=(1, 1), collision_resolution=-1)
+
+
 def test_options_fix_start_and_goal_and_bad_ones_raise():
     env = _make()
     env.reset(seed=0)
