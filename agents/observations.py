@@ -74,6 +74,8 @@ class ObsConfig:
     """time limit of an episode, steps"""
     start_clearance: float = 0.0
     """episodes start at least this far from any obstacle, m (0: anywhere; the camera cannot see a low obstacle close to it)"""
+    collision_resolution: float = 0.02
+    """cell of the clearance field collisions are tested on, m: the robot's disc against the scene's geometry; 0: the 0.1 m occupancy grid's free space, up to 0.15 m more room (results before 2026-12-17)"""
     terminate_on_collision: bool | None = None
     """a collision ends the episode as a failure (default: on in evaluation, as in Habitat's, off in training)"""
     device: str = "cpu"
@@ -99,6 +101,8 @@ class ObsConfig:
             problems.append("--depth-scale-factor must be positive")
         if self.start_clearance < 0:
             problems.append("--start-clearance must be >= 0")
+        if self.collision_resolution < 0:
+            problems.append("--collision-resolution must be >= 0 (0: the occupancy grid)")
         if not self.noise_scale > 0 or self.noise_blur < 0:
             problems.append("--noise-scale must be positive and --noise-blur >= 0")
         if self.calibrate and self.depth_scale_factor != 1.0:
@@ -173,6 +177,7 @@ def env_kwargs(cfg: ObsConfig, obs_keys: tuple[str, ...], **extra: Any) -> dict[
         scene_seeds=parse_seeds(cfg.scene_seeds),
         texture_size=cfg.texture_size,
         max_episode_steps=cfg.max_episode_steps,
+        collision_resolution=cfg.collision_resolution,
     )
     if cfg.start_clearance:
         kwargs["start_clearance"] = cfg.start_clearance

@@ -111,6 +111,7 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     obs = ObsConfig(env_id=args.env_id, height=args.height, width=args.width,
                     max_episode_steps=args.max_episode_steps, texture_size=args.texture_size,
                     start_clearance=args.start_clearance, terminate_on_collision=True,
+                    collision_resolution=args.collision_resolution,
                     **cond.obs)  # fmt: skip
     source = None
     if obs.obs == "pred-depth":
@@ -141,7 +142,8 @@ def planner_defaults() -> dict:
 
 
 SETTINGS = ("env_id", "episodes", "seed", "scene_seeds", "height", "width",
-            "max_episode_steps", "texture_size", "start_clearance", *PLANNER_KNOBS)  # fmt: skip
+            "max_episode_steps", "texture_size", "start_clearance", "collision_resolution",
+            *PLANNER_KNOBS)  # fmt: skip
 """What makes a condition's episodes and the planner: a kept result is reused only where
 these agree."""
 SUMMARY = ("episodes", "success_rate", "collision_free_success", "spl", "collisions",
@@ -205,6 +207,8 @@ def main(argv=None) -> int:
     p.add_argument(
         "--start-clearance", type=float, default=0.0, help="starts this far from obstacles, m"
     )
+    p.add_argument("--collision-resolution", type=float, default=0.02,
+                   help="clearance-field cell collisions are tested on, m (0: the 0.1 m grid)")  # fmt: skip
     defaults = planner_defaults()
     p.add_argument("--depth-filter", type=int, default=defaults["depth_filter"],
                    help="planner: median filter of the depth, pixels (0: none)")  # fmt: skip
