@@ -97,8 +97,10 @@ class PlannerConfig:
     removes objects thinner than half of it"""
     map_margin: float = 8.0
     """the map reaches this far beyond the start-goal distance around the start, m"""
-    clearance: float = 0.15
-    """clearance added to the robot's radius when obstacles are grown, m"""
+    clearance: float = 0.05
+    """clearance added to the robot's radius when obstacles are grown for A*, m (more room
+    than that is ``proximity_cost``'s: a margin as hard as a wall made the planner drive round
+    the house rather than through a doorway that its grown map closed)"""
     min_hits: int = 1
     """evidence a cell needs to count as an obstacle: frames that voted it occupied, less
     (with ``votes``) those that voted it floor"""

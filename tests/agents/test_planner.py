@@ -260,7 +260,7 @@ def test_the_proximity_cost_keeps_paths_off_obstacles(proximity_cost):
     pillar = np.argwhere(planner._occupied)
     pillar_xy = np.array([planner._world(i, j) for i, j in pillar])
     gap = min(np.linalg.norm(pillar_xy - p, axis=1).min() for p in path)
-    # Without the cost the path skirts the grown pillar (its edge: 0.4 m from a cell centre);
+    # Without the cost the path skirts the grown pillar (its edge: 0.3 m from a cell centre);
     # with it, it keeps further off where the room allows.
     if proximity_cost == 0:
         assert gap < 0.55
