@@ -25,7 +25,14 @@ Each step, :class:`MappingPlanner`
    them, so paths keep to the middle of a gap where they can;
 4. steers toward the path's point ``path_lookahead`` ahead (and at least ``min_target`` away),
    turning in place first when it points more than ``turn_in_place`` away from it, so that it
-   looks where it is about to drive.
+   looks where it is about to drive;
+5. checks each forward step against the obstacle points themselves (kept on a grid ``FINE``
+   times finer than the map, so a distance to them is good to a few centimetres, where a map
+   cell's centre can be 7 cm off the surface it stands for): a step that would come nearer
+   to one than the robot's radius plus ``step_margin``, and nearer than the robot is, is
+   refused, and the robot takes the heading nearest the target's whose step is allowed
+   instead (an arc, or a turn on the spot and the step after it), so that in a doorway or a
+   corridor beside furniture it edges along rather than turning back and forth.
 
 Before it first drives it turns a full circle on the spot (``scan``): the camera looks ahead
 and down, and what stands beside or close in front of the start would otherwise be unknown,

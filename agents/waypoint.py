@@ -37,7 +37,7 @@ class PlannerWaypoint(gym.Wrapper):
     ``Dict`` observation, from a :class:`MappingPlanner` fed its ``depth`` (uint8) and
     ``pointgoal``. The depth must be the one the policy gets (wrap after any noise or
     depth-prediction wrapper). ``shield``: a forward command that the planner's own step
-    check refuses (into the mapped obstacles grown by the robot's radius), and any backward
+    check refuses (:meth:`MappingPlanner.refuses`), and any backward
     one (the camera does not see behind), is driven as a turn on the spot, as the planner
     drives it (safe RL's shielding)."""
 
