@@ -308,6 +308,8 @@ def test_bad_input_is_a_clear_error(tmp_path):
 
     with pytest.raises(UserError, match="--device must be cpu or cuda, got 'tpu'"):
         ObsConfig(device="tpu")
+    with pytest.raises(UserError, match="--collision-resolution must be >= 0"):
+        ObsConfig(collision_resolution=-0.1)
 
 
 def test_a_relative_scale_model_without_calibration_is_refused(tmp_path):
@@ -547,3 +549,15 @@ def test_agent_files_are_loaded_without_running_code_from_them(runs, tmp_path):
     (run / "model.zip").write_bytes(b"not a zip")
     with pytest.raises(UserError, match="not a readable agent file"):
         load_agent(run)
+
+
+def test_the_collision_test_is_chosen_per_evaluation():
+    from agents.env_factory import make_eval_env
+
+    for resolution, geometric in ((0.02, True), (0.0, False)):
+        cfg = ObsConfig(collision_resolution=resolution, rooms="1x1", scene_seeds="100",
+                        texture_size=16)  # fmt: skip
+        env = make_eval_env(cfg)
+        env.reset(seed=0)
+        assert (env.unwrapped.world._collision is not None) == geometric
+        env.close()
