@@ -197,27 +197,18 @@ class NavWorld:
         else:
             x0, y0, x1, y1 = self.scene.layout["bounds"]
             bounds = (x0 - 0.3, y0 - 0.3, x1 + 0.3, y1 + 0.3)
-        self.occupancy: OccupancyGrid = occupancy_from_model(
-            self.model,
-            self.data,
-            bounds,
-            res=grid_resolution,
-            z_range=(GROUND_TOP, 2.0),
-            exclude_bodies=robot_bodies,
-        )
+
+        def draw(res: float) -> OccupancyGrid:  # everything between the ground and 2 m
+            return occupancy_from_model(self.model, self.data, bounds, res=res,
+                                        z_range=(GROUND_TOP, 2.0), exclude_bodies=robot_bodies)  # fmt: skip
+
+        self.occupancy: OccupancyGrid = draw(grid_resolution)
         # Free space for the robot's centre: obstacles grown by the robot's radius plus half a
         # cell (a centre anywhere inside a free cell keeps the disc clear of what was drawn).
         self.free_space = self.occupancy.inflate(ROBOT_RADIUS + 0.5 * grid_resolution)
         self._collision: tuple[OccupancyGrid, np.ndarray] | None = None
         if collision_resolution > 0:
-            fine = occupancy_from_model(
-                self.model,
-                self.data,
-                bounds,
-                res=collision_resolution,
-                z_range=(GROUND_TOP, 2.0),
-                exclude_bodies=robot_bodies,
-            )
+            fine = draw(collision_resolution)
             free = (~fine.occupied).astype(np.uint8)
             clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
             self._collision = (fine, clearance.astype(np.float32) * collision_resolution)
