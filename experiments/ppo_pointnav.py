@@ -16,7 +16,8 @@ environment steps, a curve per run). Every command is printed and run as a subpr
 finished step is skipped, and a killed training, or one that a larger ``--steps`` extends,
 continues (``--resume``) when run again::
 
-    python experiments/ppo_pointnav.py --seeds 0 1 2 --steps 100000
+    python experiments/ppo_pointnav.py --seeds 0 1 2 --steps 60000 --train-extra \
+        --image-pool 4 --log-std-init -1 --shield --batch-size 256 --lr 2.5e-4
 """
 
 from __future__ import annotations
