@@ -158,6 +158,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/ppo_pointnav"), help="output folder")
     p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
+    p.add_argument("--report", action="store_true",
+                   help="train nothing: the tables and curves of the runs already trained")  # fmt: skip
     args = p.parse_args(argv)
     if args.quick:
         args.steps = args.steps or 128
@@ -171,11 +173,17 @@ def main(argv=None) -> int:
     for cond in args.conditions:
         for seed in args.seeds:
             folder = args.out / f"{slug(cond)}__seed{seed}"
-            train(folder, cond, seed, args)
+            if args.report and not (folder / "summary.json").is_file():
+                print(f"{folder}: not trained, left out (--report)", file=sys.stderr)
+                continue
+            if not args.report:
+                train(folder, cond, seed, args)
             summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
             runs.append({"condition": cond, "seed": seed, "run": str(folder),
                          "steps": summary["steps"], "minutes": summary["seconds"] / 60,
                          "eval": evaluate(folder, summary["steps"], args), "curves": curves(folder)})  # fmt: skip
+    if not runs:
+        raise SystemExit(f"no trained runs in {args.out}")
     from depth.figures import write_png
 
     kind = "waypoint" if args.waypoint else "end-to-end"

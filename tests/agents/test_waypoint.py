@@ -208,3 +208,11 @@ def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
     assert "--resume" in r.stderr
     (run,) = json.loads((out / "ppo_pointnav.json").read_text())["runs"]
     assert run["steps"] >= 256 and (out / "exact__seed0" / "eval1_step256").is_dir()
+    # --report trains nothing: a seed never trained is left out, the others are reported.
+    report = [sys.executable, "experiments/ppo_pointnav.py", "--no-progress", "--out", str(out),
+              "--report", "--seeds", "0", "1", "--episodes", "1"]  # fmt: skip
+    r = subprocess.run(report, cwd=root, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "train-agent" not in r.stderr and "seed1: not trained, left out" in r.stderr
+    runs = json.loads((out / "ppo_pointnav.json").read_text())["runs"]
+    assert [(x["condition"], x["seed"]) for x in runs] == [("exact", 0), ("no depth", 0)]
