@@ -189,11 +189,22 @@ def main(argv=None) -> int:
     kind = "waypoint" if args.waypoint else "end-to-end"
     title = f"PPO ({kind}), {args.env_id.split('/')[-1]}"
     write_png(args.out / "ppo_pointnav.png", figure(runs, title))
+    budget = (
+        "the runs as trained (steps in the table, options in each run's config.json)"
+        if args.report
+        else f"{args.steps} environment steps per agent"
+    )
     text = (
-        f"{title}: {args.steps} environment steps per agent, evaluated on {args.episodes} "
+        f"{title}: {budget}, evaluated on {args.episodes} "
         f"fixed episodes (seed {args.seed}, scenes {args.scene_seeds}), collisions end an "
-        f"episode; train-agent options beyond the defaults: "
-        f"`{' '.join(args.train_extra) or 'none'}`.\n\n{tables(runs)}\n\n![learning curves](ppo_pointnav.png)\n"
+        f"episode"
+        + (
+            ""
+            if args.report
+            else f"; train-agent options beyond the defaults: "
+            f"`{' '.join(args.train_extra) or 'none'}`"
+        )
+        + f".\n\n{tables(runs)}\n\n![learning curves](ppo_pointnav.png)\n"
     )
     write_result(
         args.out,
