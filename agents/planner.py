@@ -278,6 +278,7 @@ class MappingPlanner:
         self._floor = np.zeros((n, n), bool)  # cells whose floor a depth ray reached
         self._occupied = np.zeros((n, n), bool)  # the obstacle cells (evidence, hysteresis)
         self._points = np.zeros((n * FINE, n * FINE), bool)  # fine cells an obstacle point hit
+        self._clearance_here: float | None = None  # the robot's clearance, once per step
         self._goal_w = goal
 
     def _flat(self, pts: np.ndarray, fine: int = 1) -> np.ndarray:
@@ -305,6 +306,7 @@ class MappingPlanner:
         high = self._sensor.config.max_height
         on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
         self._points.ravel()[self._flat(pts[above, :2], FINE)] = True
+        self._clearance_here: float | None = None  # the map changed: measured anew
         if not self.config.votes:
             floor = self._cells(pts[on_floor, :2])
             self._floor[floor[:, 0], floor[:, 1]] = True
@@ -498,7 +500,9 @@ class MappingPlanner:
         # After `held_steps` refusals in a row (a gap that is narrow for the margin), half of it.
         margin = self.config.step_margin
         need = ROBOT_RADIUS + (0.5 * margin if self._held >= self.config.held_steps else margin)
-        now = self._clearance(self._pos)
+        if self._clearance_here is None:  # once per step, not once per heading tried
+            self._clearance_here = self._clearance(self._pos)
+        now = self._clearance_here
         r = self.config.map_resolution
         for t in np.linspace(0.0, step, max(2, int(math.ceil(step / (0.5 * r))) + 1))[1:]:
             c = self._clearance(self._pos + t * heading)
@@ -523,12 +527,13 @@ class MappingPlanner:
         if abs(error) > cfg.turn_in_place:
             return np.array([0.0, turn], np.float32)
         # Never drive nearer to a mapped obstacle than the step check allows: steer around it.
-        if self.refuses(speed * math.cos(error) ** 2):
+        forward = speed * math.cos(error) ** 2
+        if self.refuses(forward):
             self._held += 1
             return self._escape(speed, error, turn)
-        if speed > 0:
+        if forward > 0:
             self._held = 0
-        return np.array([speed * math.cos(error) ** 2, turn], np.float32)
+        return np.array([forward, turn], np.float32)
 
     def _arc(self, speed: float, delta: float) -> np.ndarray:
         """A step of ``speed`` whose chord points ``delta`` (rad) off the heading: an arc that
