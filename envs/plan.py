@@ -154,7 +154,10 @@ def plan_sequence(cfg: GenerateConfig, k: int) -> SequencePlan:
         traj = street_drive(scene.layout, traj_rng, s, cfg.fps)
     else:
         scene = build_scene(scfg)
-        traj = indoor_walk(scene, traj_rng, cfg.frames, cfg.fps)
+        # The robot's rig walks as near to furniture and walls as the navigating robot drives
+        # (its radius is 0.25 m), so that depth models see the near range agents need.
+        clearance = 0.35 if cfg.camera == "robot" else 0.45
+        traj = indoor_walk(scene, traj_rng, cfg.frames, cfg.fps, clearance=clearance)
     data = mujoco.MjData(scene.model)
     cams = ["cam2", "cam3"] if cfg.stereo else ["cam2"]
     poses = {c: np.zeros((cfg.frames, 4, 4)) for c in cams}

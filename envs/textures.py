@@ -53,6 +53,16 @@ def noise(rng: Rng, size: int = 256, color=(0.6, 0.6, 0.6), jitter: float = 0.2)
     return _tint(value_noise(rng, size), _color(rng, color, jitter), 0.6)
 
 
+def plaster(rng: Rng, size: int = 256, color=(0.6, 0.6, 0.6), jitter: float = 0.2) -> np.ndarray:
+    """Painted plaster indoors: mottling plus a fine trowel grain, so that a wall a metre or two
+    away still has detail at a 320x96 camera's pixel (about 1.5 cm there)."""
+    coarse = value_noise(rng, size, octaves=5, base=4)
+    fine = value_noise(rng, size, octaves=3, base=max(2, min(32, size // 8)), persistence=0.7)
+    grain = cv2.GaussianBlur(rng.random((size, size)).astype(np.float32), (3, 3), 0.8)
+    g = 0.45 * coarse + 0.35 * fine + 0.2 * grain
+    return _tint(g, _color(rng, color, jitter), 1.1)
+
+
 def asphalt(
     rng: Rng, size: int = 256, color=(0.33, 0.33, 0.35), jitter: float = 0.15
 ) -> np.ndarray:
@@ -121,6 +131,7 @@ def car_paint(rng: Rng, size: int = 128, jitter: float = 0.0) -> np.ndarray:
 
 GENERATORS: dict[str, Callable[..., np.ndarray]] = {
     "noise": noise,
+    "plaster": plaster,
     "asphalt": asphalt,
     "bricks": bricks,
     "wood": wood,

@@ -125,21 +125,12 @@ def street_drive(layout: dict, rng: np.random.Generator, s: np.ndarray, fps: flo
     return Trajectory(np.stack([x, y, np.zeros(n)], 1), yaw, pitch, roll, np.arange(n) / fps)
 
 
-def indoor_walk(
-    scene, rng: np.random.Generator, frames: int, fps: float, clearance: float = 0.45
-) -> Trajectory:
-    """A smooth, collision-free walk through the rooms: shortest paths between random free
-    points on the occupancy grid (obstacles grown by ``clearance``), smoothed, walked at
-    0.4–1.0 m/s with the view following the direction of travel."""
-    model = scene.model
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    x0, y0, x1, y1 = scene.layout["bounds"]
-    grid = occupancy_from_model(
-        model, data, (x0 - 0.5, y0 - 0.5, x1 + 0.5, y1 + 0.5), res=0.1, exclude_bodies=("rig",)
-    ).inflate(clearance)
-    # Walk inside the largest connected piece of free space, so every goal is reachable.
-    n, labels = cv2.connectedComponents((~grid.occupied).astype(np.uint8), connectivity=8)
+def _walk_points(grid, rng: np.random.Generator, frames: int, fps: float, connectivity: int):
+    """Shortest paths between random free cells of ``grid``'s largest connected piece of free
+    space: the way points, their length, the length needed for ``frames`` and the speed."""
+    n, labels = cv2.connectedComponents(
+        (~grid.occupied).astype(np.uint8), connectivity=connectivity
+    )
     if n < 2:
         raise RuntimeError("indoor scene has no free space for a walk")
     sizes = np.bincount(labels[~grid.occupied].ravel(), minlength=n)  # label 0: obstacles
@@ -159,8 +150,31 @@ def indoor_walk(
             continue
         points.append(path[1:])
         total += float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-    pts = np.concatenate(points)
-    if total < need:
+    return np.concatenate(points), total, need, speed
+
+
+def indoor_walk(
+    scene, rng: np.random.Generator, frames: int, fps: float, clearance: float = 0.45
+) -> Trajectory:
+    """A smooth, collision-free walk through the rooms: shortest paths between random free
+    points on the occupancy grid (obstacles grown by ``clearance``), smoothed, walked at
+    0.4–1.0 m/s with the view following the direction of travel."""
+    model = scene.model
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    x0, y0, x1, y1 = scene.layout["bounds"]
+    grid = occupancy_from_model(
+        model, data, (x0 - 0.5, y0 - 0.5, x1 + 0.5, y1 + 0.5), res=0.1, exclude_bodies=("rig",)
+    ).inflate(clearance)
+    # Walk inside the largest connected piece of free space, so every goal is reachable. Its
+    # cells 8-connected first (as always); the shortest path does not squeeze between two
+    # diagonal cells, so where a start behind such a pinch reaches no goal, the 4-connected
+    # piece is walked instead.
+    for connectivity in (8, 4):
+        pts, total, need, speed = _walk_points(grid, rng, frames, fps, connectivity)
+        if total >= need:
+            break
+    else:
         raise RuntimeError("could not plan a long enough indoor walk")
     # Resample by arc length, then smooth with a ~0.8 m moving average.
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)

@@ -8,6 +8,19 @@ import numpy as np
 from envs.scenes.builder import SceneBuilder
 
 WALL_T = 0.15  # wall thickness, metres
+#: Each room's ceiling light and the ambient light: bright enough that a wall's texture has
+#: contrast in the rendered image (at 0.35 and 0.35 the frames averaged 0.23 of full scale).
+ROOM_LIGHT = 0.8
+AMBIENT = 0.5
+
+
+def _wall_kind(drawn: str) -> str:
+    """The texture for a wall drawn as ``noise``, ``bricks`` or ``tiles`` (the draw keeps the
+    layout stream as it was): painted walls get ``plaster``, whose fine grain gives the
+    photometric loss something to match on a plain wall."""
+    return "plaster" if drawn == "noise" else drawn
+
+
 DOOR_HEIGHT = 2.1
 
 
@@ -93,10 +106,10 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
     ys = np.concatenate([[0.0], np.cumsum(rng.uniform(3.5, 6.0, ny))])
     height = rng.uniform(2.5, 3.0)
     floor = b.material(str(rng.choice(["wood", "tiles"])), repeat=(0.6, 0.6))
-    ceiling = b.material("noise", repeat=(0.5, 0.5), color=(0.9, 0.9, 0.88))
+    ceiling = b.material("plaster", repeat=(0.5, 0.5), color=(0.9, 0.9, 0.88))
     wall_mats = [
         b.material(
-            str(rng.choice(["noise", "bricks", "tiles"])),
+            _wall_kind(str(rng.choice(["noise", "bricks", "tiles"]))),
             repeat=(0.5, 0.5),
             color=tuple(rng.uniform(0.5, 0.95, 3)),
         )
@@ -104,8 +117,8 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
     ]
     mats = {
         "wood": b.material("wood", repeat=(2, 2)),
-        "box": b.material("noise", repeat=(2, 2), color=tuple(rng.uniform(0.3, 0.9, 3))),
-        "cyl": b.material("noise", repeat=(3, 3), color=tuple(rng.uniform(0.3, 0.9, 3))),
+        "box": b.material("plaster", repeat=(2, 2), color=tuple(rng.uniform(0.3, 0.9, 3))),
+        "cyl": b.material("plaster", repeat=(3, 3), color=tuple(rng.uniform(0.3, 0.9, 3))),
         "books": b.material("tiles", repeat=(4, 4), color=tuple(rng.uniform(0.3, 0.9, 3))),
     }
     W, H = xs[-1], ys[-1]
@@ -154,7 +167,7 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
         # Ceiling light per room.
         b.point_light(
             [(x0 + x1) / 2, (y0 + y1) / 2, height - 0.3],
-            diffuse=0.35 * (1 + light_jitter * rng.uniform(-1, 1)),
+            diffuse=ROOM_LIGHT * (1 + light_jitter * rng.uniform(-1, 1)),
             shadows=config.shadows,
         )
         placed: list[tuple[float, float, float]] = []
@@ -170,7 +183,7 @@ def build_indoor(b: SceneBuilder, config, light_jitter: float) -> dict:
                 continue
             r = _furniture(b, x, y, rng.uniform(0, np.pi), kind, mats)
             placed.append((x, y, r))
-    b.headlight(ambient=0.35 * (1 + light_jitter * rng.uniform(-1, 1)), diffuse=0.0)
+    b.headlight(ambient=AMBIENT * (1 + light_jitter * rng.uniform(-1, 1)), diffuse=0.0)
     return {
         "rooms": rooms,
         "doors": doors,

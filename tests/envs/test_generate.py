@@ -126,6 +126,70 @@ def test_robot_camera_rig_is_the_navigation_robots(tmp_path):
         GenerateConfig(camera="drone").validate()
 
 
+def _closest_approach(cfg: GenerateConfig, k: int) -> float:
+    """Nearest distance in the floor plane, over a sequence, from either camera to the scene's
+    geometry between 5 cm and 2 m (a 2 cm occupancy grid's distance field)."""
+    import cv2
+
+    from envs.occupancy import occupancy_from_model
+    from envs.plan import plan_sequence
+
+    plan = plan_sequence(cfg, k)
+    model = plan.scene.model
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    x0, y0, x1, y1 = plan.scene.layout["bounds"]
+    grid = occupancy_from_model(
+        model, data, (x0 - 0.5, y0 - 0.5, x1 + 0.5, y1 + 0.5), res=0.02, exclude_bodies=("rig",)
+    )
+    dist = cv2.distanceTransform((~grid.occupied).astype(np.uint8), cv2.DIST_L2, 5) * grid.res
+    return min(
+        float(dist[grid.to_cell(x, y)]) for pose in plan.poses.values() for x, y in pose[:, :2, 3]
+    )
+
+
+def test_robot_rig_walks_as_near_obstacles_as_the_robot_drives():
+    """Indoors the robot's rig walks nearer to walls and furniture than the dataset rig (the
+    navigating robot comes to 0.3 m of them), and neither camera ever enters the geometry."""
+    near = {}
+    for camera in ("robot", "dataset"):
+        cfg = GenerateConfig(
+            **{**SMALL, "frames": 100, "camera": camera, "stereo": True, "texture_size": 16}
+        )
+        near[camera] = [_closest_approach(cfg, k) for k in range(2)]
+    assert min(near["robot"] + near["dataset"]) > 0.15, near
+    assert max(near["robot"]) < min(near["dataset"]), near
+
+
+def test_indoor_walk_plans_past_a_diagonal_pinch():
+    """Scene 10010's free space, grown by the robot rig's clearance, is one 8-connected piece
+    whose start corner reaches no goal through a diagonal pinch: the walk then takes the
+    4-connected piece (this sequence had stopped a 32-sequence run)."""
+    from envs.plan import plan_sequence
+
+    cfg = GenerateConfig(
+        scene="indoor", sequences=11, frames=100, height=48, width=64, seed=10, camera="robot"
+    )
+    plan = plan_sequence(cfg, 10)
+    xy = plan.poses["cam2"][:, :2, 3]
+    assert np.linalg.norm(np.diff(xy, axis=0), axis=1).sum() > 3.0
+
+
+def test_indoor_plaster_has_fine_detail():
+    """Painted indoor walls carry a fine grain on top of the mottling (the photometric loss
+    needs detail at the camera's pixel), finite at the tiny sizes tests use."""
+    from envs.textures import noise, plaster
+
+    def fine(image):
+        return np.abs(np.diff(image.astype(np.float32).mean(2), axis=1)).mean()
+
+    rng = np.random.default_rng(0)
+    assert fine(plaster(rng, 256)) > 3 * fine(noise(rng, 256))
+    for size in (8, 16, 32):
+        tex = plaster(rng, size)
+        assert tex.shape == (size, size, 3) and tex.dtype == np.uint8 and tex.std() > 0
+
+
 def test_resume_after_kill_gives_identical_files(tmp_path):
     cfg = [
         "generate",
