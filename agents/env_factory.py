@@ -59,7 +59,7 @@ def _waypoint(env: gym.Env, cfg: ObsConfig) -> gym.Env:
         return env
     from agents.waypoint import PlannerWaypoint
 
-    return PlannerWaypoint(env, shield=cfg.shield)
+    return PlannerWaypoint(env, shield=cfg.shield, shield_steer=cfg.shield_steer)
 
 
 class _EnvFactory:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +35,8 @@ class EvalAgentOptions:
     """a train-agent run folder"""
     which: str = field(default="final", metadata={"choices": sorted(MODEL_FILES)})
     """which saved agent"""
+    shield_steer: bool | None = None
+    """with a --shield run: steer refused forward commands round the obstacle, or not (--no-shield-steer); default: as the run trained (runs from before the option turned on the spot)"""
 
 
 class SB3Policy:
@@ -68,21 +70,28 @@ def load_agent(run: str | Path, which: str = "final"):
         raise UserError(f"--agent {run}: no {path.name} (has the run finished?)")
     try:
         saved = json.loads(config.read_text())
+        # Runs trained before --shield-steer existed had the shield that turns on the spot.
+        saved["obs"].setdefault("shield_steer", False)
         obs, agent = ObsConfig(**saved["obs"]), AgentConfig(**saved["agent"])
-    except (json.JSONDecodeError, KeyError, TypeError) as err:
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as err:
         raise UserError(f"--agent {run}: config.json is not a train-agent config ({err})") from None
     return load_into(new_model(agent, policy_spaces_env(obs)), path), obs
 
 
-def evaluate_agent(run: str | Path, cfg: EvalConfig, which: str = "final") -> dict:
+def evaluate_agent(
+    run: str | Path, cfg: EvalConfig, which: str = "final", shield_steer: bool | None = None
+) -> dict:
     """Score the agent of ``run`` on ``cfg``'s episodes; writes the results to ``cfg.out``
-    (default ``RUN/eval_seed{seed}``)."""
+    (default ``RUN/eval_seed{seed}``). ``shield_steer`` overrides the run's (None: as
+    trained)."""
     import torch
 
     from agents.evaluation import run_episodes, write_results
 
     torch.set_num_threads(1)  # rendering and torch threads fight otherwise
     model, obs = load_agent(run, which)
+    if shield_steer is not None:
+        obs = replace(obs, shield_steer=shield_steer)
     out = Path(cfg.out) if cfg.out else Path(run) / f"eval_seed{cfg.seed}"
     try:  # before the episodes: their results must have somewhere to go
         check_writable(out)
@@ -121,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = dataclass_from_args(EvalConfig, args)
     if cfg.episodes < 1:
         raise UserError("--episodes must be at least 1")
-    result = evaluate_agent(args.agent, cfg, args.which)
+    result = evaluate_agent(args.agent, cfg, args.which, args.shield_steer)
     print(json.dumps(result["summary"]))
     print(f"results written to {Path(result['out']) / 'results.md'}", file=sys.stderr)
     return 0

@@ -83,7 +83,9 @@ class ObsConfig:
     waypoint: bool = False
     """the policy also sees the mapping planner's next waypoint (distance, bearing) on the occupancy map it builds from the delivered depth (agents.waypoint; not with --obs pred-depth in training)"""
     shield: bool = False
-    """with --waypoint: a forward command the planner's step check refuses (nearer than the robot's radius and 5 cm to a mapped obstacle point, and nearer than it is), and any backward one (blind: the camera looks ahead), is driven as a turn on the spot"""
+    """with --waypoint: a forward command the planner's step check refuses (nearer than the robot's radius and 5 cm to a mapped obstacle point, and nearer than it is) is steered round it (--shield-steer), and any backward one (blind: the camera looks ahead) is driven as a turn on the spot"""
+    shield_steer: bool = True
+    """with --shield: a refused forward command is steered to the allowed heading nearest the one asked for (an arc, or a turn on the spot toward it), as the planner steers round what it refuses; --no-shield-steer: turned on the spot with the policy's own turn (the shield of the first PPO runs, where a policy turning little stood at the wall)"""
     depth_fast: bool = True
     """run the depth network channels-last, with bf16 autocast where the device has native bf16 (depth.estimator.FastPath.recommended; about 1 % depth difference)"""
 

@@ -535,6 +535,29 @@ class MappingPlanner:
             self._held = 0
         return np.array([forward, turn], np.float32)
 
+    def shield(self, action, steer: bool = True) -> np.ndarray:
+        """``action`` (forward, turn) as the step check lets it be driven from the pose of the
+        last :meth:`observe`: backwards (blind: the camera looks ahead) becomes a turn on the
+        spot; a forward step that :meth:`refuses` is steered, with ``steer``, to the allowed
+        heading nearest the one ``action`` asks for (the chord of its arc) as :meth:`_escape`
+        steers the planner's own refused steps — an arc, or a turn on the spot toward it, a
+        full one where no heading within a quarter turn is allowed — and without it is driven
+        as a turn on the spot with the action's own turn (where that turn is small, the robot
+        stands at the wall until the episode's time runs out)."""
+        forward, turn = (float(a) for a in np.clip(np.asarray(action, np.float32), -1, 1))
+        if forward < 0:
+            return np.array([0.0, turn], np.float32)
+        if not self.refuses(forward):
+            if steer and forward > 0:
+                self._held = 0
+            return np.array([forward, turn], np.float32)
+        if not steer:  # as the first shield did (no relaxed margin either)
+            return np.array([0.0, turn], np.float32)
+        self._held += 1  # `held_steps` refusals in a row: the margin halves, as the planner's
+        step = self._escape(forward, 0.5 * turn * self._sensor.step_turn, turn)
+        self._escape_heading = None  # the policy, not the planner, drives the next step
+        return step
+
     def _arc(self, speed: float, delta: float) -> np.ndarray:
         """A step of ``speed`` whose chord points ``delta`` (rad) off the heading: an arc that
         turns by twice that (``|delta|`` at most half a turn step)."""

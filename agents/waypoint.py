@@ -36,13 +36,17 @@ class PlannerWaypoint(gym.Wrapper):
     """Add ``waypoint`` (distance m, bearing rad; float32 ``(2,)``) to a PointNav env's
     ``Dict`` observation, from a :class:`MappingPlanner` fed its ``depth`` (uint8) and
     ``pointgoal``. The depth must be the one the policy gets (wrap after any noise or
-    depth-prediction wrapper). ``shield``: a forward command that the planner's own step
-    check refuses (:meth:`MappingPlanner.refuses`), and any backward
-    one (the camera does not see behind), is driven as a turn on the spot, as the planner
-    drives it (safe RL's shielding)."""
+    depth-prediction wrapper). ``shield``: every action is driven as the planner's step
+    check lets it (:meth:`MappingPlanner.shield`, safe RL's shielding): a refused forward
+    command steered to the nearest allowed heading (``shield_steer``) or turned on the spot,
+    a backward one (the camera does not see behind) turned on the spot."""
 
     def __init__(
-        self, env: gym.Env, config: PlannerConfig | None = None, shield: bool = False
+        self,
+        env: gym.Env,
+        config: PlannerConfig | None = None,
+        shield: bool = False,
+        shield_steer: bool = True,
     ) -> None:
         super().__init__(env)
         space = env.observation_space
@@ -57,7 +61,7 @@ class PlannerWaypoint(gym.Wrapper):
             raise ValueError("PlannerWaypoint reads uint8 depth (the default depth_encoding)")
         self.observation_space = with_waypoint(space)
         self.planner = MappingPlanner(config or PlannerConfig(scan=False))
-        self.shield = shield
+        self.shield, self.shield_steer = shield, shield_steer
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -67,9 +71,8 @@ class PlannerWaypoint(gym.Wrapper):
 
     def step(self, action):
         action = np.clip(np.asarray(action, np.float32).reshape(2), -1.0, 1.0)
-        # Backwards is blind (the camera looks ahead): the shield allows no reversing either.
-        if self.shield and (action[0] < 0 or self.planner.refuses(float(action[0]))):
-            action = np.array([0.0, action[1]], np.float32)  # turn on the spot instead
+        if self.shield:
+            action = self.planner.shield(action, steer=self.shield_steer)
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.planner.observe(obs, last_action=action)
         return self._with_waypoint(obs), reward, terminated, truncated, info

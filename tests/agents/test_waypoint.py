@@ -172,6 +172,29 @@ def test_the_shield_keeps_a_robot_driving_at_a_wall_off_it(shield):
         ObsConfig(shield=True)
 
 
+def test_the_steering_shield_drives_a_straight_ahead_policy_round_walls():
+    """A policy that only ever asks for full speed straight ahead: the shield that turns on the
+    spot with the policy's own (zero) turn leaves it standing at the first wall; the steering
+    one drives it on along the walls, without a collision."""
+    travelled = {}
+    for steer in (False, True):
+        cfg = ObsConfig(obs="true-depth", waypoint=True, shield=True, shield_steer=steer,
+                        terminate_on_collision=False, **ROOM)  # fmt: skip
+        env = make_eval_env(cfg)
+        env.reset(seed=0)
+        lengths = []
+        for _ in range(80):
+            _, _, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
+            lengths.append(info["path_length"])
+            assert info["collisions"] == 0
+            if terminated or truncated:
+                break
+        env.close()
+        travelled[steer] = (lengths[-1], lengths[-1] - lengths[len(lengths) // 2])
+    assert travelled[False][1] == pytest.approx(0.0, abs=1e-6), travelled  # stood still
+    assert travelled[True][1] > 0.5 and travelled[True][0] > travelled[False][0] + 1.0, travelled
+
+
 def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
     import json
     import os
