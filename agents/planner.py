@@ -306,7 +306,7 @@ class MappingPlanner:
         high = self._sensor.config.max_height
         on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
         self._points.ravel()[self._flat(pts[above, :2], FINE)] = True
-        self._clearance_here: float | None = None  # the map changed: measured anew
+        self._clearance_here = None  # the map changed: measured anew
         if not self.config.votes:
             floor = self._cells(pts[on_floor, :2])
             self._floor[floor[:, 0], floor[:, 1]] = True
