@@ -67,7 +67,7 @@ RESUME_MAY_CHANGE = (
     "out", "progress", "workers", "threads", "preload", "log_every", "checkpoint_every",
     "max_steps", "epochs", "time_budget_min",
 )  # fmt: skip
-_PATH_FIELDS = ("data", "pretrained", "pose_pretrained")
+_PATH_FIELDS = ("data", "pretrained", "pose_pretrained", "init_depth")
 #: Files of a run folder written atomically, whose temporaries a kill can leave.
 _RUN_FILES = ("last.pth", "best.pth", "config.json")
 
@@ -144,6 +144,9 @@ class TrainConfig:
     """local ImageNet weights for the encoder (torchvision resnet18 / HRNet-W18-C file)"""
     pose_pretrained: str = ""
     """local ImageNet resnet18 weights for the PoseNet"""
+    init_depth: str = ""
+    """start from this simdepth checkpoint or shipped model's DepthNet (fine-tuning; its
+    architecture must be this run's); its PoseNet too when the file has one"""
     precision: str = "auto"
     """auto (bf16 with the grid decoder on a device with native bf16 -- AMX or AVX512-BF16 CPUs,
     recent GPUs -- else fp32; fp32 with the U-Net: from random weights the U-Net rows collapsed
@@ -499,6 +502,29 @@ def resume_conflicts(old: dict, cfg: TrainConfig) -> dict[str, tuple]:
     return diff
 
 
+def init_from_checkpoint(depth_net, pose_net, path: str, verbose: bool = True) -> None:
+    """Load the DepthNet (and, when the file has one, the PoseNet) of checkpoint or shipped
+    model ``path`` into freshly built networks of the same architecture."""
+    from depth.checkpoint import CheckpointError, load_checkpoint, load_released
+
+    ck = load_checkpoint(path)
+    want = getattr(depth_net, "config", None)
+    if want is not None and ck.meta.net != want:
+        raise CheckpointError(
+            f"--init-depth {path}: its DepthNet is {ck.meta.net.to_dict()}, this run builds "
+            f"{want.to_dict()}; pick --backbone / --decoder / --full-scale to match it"
+        )
+    load_released(depth_net.encoder, ck.states["encoder"], "encoder")
+    load_released(depth_net.decoder, ck.states["depth"], "depth decoder")
+    pose = "pose_encoder" in ck.states and "pose" in ck.states
+    if pose:
+        load_released(pose_net.encoder, ck.states["pose_encoder"], "pose encoder")
+        load_released(pose_net.decoder, ck.states["pose"], "pose decoder")
+    if verbose:
+        nets = "DepthNet and PoseNet" if pose else "DepthNet (PoseNet from scratch)"
+        print(f"--init-depth: {nets} from {ck.path}", file=sys.stderr)
+
+
 def check_run_folder(cfg: TrainConfig, resume: bool, or_start: bool = False) -> bool:
     """Refuse, before anything is written, a start or resume the folder cannot honour; returns
     whether the run resumes.
@@ -616,6 +642,11 @@ def train(cfg: TrainConfig, resume: bool = False, or_start: bool = False) -> dic
         if early:
             lock.acquire()
         resume = check_run_folder(cfg, resume, or_start)  # a refusal writes nothing
+        if cfg.init_depth and not resume:  # a bad file is refused before any data is read
+            from depth.networks import PoseNet, build_depth_net
+
+            net = build_depth_net(cfg.backbone, cfg.decoder, cfg.full_scale)
+            init_from_checkpoint(net, PoseNet(), cfg.init_depth, verbose=False)
         if not early:
             lock.acquire()
         return _train(cfg, resume)
@@ -680,6 +711,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
         cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
     ).to(device)
     pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
+    if cfg.init_depth and not (resume and last_path.exists()):
+        init_from_checkpoint(depth_net, pose_net, cfg.init_depth, rank == 0)
     depth_net.float32_decoder = cfg.precision == "bf16-encoder"
     if cfg.channels_last:
         depth_net = depth_net.to(memory_format=torch.channels_last)
