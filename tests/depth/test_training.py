@@ -184,6 +184,38 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
     assert [r["abs_rel"] for r in rows[0]] == [r["abs_rel"] for r in rows[1]]
 
 
+def test_init_depth_starts_from_a_checkpoint_and_refuses_another_architecture(tiny, tmp_path):
+    """``--init-depth``: the run's networks start as the file's (DepthNet and, when the file has
+    one, PoseNet), bit for bit; a file of another architecture or none at all is refused
+    before the run folder is written."""
+    from depth.checkpoint import CheckpointError
+    from depth.networks import PoseNet, build_depth_net
+    from depth.train import init_from_checkpoint, train
+
+    train(_tiny_config(tiny, tmp_path, out=str(tmp_path / "src"), max_steps=1, seed=3))
+    src = _weights(tmp_path / "src" / "last.pth")
+    torch.manual_seed(0)
+    net, pose = build_depth_net("resnet18", "grid", True), PoseNet()
+    init_from_checkpoint(net, pose, str(tmp_path / "src" / "last.pth"), verbose=False)
+    from depth.checkpoint import to_released
+
+    for prefix, module in (("encoder", net.encoder), ("depth", net.decoder),
+                           ("pose_encoder", pose.encoder), ("pose", pose.decoder)):  # fmt: skip
+        for name, value in to_released(module).items():
+            assert torch.equal(value, src[f"{prefix}.{name}"]), (prefix, name)
+    # A trained run started from the file changes the weights from there.
+    out = train(_tiny_config(tiny, tmp_path, out=str(tmp_path / "ft"), max_steps=1,
+                             init_depth=str(tmp_path / "src" / "best.pth")))  # fmt: skip
+    assert out["step"] == 1
+    with pytest.raises(CheckpointError, match="--decoder"):
+        train(_tiny_config(tiny, tmp_path, out=str(tmp_path / "u"), max_steps=1,
+                           preset="monodepth2", init_depth=str(tmp_path / "src" / "best.pth")))  # fmt: skip
+    with pytest.raises(CheckpointError, match="nothing.pth"):
+        train(_tiny_config(tiny, tmp_path, out=str(tmp_path / "m"), max_steps=1,
+                           init_depth=str(tmp_path / "nothing.pth")))  # fmt: skip
+    assert not (tmp_path / "u").exists() and not (tmp_path / "m").exists()
+
+
 def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
     from depth.train import train
     from simdepth.io import FolderLocked
