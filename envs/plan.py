@@ -17,6 +17,10 @@ from simdepth.io import atomic_write_json, atomic_write_text
 
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test")
+#: Indoors, the nearest the camera rig's walk comes to walls and furniture (m): the robot rig as
+#: near as the navigating robot drives (envs/nav_world.py ROBOT_RADIUS 0.25 plus 0.1), the
+#: dataset rig with the walk's older, wider margin.
+WALK_CLEARANCE = {"robot": 0.35, "dataset": 0.45}
 
 
 @dataclass
@@ -154,9 +158,9 @@ def plan_sequence(cfg: GenerateConfig, k: int) -> SequencePlan:
         traj = street_drive(scene.layout, traj_rng, s, cfg.fps)
     else:
         scene = build_scene(scfg)
-        # The robot's rig walks as near to furniture and walls as the navigating robot drives
-        # (its radius is 0.25 m), so that depth models see the near range agents need.
-        clearance = 0.35 if cfg.camera == "robot" else 0.45
+        # The robot's rig walks as near to furniture and walls as the navigating robot drives,
+        # so that depth models see the near range agents need.
+        clearance = WALK_CLEARANCE[cfg.camera]
         traj = indoor_walk(scene, traj_rng, cfg.frames, cfg.fps, clearance=clearance)
     data = mujoco.MjData(scene.model)
     cams = ["cam2", "cam3"] if cfg.stereo else ["cam2"]
