@@ -67,7 +67,7 @@ RESUME_MAY_CHANGE = (
     "out", "progress", "workers", "threads", "preload", "log_every", "checkpoint_every",
     "max_steps", "epochs", "time_budget_min",
 )  # fmt: skip
-_PATH_FIELDS = ("data", "pretrained", "pose_pretrained", "init_depth")
+_PATH_FIELDS = ("data", "pretrained", "pose_pretrained", "init_depth", "init_encoder")
 #: Files of a run folder written atomically, whose temporaries a kill can leave.
 _RUN_FILES = ("last.pth", "best.pth", "config.json")
 
@@ -147,6 +147,9 @@ class TrainConfig:
     init_depth: str = ""
     """start from this simdepth checkpoint or shipped model's DepthNet (fine-tuning; its
     architecture must be this run's); its PoseNet too when the file has one"""
+    init_encoder: str = ""
+    """start the DepthNet's encoder from this checkpoint or shipped model's (as ImageNet
+    weights would start it); decoder and PoseNet from scratch"""
     precision: str = "auto"
     """auto (bf16 with the grid decoder on a device with native bf16 -- AMX or AVX512-BF16 CPUs,
     recent GPUs -- else fp32; fp32 with the U-Net: from random weights the U-Net rows collapsed
@@ -269,6 +272,12 @@ class TrainConfig:
                     f"--{name.replace('_', '-')} must be 0 or more ({what}), "
                     f"got {getattr(self, name)}"
                 )
+        starts = [f"--{n.replace('_', '-')}" for n in ("pretrained", "init_depth", "init_encoder")
+                  if getattr(self, n)]  # fmt: skip
+        if len(starts) > 1:
+            problems.append(
+                f"{' and '.join(starts)} both give the DepthNet's starting weights: keep one"
+            )
         if bad(self.lr, 0.0, inclusive=False):
             problems.append(f"--lr must be a positive number (paper: 1e-4), got {self.lr}")
         if bad(self.lr_drop, 0.0, inclusive=False) or self.lr_drop > 1:
@@ -502,19 +511,32 @@ def resume_conflicts(old: dict, cfg: TrainConfig) -> dict[str, tuple]:
     return diff
 
 
-def init_from_checkpoint(depth_net, pose_net, path: str, verbose: bool = True) -> None:
+def init_from_checkpoint(
+    depth_net, pose_net, path: str, verbose: bool = True, encoder_only: bool = False
+) -> None:
     """Load the DepthNet (and, when the file has one, the PoseNet) of checkpoint or shipped
-    model ``path`` into freshly built networks of the same architecture."""
+    model ``path`` into freshly built networks of the same architecture; ``encoder_only``:
+    the DepthNet's encoder alone (backbone and full-scale branch must match)."""
     from depth.checkpoint import CheckpointError, load_checkpoint, load_released
 
     ck = load_checkpoint(path)
-    want = getattr(depth_net, "config", None)
-    if want is not None and ck.meta.net != want:
+    want, have = depth_net.config, ck.meta.net
+    option = "--init-encoder" if encoder_only else "--init-depth"
+    if encoder_only:
+        same = (have.backbone, have.full_scale) == (want.backbone, want.full_scale)
+        fix = "--backbone / --full-scale"
+    else:
+        same, fix = have == want, "--backbone / --decoder / --full-scale"
+    if not same:
         raise CheckpointError(
-            f"--init-depth {path}: its DepthNet is {ck.meta.net.to_dict()}, this run builds "
-            f"{want.to_dict()}; pick --backbone / --decoder / --full-scale to match it"
+            f"{option} {path}: its DepthNet is {have.to_dict()}, this run builds "
+            f"{want.to_dict()}; pick {fix} to match it"
         )
     load_released(depth_net.encoder, ck.states["encoder"], "encoder")
+    if encoder_only:
+        if verbose:
+            print(f"--init-encoder: DepthNet encoder from {ck.path}", file=sys.stderr)
+        return
     load_released(depth_net.decoder, ck.states["depth"], "depth decoder")
     pose = "pose_encoder" in ck.states and "pose" in ck.states
     if pose:
@@ -642,11 +664,14 @@ def train(cfg: TrainConfig, resume: bool = False, or_start: bool = False) -> dic
         if early:
             lock.acquire()
         resume = check_run_folder(cfg, resume, or_start)  # a refusal writes nothing
-        if cfg.init_depth and not resume:  # a bad file is refused before any data is read
+        if (cfg.init_depth or cfg.init_encoder) and not resume:  # refused before any data
             from depth.networks import PoseNet, build_depth_net
 
             net = build_depth_net(cfg.backbone, cfg.decoder, cfg.full_scale)
-            init_from_checkpoint(net, PoseNet(), cfg.init_depth, verbose=False)
+            init_from_checkpoint(
+                net, PoseNet(), cfg.init_depth or cfg.init_encoder, verbose=False,
+                encoder_only=bool(cfg.init_encoder),
+            )  # fmt: skip
         if not early:
             lock.acquire()
         return _train(cfg, resume)
@@ -711,8 +736,11 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
         cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
     ).to(device)
     pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
-    if cfg.init_depth and not (resume and last_path.exists()):
-        init_from_checkpoint(depth_net, pose_net, cfg.init_depth, rank == 0)
+    if (cfg.init_depth or cfg.init_encoder) and not (resume and last_path.exists()):
+        init_from_checkpoint(
+            depth_net, pose_net, cfg.init_depth or cfg.init_encoder, rank == 0,
+            encoder_only=bool(cfg.init_encoder),
+        )  # fmt: skip
     depth_net.float32_decoder = cfg.precision == "bf16-encoder"
     if cfg.channels_last:
         depth_net = depth_net.to(memory_format=torch.channels_last)

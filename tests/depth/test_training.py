@@ -214,6 +214,21 @@ def test_init_depth_starts_from_a_checkpoint_and_refuses_another_architecture(ti
         train(_tiny_config(tiny, tmp_path, out=str(tmp_path / "m"), max_steps=1,
                            init_depth=str(tmp_path / "nothing.pth")))  # fmt: skip
     assert not (tmp_path / "u").exists() and not (tmp_path / "m").exists()
+    # --init-encoder: the encoder as the file's, the decoder as a fresh network's.
+    torch.manual_seed(0)
+    fresh = build_depth_net("resnet18", "grid", True)
+    torch.manual_seed(0)
+    net = build_depth_net("resnet18", "grid", True)
+    init_from_checkpoint(net, PoseNet(), str(tmp_path / "src" / "best.pth"), False, True)
+    for name, value in to_released(net.encoder).items():
+        assert torch.equal(value, src[f"encoder.{name}"]), name
+    for a, b in zip(net.decoder.state_dict().values(), fresh.decoder.state_dict().values()):
+        assert torch.equal(a, b)
+    with pytest.raises(CheckpointError, match="--full-scale"):
+        init_from_checkpoint(build_depth_net("resnet18", "grid", False), PoseNet(),
+                             str(tmp_path / "src" / "best.pth"), False, True)  # fmt: skip
+    with pytest.raises(ValueError, match="keep one"):
+        _tiny_config(tiny, tmp_path, init_depth="street", init_encoder="street")
 
 
 def test_resume_refuses_what_it_cannot_honour(tiny, tmp_path):
