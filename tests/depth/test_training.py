@@ -222,7 +222,10 @@ def test_init_depth_starts_from_a_checkpoint_and_refuses_another_architecture(ti
     init_from_checkpoint(net, PoseNet(), str(tmp_path / "src" / "best.pth"), False, True)
     for name, value in to_released(net.encoder).items():
         assert torch.equal(value, src[f"encoder.{name}"]), name
-    for a, b in zip(net.decoder.state_dict().values(), fresh.decoder.state_dict().values()):
+    decoders = zip(
+        net.decoder.state_dict().values(), fresh.decoder.state_dict().values(), strict=True
+    )
+    for a, b in decoders:
         assert torch.equal(a, b)
     with pytest.raises(CheckpointError, match="--full-scale"):
         init_from_checkpoint(build_depth_net("resnet18", "grid", False), PoseNet(),
