@@ -511,40 +511,52 @@ def resume_conflicts(old: dict, cfg: TrainConfig) -> dict[str, tuple]:
     return diff
 
 
+def start_weights(cfg: TrainConfig) -> tuple[str, bool] | None:
+    """The checkpoint a run's DepthNet starts from and whether it gives the encoder alone
+    (``--init-encoder``), or None (random or ImageNet weights)."""
+    if cfg.init_depth or cfg.init_encoder:
+        return cfg.init_depth or cfg.init_encoder, bool(cfg.init_encoder)
+    return None
+
+
+def _check_start(ck, want, encoder_only: bool) -> None:
+    """Refuse a starting checkpoint ``ck`` whose DepthNet does not fit config ``want``."""
+    from depth.checkpoint import CheckpointError
+
+    have = ck.meta.net
+    if encoder_only:
+        same = (have.backbone, have.full_scale) == (want.backbone, want.full_scale)
+        option, fix = "--init-encoder", "--backbone / --full-scale"
+    else:
+        same, option, fix = have == want, "--init-depth", "--backbone / --decoder / --full-scale"
+    if not same:
+        raise CheckpointError(
+            f"{option} {ck.path}: its DepthNet is {have.to_dict()}, this run builds "
+            f"{want.to_dict()}; pick {fix} to match it"
+        )
+
+
 def init_from_checkpoint(
     depth_net, pose_net, path: str, verbose: bool = True, encoder_only: bool = False
 ) -> None:
     """Load the DepthNet (and, when the file has one, the PoseNet) of checkpoint or shipped
     model ``path`` into freshly built networks of the same architecture; ``encoder_only``:
     the DepthNet's encoder alone (backbone and full-scale branch must match)."""
-    from depth.checkpoint import CheckpointError, load_checkpoint, load_released
+    from depth.checkpoint import load_checkpoint, load_released
 
     ck = load_checkpoint(path)
-    want, have = depth_net.config, ck.meta.net
-    option = "--init-encoder" if encoder_only else "--init-depth"
-    if encoder_only:
-        same = (have.backbone, have.full_scale) == (want.backbone, want.full_scale)
-        fix = "--backbone / --full-scale"
-    else:
-        same, fix = have == want, "--backbone / --decoder / --full-scale"
-    if not same:
-        raise CheckpointError(
-            f"{option} {path}: its DepthNet is {have.to_dict()}, this run builds "
-            f"{want.to_dict()}; pick {fix} to match it"
-        )
+    _check_start(ck, depth_net.config, encoder_only)
     load_released(depth_net.encoder, ck.states["encoder"], "encoder")
-    if encoder_only:
-        if verbose:
-            print(f"--init-encoder: DepthNet encoder from {ck.path}", file=sys.stderr)
-        return
-    load_released(depth_net.decoder, ck.states["depth"], "depth decoder")
-    pose = "pose_encoder" in ck.states and "pose" in ck.states
+    pose = not encoder_only and "pose_encoder" in ck.states and "pose" in ck.states
+    if not encoder_only:
+        load_released(depth_net.decoder, ck.states["depth"], "depth decoder")
     if pose:
         load_released(pose_net.encoder, ck.states["pose_encoder"], "pose encoder")
         load_released(pose_net.decoder, ck.states["pose"], "pose decoder")
     if verbose:
-        nets = "DepthNet and PoseNet" if pose else "DepthNet (PoseNet from scratch)"
-        print(f"--init-depth: {nets} from {ck.path}", file=sys.stderr)
+        nets = ("encoder" if encoder_only else
+                "DepthNet and PoseNet" if pose else "DepthNet (PoseNet from scratch)")  # fmt: skip
+        print(f"starting weights: {nets} from {ck.path}", file=sys.stderr)
 
 
 def check_run_folder(cfg: TrainConfig, resume: bool, or_start: bool = False) -> bool:
@@ -664,14 +676,13 @@ def train(cfg: TrainConfig, resume: bool = False, or_start: bool = False) -> dic
         if early:
             lock.acquire()
         resume = check_run_folder(cfg, resume, or_start)  # a refusal writes nothing
-        if (cfg.init_depth or cfg.init_encoder) and not resume:  # refused before any data
-            from depth.networks import PoseNet, build_depth_net
+        start = start_weights(cfg)
+        if start and not resume:  # a file that does not fit is refused before any data
+            from depth.checkpoint import load_checkpoint
+            from depth.networks.depth_net import depth_net_config
 
-            net = build_depth_net(cfg.backbone, cfg.decoder, cfg.full_scale)
-            init_from_checkpoint(
-                net, PoseNet(), cfg.init_depth or cfg.init_encoder, verbose=False,
-                encoder_only=bool(cfg.init_encoder),
-            )  # fmt: skip
+            want = depth_net_config(cfg.backbone, cfg.decoder, cfg.full_scale)
+            _check_start(load_checkpoint(start[0]), want, start[1])
         if not early:
             lock.acquire()
         return _train(cfg, resume)
@@ -736,11 +747,9 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
         cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
     ).to(device)
     pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
-    if (cfg.init_depth or cfg.init_encoder) and not (resume and last_path.exists()):
-        init_from_checkpoint(
-            depth_net, pose_net, cfg.init_depth or cfg.init_encoder, rank == 0,
-            encoder_only=bool(cfg.init_encoder),
-        )  # fmt: skip
+    start = start_weights(cfg)
+    if start and not (resume and last_path.exists()):
+        init_from_checkpoint(depth_net, pose_net, start[0], rank == 0, encoder_only=start[1])
     depth_net.float32_decoder = cfg.precision == "bf16-encoder"
     if cfg.channels_last:
         depth_net = depth_net.to(memory_format=torch.channels_last)

@@ -117,10 +117,22 @@ def build_depth_net(
 
     ``pretrained``: path of a local ImageNet state dict for the backbone (torchvision
     ``resnet18`` or official HRNet-W18-C); the full-scale branch copies its stem."""
+    return depth_net_from_config(
+        depth_net_config(backbone, decoder, full_scale, scales, columns), pretrained
+    )
+
+
+def depth_net_config(
+    backbone: str = "resnet18",
+    decoder: str = "grid",
+    full_scale: bool = True,
+    scales: tuple[int, ...] | None = None,
+    columns: int = 3,
+) -> DepthNetConfig:
+    """The configuration :func:`build_depth_net` builds from these arguments."""
     if scales is None:
         scales = (0,) if decoder == "grid" else (0, 1, 2, 3)
-    config = DepthNetConfig(backbone, decoder, full_scale, tuple(scales), columns)  # type: ignore[arg-type]
-    return depth_net_from_config(config, pretrained)
+    return DepthNetConfig(backbone, decoder, full_scale, tuple(scales), columns)  # type: ignore[arg-type]
 
 
 def depth_net_from_config(

@@ -207,6 +207,11 @@ def test_init_depth_starts_from_a_checkpoint_and_refuses_another_architecture(ti
     out = train(_tiny_config(tiny, tmp_path, out=str(tmp_path / "ft"), max_steps=1,
                              init_depth=str(tmp_path / "src" / "best.pth")))  # fmt: skip
     assert out["step"] == 1
+    # One AdamW step (lr 1e-4) moves each weight by about the learning rate: from the file's.
+    tuned = _weights(tmp_path / "ft" / "last.pth")
+    learned = [k for k in src if k.split(".")[0] in ("encoder", "depth") and "running" not in k
+               and "num_batches" not in k]  # fmt: skip
+    assert max(float((tuned[k] - src[k]).abs().max()) for k in learned) < 5e-4
     with pytest.raises(CheckpointError, match="--decoder"):
         train(_tiny_config(tiny, tmp_path, out=str(tmp_path / "u"), max_steps=1,
                            preset="monodepth2", init_depth=str(tmp_path / "src" / "best.pth")))  # fmt: skip
