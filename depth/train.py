@@ -112,6 +112,9 @@ class TrainConfig:
     """SP-view smoothness: restored (as released) or permuted (in the permuted layout)"""
     rc_distill: str = "box"
     """RC distillation: box (rounded crop box, as released) or exact (sub-pixel resampling)"""
+    automask: bool = True
+    """Monodepth2's auto-mask (as released; --no-automask trains on every pixel, a departure
+    measured on the indoor worlds in docs/models.md)"""
     full_scale: bool | None = None
     """full-scale encoder branch (default: on for bdedepth, off for monodepth2)"""
     decoder: str = ""
@@ -382,6 +385,7 @@ def objective_config(cfg: TrainConfig):
         views_forward=cfg.views_forward,
         sp_smooth=cfg.sp_smooth,
         rc_distill=cfg.rc_distill,
+        automask=cfg.automask,
         min_depth=cfg.min_depth,
         max_depth=cfg.max_depth,
     )

@@ -592,3 +592,34 @@ def test_cli_switches_a_component_over_the_preset():
     args = p.parse_args(["--data", "d", "--out", "o", "--no-split-permute"])
     cfg = config_from_args(args)
     assert not cfg.split_permute and cfg.resize_crop and cfg.distill
+
+
+def test_no_automask_trains_on_every_pixel():
+    """``--no-automask`` reaches the objective: with a static camera (every source equals the
+    target) the auto-mask drops every pixel that a wrong pose moves; without it all are kept."""
+    import argparse
+
+    from depth.objective import BDEdepthObjective
+    from depth.train import add_arguments, config_from_args, objective_config
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    base = ["--data", "d", "--out", "o", "--preset", "monodepth2", "--decoder", "grid"]
+    assert objective_config(config_from_args(p.parse_args(base))).automask
+    cfg = objective_config(config_from_args(p.parse_args([*base, "--no-automask"])))
+    assert not cfg.automask
+
+    img = torch.rand(1, 3, 32, 64, generator=torch.Generator().manual_seed(0))
+    K = torch.tensor([[[40.0, 0, 32], [0, 40, 16], [0, 0, 1]]])
+    shift = torch.eye(4)[None].clone()
+    shift[0, 0, 3] = 0.5  # a sideways pose that moves every pixel of a 2 m plane
+
+    def kept(config):
+        net = lambda x: {0: torch.full_like(x[:, :1], 0.05)}  # noqa: E731
+        obj = BDEdepthObjective(net, None, config)
+        obj.poses = lambda batch: {-1: shift, 1: shift}
+        colors = {0: img, -1: img.clone(), 1: img.clone()}
+        return float(obj({"color": colors, "color_aug": colors, "K": K})["automask_kept"])
+
+    assert kept(objective_config(config_from_args(p.parse_args(base)))) < 0.05
+    assert kept(cfg) == 1.0
