@@ -310,6 +310,9 @@ def run(args: argparse.Namespace) -> int:
     report = write_report(args.out, evaluation, info, args.error_max)
     m = report["metrics"]
     cols = ", ".join(f"{c} {m[c]:.3f}" for c in report["protocol"]["columns"])
+    slope = (report.get("depth_range") or {}).get("slope")
+    if slope is not None:
+        cols += f"; depth-range slope {slope:.3f}"
     print(f"{report['n_images']} images under {source.protocol.name}: {cols}")
     print(f"report written to {args.out / 'report.md'}")
     return 0

@@ -126,6 +126,14 @@ def report_markdown(report: dict[str, Any]) -> str:
             ],
         ),
     ]
+    fit = report.get("depth_range") or {}
+    if fit.get("slope") is not None:
+        lines += [
+            "",
+            f"Depth-range slope **{_fmt(fit['slope'])}**: the least-squares fit of log predicted",
+            "on log true depth over every scored pixel (1: the true depth range at any scale;",
+            "below 1 the range is compressed, near things too far and far things too near).",
+        ]
     if report.get("bins"):
         lines += [
             "",

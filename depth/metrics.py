@@ -329,6 +329,27 @@ class ImageMetrics:
     """``(n_bins,)`` valid pixels per distance bin."""
     dbe: tuple[np.float64, np.float64] | None = None
     """``(dbe_acc, dbe_comp)`` [px], None if not computed or the image has no true edge."""
+    log_sums: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    """``[n, sum x, sum y, sum x^2, sum xy]`` of ``x = log gt``, ``y = log pred`` (scored
+    pixels, prediction as scored): the sums of :func:`depth_range_fit`."""
+
+
+def _log_sums(gt: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    x, y = np.log(gt), np.log(pred)
+    return np.array([x.size, x.sum(), y.sum(), (x * x).sum(), (x * y).sum()], dtype=np.float64)
+
+
+def depth_range_fit(log_sums: np.ndarray) -> dict[str, np.float64 | None]:
+    """Least-squares fit ``log pred = slope * log gt + intercept`` from :attr:`ImageMetrics.log_sums`
+    (summed over images: a pixel-pooled fit). ``slope`` 1 is a prediction whose depth range
+    is the true one, whatever its scale; below 1 the range is compressed (near things too
+    far, far things too near), above 1 stretched. None where the true depths do not vary."""
+    n, sx, sy, sxx, sxy = (float(v) for v in log_sums)
+    var = n * sxx - sx * sx
+    if n < 2 or var <= 1e-12 * max(n * sxx, 1e-300):
+        return {"slope": None, "intercept": None}
+    slope = (n * sxy - sx * sy) / var
+    return {"slope": np.float64(slope), "intercept": np.float64((sy - slope * sx) / n)}
 
 
 def evaluate_image(
@@ -386,6 +407,7 @@ def evaluate_image(
         bin_sums=bin_sums,
         bin_counts=bin_counts,
         dbe=dbe,
+        log_sums=_log_sums(gv, pv),
     )
 
 
@@ -432,6 +454,7 @@ class MetricAccumulator:
         ``pooled`` (over all pixels); ``scaling`` (mode, scale factor, and the median, mean,
         std, relative std ``std(r / median)`` as Monodepth2 prints it, 5th and 95th percentiles
         of the per-image ratios); ``bins`` (a list, one dict per distance bin, pixel-pooled);
+        ``depth_range`` (``slope`` and ``intercept`` of :func:`depth_range_fit`, pixel-pooled);
         ``boundary`` (mean ``dbe_acc`` and ``dbe_comp`` over images with true edges);
         ``per_image`` (optional list of each image's metrics and ratio).
         """
@@ -466,6 +489,7 @@ class MetricAccumulator:
                 "clamp_max": _f64_or_none(cfg.clamp_max),
             },
         }
+        out["depth_range"] = depth_range_fit(np.sum([r.log_sums for r in self.images], axis=0))
         if len(cfg.bin_edges) > 1:
             bin_sums = np.sum([r.bin_sums for r in self.images], axis=0)
             bin_counts = np.sum([r.bin_counts for r in self.images], axis=0)

@@ -20,6 +20,7 @@ from depth.metrics import (
     depth_boundary_errors,
     depth_edges,
     depth_errors,
+    depth_range_fit,
     evaluate_dataset,
     evaluate_image,
     valid_mask,
@@ -90,6 +91,28 @@ def test_per_image_average_differs_from_pixel_pooling() -> None:
     assert s["metrics"]["abs_rel"] == pytest.approx(0.5)
     assert s["pooled"]["abs_rel"] == pytest.approx(0.25)
     assert s["n_images"] == 2 and s["n_pixels"] == 4
+
+
+def test_depth_range_slope_is_the_exponent_of_a_power_law() -> None:
+    """pred = c * gt**a has slope a whatever c and however images split the pixels; a
+    constant prediction has 0, and an image of one depth leaves the fit undefined."""
+    far = np.array([[3.0, 5.0, 7.5, 9.0]])
+    acc = MetricAccumulator(_cfg())
+    acc.add(GT, 2.0 * GT**0.5)
+    acc.add(far, 2.0 * far**0.5)
+    fit = acc.summary()["depth_range"]
+    assert fit["slope"] == pytest.approx(0.5, abs=1e-12)
+    assert fit["intercept"] == pytest.approx(math.log(2.0), abs=1e-12)
+    # median scaling moves one image's intercept, not its slope
+    median = evaluate_dataset([(far, 2.0 * far**1.5)], _cfg(median_scaling=True))
+    assert median["depth_range"]["slope"] == pytest.approx(1.5, abs=1e-12)
+    assert evaluate_dataset([(GT, GT)], _cfg())["depth_range"]["slope"] == pytest.approx(1.0)
+    flat = evaluate_dataset([(GT, np.full_like(GT, 3.0))], _cfg())["depth_range"]
+    assert flat["slope"] == pytest.approx(0.0, abs=1e-12)
+    assert depth_range_fit(evaluate_image(np.full((2, 2), 4.0), GT, _cfg()).log_sums) == {
+        "slope": None,
+        "intercept": None,
+    }
 
 
 def test_caps_select_pixels_and_clamp_predictions() -> None:
