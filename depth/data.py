@@ -267,7 +267,7 @@ class SimTripletDataset(TripletDataset):
         entries = [Entry(*e) for e in self.ds.split(split)]
         if "s" in kw.get("frame_ids", ()) and not self.ds.stereo:
             raise ValueError(
-                f"{root} has no right camera: generate it with --stereo for MS training"
+                f"{root} has no right camera: generate it with --stereo for MS or S training"
             )
         super().__init__(entries, height, width, **kw)
         check_files(self)

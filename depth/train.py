@@ -31,6 +31,8 @@ import torch.distributed as dist
 from simdepth.errors import SimdepthError
 
 PRESETS = ("bdedepth", "monodepth2")
+#: Training modes and the frames each target is warped from (Monodepth2's M, S and MS).
+MODES = {"M": (0, -1, 1), "MS": (0, -1, 1, "s"), "S": (0, "s")}
 PRECISIONS = ("auto", "bf16", "bf16-encoder", "fp32")
 SATURATED_DISP = 1e-4
 """A sigmoid disparity whose maximum over a batch is below this has collapsed to max depth;
@@ -89,7 +91,8 @@ class TrainConfig:
     val_split: str = "val"
     """sim: split name (empty: no validation); kitti: path of a split file (empty: none)"""
     mode: str = "M"
-    """M (monocular video) or MS (monocular video + stereo pairs)"""
+    """M (monocular video), MS (monocular video + stereo pairs) or S (stereo pairs only, no
+    PoseNet; Monodepth2's S)"""
     preset: str = "bdedepth"
     """bdedepth (grid decoder, full-scale branch, RC + SP + distillation) or monodepth2"""
     backbone: str = "resnet18"
@@ -181,8 +184,13 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         problems = []
-        if self.mode not in ("M", "MS"):
-            problems.append(f"mode must be M or MS, got {self.mode!r}")
+        if self.mode not in MODES:
+            problems.append(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        elif self.mode == "S" and self.pose_pretrained:
+            problems.append(
+                "--pose-pretrained starts a PoseNet, and S training has none: drop it or "
+                "train --mode MS"
+            )
         if self.preset not in PRESETS:
             problems.append(f"preset must be one of {PRESETS}, got {self.preset!r}")
         if self.precision not in PRECISIONS:
@@ -315,7 +323,7 @@ class TrainConfig:
 def build_datasets(cfg: TrainConfig):
     from depth.data import KittiTripletDataset, SimTripletDataset
 
-    frame_ids = (0, -1, 1, "s") if cfg.mode == "MS" else (0, -1, 1)
+    frame_ids = MODES[cfg.mode]
     common = dict(height=cfg.height, width=cfg.width, frame_ids=frame_ids, seed=cfg.seed)
     if cfg.dataset == "sim":
         train = SimTripletDataset(cfg.data, cfg.train_split, train=True, **common)
@@ -483,7 +491,7 @@ def save_run_checkpoint(
         unwrap(depth_net),
         height=cfg.height,
         width=cfg.width,
-        use_stereo=cfg.mode == "MS",
+        use_stereo="s" in MODES[cfg.mode],
         pose_net=unwrap(pose_net) if pose_net else None,
         min_depth=cfg.min_depth,
         max_depth=cfg.max_depth,
@@ -551,15 +559,20 @@ def init_from_checkpoint(
     ck = load_checkpoint(path)
     _check_start(ck, depth_net.config, encoder_only)
     load_released(depth_net.encoder, ck.states["encoder"], "encoder")
-    pose = not encoder_only and "pose_encoder" in ck.states and "pose" in ck.states
+    pose = (
+        pose_net is not None
+        and not encoder_only
+        and "pose_encoder" in ck.states
+        and "pose" in ck.states
+    )
     if not encoder_only:
         load_released(depth_net.decoder, ck.states["depth"], "depth decoder")
     if pose:
         load_released(pose_net.encoder, ck.states["pose_encoder"], "pose encoder")
         load_released(pose_net.decoder, ck.states["pose"], "pose decoder")
     if verbose:
-        nets = ("encoder" if encoder_only else
-                "DepthNet and PoseNet" if pose else "DepthNet (PoseNet from scratch)")  # fmt: skip
+        nets = ("encoder" if encoder_only else "DepthNet and PoseNet" if pose else
+                "DepthNet" if pose_net is None else "DepthNet (PoseNet from scratch)")  # fmt: skip
         print(f"starting weights: {nets} from {ck.path}", file=sys.stderr)
 
 
@@ -750,15 +763,19 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     depth_net = build_depth_net(
         cfg.backbone, cfg.decoder, cfg.full_scale, cfg.pretrained or None
     ).to(device)
-    pose_net = PoseNet(cfg.pose_pretrained or None).to(device)
+    # S trains on stereo pairs alone, whose pose is known: no PoseNet.
+    pose_net = None if cfg.mode == "S" else PoseNet(cfg.pose_pretrained or None).to(device)
     start = start_weights(cfg)
     if start and not (resume and last_path.exists()):
         init_from_checkpoint(depth_net, pose_net, start[0], rank == 0, encoder_only=start[1])
     depth_net.float32_decoder = cfg.precision == "bf16-encoder"
     if cfg.channels_last:
         depth_net = depth_net.to(memory_format=torch.channels_last)
-        pose_net = pose_net.to(memory_format=torch.channels_last)
-    params = list(depth_net.parameters()) + list(pose_net.parameters())
+        if pose_net is not None:
+            pose_net = pose_net.to(memory_format=torch.channels_last)
+    params = list(depth_net.parameters())
+    if pose_net is not None:
+        params += list(pose_net.parameters())
     # The fused kernel does AdamW's update in one pass over each parameter (same update).
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     step, best, last_val, trained_s = 0, math.inf, None, 0.0
@@ -771,12 +788,10 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                 f"{last_path} holds networks only (an inference file, such as best.pth), not "
                 "the optimizer state --resume needs; resume from a run's own last.pth"
             )
-        for module, key in (
-            (depth_net.encoder, "encoder"),
-            (depth_net.decoder, "depth"),
-            (pose_net.encoder, "pose_encoder"),
-            (pose_net.decoder, "pose"),
-        ):
+        nets = [(depth_net.encoder, "encoder"), (depth_net.decoder, "depth")]
+        if pose_net is not None:
+            nets += [(pose_net.encoder, "pose_encoder"), (pose_net.decoder, "pose")]
+        for module, key in nets:
             load_released(module, ck.states[key], key)
         optimizer.load_state_dict(ck.extra["optimizer"])
         step, best = int(ck.extra["step"]), float(ck.extra["best_abs_rel"])
@@ -793,9 +808,11 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     if world > 1:
         if cfg.sync_bn:
             depth_net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(depth_net)
-            pose_net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(pose_net)
+            if pose_net is not None:
+                pose_net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(pose_net)
         depth_net = torch.nn.parallel.DistributedDataParallel(depth_net)
-        pose_net = torch.nn.parallel.DistributedDataParallel(pose_net)
+        if pose_net is not None:
+            pose_net = torch.nn.parallel.DistributedDataParallel(pose_net)
     objective = BDEdepthObjective(
         depth_net,
         pose_net,
@@ -857,7 +874,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     if val_ds is not None and rank == 0 and pending:
         validate_epoch(step // per_epoch - 1)
     depth_net.train()
-    pose_net.train()
+    if pose_net is not None:
+        pose_net.train()
     with StopSignals() as stop:  # Ctrl-C / SIGTERM: save at the end of the step
         for epoch in range(step // per_epoch, epochs):
             train_ds.set_epoch(epoch)

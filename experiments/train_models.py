@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     p.add_argument("--data-seed", type=int, default=10, help="run seed of the training data")
     p.add_argument("--unseen-seed", type=int, default=90, help="run seed of the unseen test")
     p.add_argument("--unseen-sequences", type=int, default=2)
-    p.add_argument("--mode", default="MS", choices=("M", "MS"))
+    p.add_argument("--mode", default="MS", choices=("M", "MS", "S"))
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--threads", type=int, default=1, help="torch threads (0: all)")

@@ -22,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
     "train-depth": (
         "depth.train",
-        "train BDEdepth (or the Monodepth2 baseline) self-supervised, M or MS",
+        "train BDEdepth (or the Monodepth2 baseline) self-supervised, M, MS or S",
     ),
     "eval-depth": (
         "depth.eval_depth",

@@ -427,7 +427,7 @@ def test_bad_inputs(tiny, tmp_path, capsys):
     assert "multiples of 32" in err
     err = refused("--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "b"))
     assert "not a simdepth dataset" in err
-    assert "mode must be M or MS" in refused("--data", str(tiny), "--out", str(tmp_path / "c"),
+    assert "mode must be one of M, MS, S" in refused("--data", str(tiny), "--out", str(tmp_path / "c"),
                                              "--mode", "X")  # fmt: skip
     lines = (tiny / "splits" / "train_files.txt").read_text().splitlines()
     bad = tmp_path / "bad_split"
@@ -623,3 +623,33 @@ def test_no_automask_trains_on_every_pixel():
 
     assert kept(objective_config(config_from_args(p.parse_args(base)))) < 0.05
     assert kept(cfg) == 1.0
+
+
+def test_stereo_only_training_has_no_posenet_and_resumes(tiny, tmp_path):
+    """``--mode S``: the targets are warped from their stereo partners alone (known pose), no
+    PoseNet is built or saved, the depth is metric, resume continues the run; an MS file
+    starts its DepthNet; ``--pose-pretrained`` is refused."""
+    from depth.checkpoint import load_checkpoint
+    from depth.train import MODES, build_datasets, train
+
+    cfg = _tiny_config(tiny, tmp_path, mode="S", max_steps=2)
+    ds, _ = build_datasets(cfg)
+    assert MODES["S"] == (0, "s") and set(ds[0]["color"]) == {0, "s"}
+    train(cfg)
+    ck = load_checkpoint(tmp_path / "run" / "last.pth")
+    assert "pose_encoder" not in ck.states and ck.build_pose_net() is None
+    assert ck.meta.scale == "metric"
+    out = train(_tiny_config(tiny, tmp_path, mode="S", max_steps=3), resume=True)
+    assert out["step"] == 3
+    ms = _tiny_config(tiny, tmp_path, out=str(tmp_path / "ms"), mode="MS", max_steps=1)
+    train(ms)
+    src = _weights(tmp_path / "ms" / "last.pth")
+    start = _tiny_config(tiny, tmp_path, out=str(tmp_path / "s0"), mode="S", max_steps=1,
+                         lr=1e-12, init_depth=str(tmp_path / "ms" / "last.pth"))  # fmt: skip
+    train(start)
+    got = _weights(tmp_path / "s0" / "last.pth")
+    assert not any(k.startswith("pose") for k in got)
+    for k in (k for k in src if k.startswith("depth.")):
+        assert torch.allclose(got[k], src[k], atol=1e-9), k
+    with pytest.raises(ValueError, match="S training has none"):
+        _tiny_config(tiny, tmp_path, mode="S", pose_pretrained="weights.pth")
