@@ -192,3 +192,27 @@ def test_train_models_generates_trains_scores_unseen_worlds_and_exports(tmp_path
     assert train_seeds and unseen_seeds and not train_seeds & unseen_seeds
     entry = known_models(models)["indoor"]
     assert entry["scale"] == "metric" and entry["input_size"] == [320, 96]
+
+
+def test_loss_diagnostics_against_the_true_poses(indoor_robot_data, tmp_path, capsys):
+    """The diagnostics of a one-step MS model: every band's fractions are fractions, the
+    pixels are the frames' valid ones, and the temporal warp with the exact depth and the
+    simulator's true pose matches far better than no warp (the pose convention is right)."""
+    from depth.train import TrainConfig, train
+    from experiments import loss_diagnostics
+
+    run = tmp_path / "run"
+    train(TrainConfig(data=str(indoor_robot_data), out=str(run), mode="MS", height=96,
+                      width=320, batch_size=2, max_steps=1, workers=0, preload=False,
+                      progress=False, val_split=""))  # fmt: skip
+    out = tmp_path / "diag"
+    assert loss_diagnostics.main(["--checkpoint", str(run / "last.pth"), "--data",
+                                  str(indoor_robot_data), "--frames", "4", "--out", str(out)]) == 0  # fmt: skip
+    d = json.loads((out / "diagnostics.json").read_text())
+    assert d["frames"] == 4 and sum(b["pixels"] for b in d["bands"]) > 0.9 * 4 * 96 * 320
+    for b in d["bands"]:
+        for which in ("model", "exact"):
+            assert 0 <= b[which]["kept"] <= 1 and 0 <= b[which]["stereo_wins"] <= 1
+    pose = d["posenet"]
+    assert pose["pe_true_pose"] < 0.5 * pose["pe_identity"], pose
+    assert "PoseNet: |t|" in capsys.readouterr().out

@@ -1,0 +1,174 @@
+"""What the photometric loss sees of a trained model, against the simulator's exact depth and poses.
+
+    python experiments/loss_diagnostics.py --checkpoint runs/models/indoor/best.pth \\
+        --data runs/models/data/indoor --out runs/diag_indoor
+
+For target frames of a generated dataset (left camera, no augmentation), per band of true
+depth, with the model's depth and with the exact depth:
+
+- ``kept``: the fraction of pixels the auto-mask keeps (minimum reprojection error over the
+  sources strictly below the minimum error of the unwarped sources);
+- ``stereo_wins``: the fraction where the stereo partner is the source of that minimum;
+- ``pe_stereo`` and ``pe_temporal``: the mean photometric error of the stereo warp and of the
+  better temporal warp.
+
+The temporal warps use the checkpoint's PoseNet (when it has none, only the stereo partner is
+a source). And the PoseNet against the true relative poses: translation length, the cosine
+between predicted and true translation, and the photometric error of the temporal warp with
+the exact depth under the PoseNet's pose, the true pose and no warp at all. A PoseNet whose
+warp is no better than no warp makes the temporal sources noise that the minimum over sources
+can pick instead of the stereo partner: the depth then gets no stereo gradient there.
+
+Writes ``OUT/diagnostics.json`` and prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from depth import losses as L  # noqa: E402
+from depth.checkpoint import load_checkpoint  # noqa: E402
+from depth.data import SimTripletDataset, collate  # noqa: E402
+from depth.geometry import disp_to_depth, pose_vec_to_matrix, relative_pose, warp  # noqa: E402
+
+#: True-depth band edges [m] (indoor scale; the last band takes everything farther).
+EDGES = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 10.0, 1e9)
+TEMPORAL = (-1, 1)
+
+
+def posenet_poses(pose_net, batch: dict) -> dict:
+    """``T_t->s`` of the temporal sources from the PoseNet, as training computes them."""
+    out = {}
+    t = batch["color"][0]
+    for f in TEMPORAL:
+        first, second = (batch["color"][f], t) if f < 0 else (t, batch["color"][f])
+        axis, trans = pose_net(first, second)
+        out[f] = pose_vec_to_matrix(axis.float(), trans.float(), invert=f < 0)
+    return out
+
+
+def true_poses(ds: SimTripletDataset, indices: list[int]) -> dict:
+    sim = ds.ds
+    out = {}
+    for f in TEMPORAL:
+        mats = []
+        for i in indices:
+            e = ds.entries[i]
+            mats.append(relative_pose(sim.pose(e.sequence, e.frame), sim.pose(e.sequence, e.frame + f)))
+        out[f] = torch.tensor(np.stack(mats), dtype=torch.float32)
+    return out
+
+
+def band_stats(batch: dict, depth: torch.Tensor, poses: dict, gt: torch.Tensor, acc: np.ndarray):
+    """Add ``[kept, stereo_wins, pe_stereo, pe_temporal, pixels]`` sums per band to ``acc``."""
+    t, K = batch["color"][0], batch["K"]
+    sources = [f for f in poses] + ["s"]
+    all_poses = {**poses, "s": batch["stereo_T"]}
+    errors = torch.cat([L.photometric_error(t, warp(batch["color"][f], depth, all_poses[f], K))
+                        for f in sources], 1)  # fmt: skip
+    identity = L.identity_error(t, [batch["color"][f] for f in sources]).min(1, keepdim=True).values
+    best, arg = errors.min(1, keepdim=True)
+    kept = best < identity
+    stereo = errors[:, -1:]
+    temporal = errors[:, :-1].min(1, keepdim=True).values if len(sources) > 1 else stereo * np.nan
+    band = torch.bucketize(gt, torch.tensor(EDGES[1:-1]), right=True)
+    valid = gt > 0
+    for j in range(len(EDGES) - 1):
+        m = valid & (band == j)
+        n = int(m.sum())
+        if n:
+            acc[j] += [float(kept[m].sum()), float((arg[m] == len(sources) - 1).sum()),
+                       float(stereo[m].sum()), float(temporal[m].sum()), n]  # fmt: skip
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", required=True, help="a simdepth checkpoint (with its PoseNet)")
+    p.add_argument("--data", required=True, help="a `simdepth generate --stereo` dataset")
+    p.add_argument("--split", default="train")
+    p.add_argument("--frames", type=int, default=40, help="target frames, spread over the split")
+    p.add_argument("--out", type=Path, default=Path("runs/loss_diagnostics"))
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    if args.frames < 1:
+        p.error("--frames must be at least 1")
+
+    ck = load_checkpoint(args.checkpoint)
+    net, pose_net = ck.build_depth_net(), ck.build_pose_net()
+    h, w = ck.meta.height, ck.meta.width
+    ids = (0, -1, 1, "s") if pose_net is not None else (0, "s")
+    ds = SimTripletDataset(args.data, args.split, h, w, frame_ids=ids, train=False, with_depth=True)
+    left = [i for i, e in enumerate(ds.entries) if e.side == "l"]
+    rng = np.random.default_rng(args.seed)
+    picked = sorted(rng.choice(left, min(args.frames, len(left)), replace=False).tolist())
+
+    nb = len(EDGES) - 1
+    acc = {"model": np.zeros((nb, 5)), "exact": np.zeros((nb, 5))}
+    pose_rows = []
+    with torch.no_grad():
+        for start in range(0, len(picked), 4):
+            idx = picked[start : start + 4]
+            batch = collate([ds[i] for i in idx])
+            gt = batch["depth_gt"].float()[:, None]
+            exact = torch.where(gt > 0, gt, torch.full_like(gt, ck.meta.max_depth))
+            _, model = disp_to_depth(net(batch["color"][0])[0].float(), ck.meta.min_depth,
+                                     ck.meta.max_depth)  # fmt: skip
+            poses = posenet_poses(pose_net, batch) if pose_net is not None else {}
+            band_stats(batch, model, poses, gt, acc["model"])
+            band_stats(batch, exact, poses, gt, acc["exact"])
+            if pose_net is None:
+                continue
+            truth = true_poses(ds, idx)
+            t = batch["color"][0]
+            for f in TEMPORAL:
+                pe = {name: L.photometric_error(t, warp(batch["color"][f], exact, T, batch["K"]))
+                      .mean((1, 2, 3)) for name, T in (("posenet", poses[f]), ("true", truth[f]))}  # fmt: skip
+                pe["identity"] = L.photometric_error(t, batch["color"][f]).mean((1, 2, 3))
+                tp, tt = poses[f][:, :3, 3], truth[f][:, :3, 3]
+                cos = (tp * tt).sum(1) / (tp.norm(dim=1) * tt.norm(dim=1)).clamp_min(1e-9)
+                for k in range(len(idx)):
+                    pose_rows.append([float(tp[k].norm()), float(tt[k].norm()), float(cos[k]),
+                                      *(float(pe[n][k]) for n in ("posenet", "true", "identity"))])  # fmt: skip
+
+    bands = []
+    for j in range(nb):
+        row = {"lo": EDGES[j], "hi": EDGES[j + 1], "pixels": int(acc["model"][j, 4])}
+        for name, a in acc.items():
+            n = max(a[j, 4], 1)
+            row[name] = dict(zip(("kept", "stereo_wins", "pe_stereo", "pe_temporal"),
+                                 (a[j, :4] / n).round(4).tolist(), strict=True))  # fmt: skip
+        bands.append(row)
+    out = {"checkpoint": str(args.checkpoint), "data": str(args.data), "split": args.split,
+           "frames": len(picked), "bands": bands}  # fmt: skip
+    print(f"{len(picked)} target frames of {args.data} ({args.split}), {args.checkpoint}")
+    print("true depth [m]  pixels   kept model/exact   stereo wins model/exact   "
+          "pe stereo model/exact   pe temporal model/exact")
+    for b in bands:
+        m, e = b["model"], b["exact"]
+        hi = "inf" if b["hi"] > 1e8 else f"{b['hi']:g}"
+        print(f"{b['lo']:g}-{hi:<10} {b['pixels']:8d}   {m['kept']:.3f} / {e['kept']:.3f}"
+              f"      {m['stereo_wins']:.3f} / {e['stereo_wins']:.3f}"
+              f"           {m['pe_stereo']:.4f} / {e['pe_stereo']:.4f}"
+              f"       {m['pe_temporal']:.4f} / {e['pe_temporal']:.4f}")
+    if pose_rows:
+        r = np.array(pose_rows).mean(0)
+        out["posenet"] = dict(zip(("t_norm", "t_norm_true", "cos_t", "pe_posenet", "pe_true_pose",
+                                   "pe_identity"), r.round(4).tolist(), strict=True))  # fmt: skip
+        print(f"PoseNet: |t| {r[0]:.4f} m against the true {r[1]:.4f} m, cos(t) {r[2]:.3f}; "
+              f"temporal warp with the exact depth: pe {r[3]:.4f} under the PoseNet's pose, "
+              f"{r[4]:.4f} under the true pose, {r[5]:.4f} unwarped")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "diagnostics.json").write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
