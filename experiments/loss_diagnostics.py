@@ -62,7 +62,9 @@ def true_poses(ds: SimTripletDataset, indices: list[int]) -> dict:
         mats = []
         for i in indices:
             e = ds.entries[i]
-            mats.append(relative_pose(sim.pose(e.sequence, e.frame), sim.pose(e.sequence, e.frame + f)))
+            mats.append(
+                relative_pose(sim.pose(e.sequence, e.frame), sim.pose(e.sequence, e.frame + f))
+            )
         out[f] = torch.tensor(np.stack(mats), dtype=torch.float32)
     return out
 
@@ -149,22 +151,28 @@ def main(argv=None) -> int:
     out = {"checkpoint": str(args.checkpoint), "data": str(args.data), "split": args.split,
            "frames": len(picked), "bands": bands}  # fmt: skip
     print(f"{len(picked)} target frames of {args.data} ({args.split}), {args.checkpoint}")
-    print("true depth [m]  pixels   kept model/exact   stereo wins model/exact   "
-          "pe stereo model/exact   pe temporal model/exact")
+    print(
+        "true depth [m]  pixels   kept model/exact   stereo wins model/exact   "
+        "pe stereo model/exact   pe temporal model/exact"
+    )
     for b in bands:
         m, e = b["model"], b["exact"]
         hi = "inf" if b["hi"] > 1e8 else f"{b['hi']:g}"
-        print(f"{b['lo']:g}-{hi:<10} {b['pixels']:8d}   {m['kept']:.3f} / {e['kept']:.3f}"
-              f"      {m['stereo_wins']:.3f} / {e['stereo_wins']:.3f}"
-              f"           {m['pe_stereo']:.4f} / {e['pe_stereo']:.4f}"
-              f"       {m['pe_temporal']:.4f} / {e['pe_temporal']:.4f}")
+        print(
+            f"{b['lo']:g}-{hi:<10} {b['pixels']:8d}   {m['kept']:.3f} / {e['kept']:.3f}"
+            f"      {m['stereo_wins']:.3f} / {e['stereo_wins']:.3f}"
+            f"           {m['pe_stereo']:.4f} / {e['pe_stereo']:.4f}"
+            f"       {m['pe_temporal']:.4f} / {e['pe_temporal']:.4f}"
+        )
     if pose_rows:
         r = np.array(pose_rows).mean(0)
         out["posenet"] = dict(zip(("t_norm", "t_norm_true", "cos_t", "pe_posenet", "pe_true_pose",
                                    "pe_identity"), r.round(4).tolist(), strict=True))  # fmt: skip
-        print(f"PoseNet: |t| {r[0]:.4f} m against the true {r[1]:.4f} m, cos(t) {r[2]:.3f}; "
-              f"temporal warp with the exact depth: pe {r[3]:.4f} under the PoseNet's pose, "
-              f"{r[4]:.4f} under the true pose, {r[5]:.4f} unwarped")
+        print(
+            f"PoseNet: |t| {r[0]:.4f} m against the true {r[1]:.4f} m, cos(t) {r[2]:.3f}; "
+            f"temporal warp with the exact depth: pe {r[3]:.4f} under the PoseNet's pose, "
+            f"{r[4]:.4f} under the true pose, {r[5]:.4f} unwarped"
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "diagnostics.json").write_text(json.dumps(out, indent=1))
     return 0
