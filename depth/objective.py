@@ -75,8 +75,15 @@ class ObjectiveConfig:
     rc_distill: str = "box"
     """L_sd^rc: box (the crop view resized onto the rounded box of D_t, as released) or exact
     (D_t resampled onto the crop view's pixels, aligned to the sub-pixel)"""
+    pyramid: int = 1
+    """image scales of the photometric term: 1 (full resolution only, as released), or n > 1:
+    its mean over the images, depth and K average-pooled by 1, 2, ..., 2**(n-1) (a departure:
+    a depth that is far off moves the warp by many pixels, where the full-resolution error
+    is flat; at the coarse scales the same error is a few pixels)"""
 
     def __post_init__(self) -> None:
+        if not 1 <= self.pyramid <= 6:
+            raise ValueError(f"pyramid must be 1 to 6 image scales, got {self.pyramid}")
         for name, allowed in CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
@@ -86,6 +93,41 @@ def _resize(x: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
     if tuple(x.shape[-2:]) == tuple(hw):
         return x
     return F.interpolate(x, size=tuple(hw), mode="bilinear", align_corners=False)
+
+
+def pooled_intrinsics(K: torch.Tensor, f: int) -> torch.Tensor:
+    """``K`` ``(B, 3, 3)`` of images average-pooled by ``f`` (pixel edges aligned)."""
+    out = K.clone()
+    out[:, :2, :2] /= f
+    out[:, :2, 2] = (K[:, :2, 2] + 0.5) / f - 0.5
+    return out
+
+
+def pyramid_photometric_loss(
+    target: torch.Tensor,
+    sources: dict,
+    depth: torch.Tensor,
+    poses: dict,
+    K: torch.Tensor,
+    levels: int,
+    automask: bool,
+    generator: torch.Generator | None = None,
+) -> list[torch.Tensor]:
+    """The (auto-masked) minimum reprojection term at the coarse scales ``2, 4, ...,
+    2**(levels - 1)`` of :attr:`ObjectiveConfig.pyramid`, one scalar per scale: target,
+    sources and depth average-pooled, ``K`` with them, the auto-mask's identity errors from the
+    pooled images."""
+    out = []
+    for k in range(1, levels):
+        f = 2**k
+        t = F.avg_pool2d(target, f)
+        src = {i: F.avg_pool2d(x, f) for i, x in sources.items()}
+        Kf = pooled_intrinsics(K, f)
+        d = F.avg_pool2d(depth, f)
+        warped = [warp(src[i], d, poses[i], Kf) for i in src]
+        identity = L.identity_error(t, list(src.values())) if automask else None
+        out.append(L.photometric_loss(t, warped, identity, generator=generator).loss)
+    return out
 
 
 class BDEdepthObjective:
@@ -147,9 +189,15 @@ class BDEdepthObjective:
             _, depth = disp_to_depth(_resize(d, hw), cfg.min_depth, cfg.max_depth)
             warped = [warp(sources[f], depth, poses[f], K) for f in ids]
             pe = L.photometric_loss(target, warped, identity, generator=gen)
+            pe_loss = pe.loss
+            if cfg.pyramid > 1:
+                coarse = pyramid_photometric_loss(
+                    target, sources, depth, poses, K, cfg.pyramid, cfg.automask, gen
+                )
+                pe_loss = torch.stack([pe_loss, *coarse]).mean()
             sm_disp, sm_image = smooth_images[s]
             sm = L.smoothness_loss(sm_disp, sm_image) / (2**s)
-            per_scale.append(L.self_supervised_loss(pe.loss, sm, cfg.gamma))
+            per_scale.append(L.self_supervised_loss(pe_loss, sm, cfg.gamma))
             if terms is not None and s == 0:
                 terms["pe"], terms["smooth"] = pe.loss.detach(), sm.detach()
                 terms["automask_kept"] = pe.mask.float().mean().detach()

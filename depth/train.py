@@ -115,6 +115,9 @@ class TrainConfig:
     """SP-view smoothness: restored (as released) or permuted (in the permuted layout)"""
     rc_distill: str = "box"
     """RC distillation: box (rounded crop box, as released) or exact (sub-pixel resampling)"""
+    pyramid: int = 1
+    """image scales of the photometric term (1: full resolution, as released; n: its mean over
+    the images average-pooled by 1, 2, ..., 2**(n-1), a departure, docs/training.md)"""
     automask: bool = True
     """Monodepth2's auto-mask (as released; --no-automask trains on every pixel, a departure
     measured on the indoor worlds in docs/models.md)"""
@@ -184,6 +187,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         problems = []
+        if not 1 <= self.pyramid <= 6:
+            problems.append(f"--pyramid must be 1 to 6 image scales, got {self.pyramid}")
         if self.mode not in MODES:
             problems.append(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
         elif self.mode == "S" and self.pose_pretrained:
@@ -394,6 +399,7 @@ def objective_config(cfg: TrainConfig):
         sp_smooth=cfg.sp_smooth,
         rc_distill=cfg.rc_distill,
         automask=cfg.automask,
+        pyramid=cfg.pyramid,
         min_depth=cfg.min_depth,
         max_depth=cfg.max_depth,
     )

@@ -292,3 +292,41 @@ def test_native_and_fast_kernels_give_the_same_training_gradients(batch):
         loss.backward()
         grads.append(torch.cat([p.grad.flatten() for p in net.parameters()]))
     torch.testing.assert_close(grads[0], grads[1], rtol=1e-4, atol=1e-6)
+
+
+def test_pyramid_term_on_the_exact_depth_and_a_scaled_one(indoor_data):
+    """``pyramid``: the stereo warp of the pooled images with the pooled exact depth and the
+    pooled K matches at every scale (the intrinsics are right); with the depth 2.5 times too
+    far the coarse scales' error is higher and its gradient pulls the scale back more
+    strongly, relative to the error, than at full resolution (the point of the pyramid);
+    ``pyramid=1`` is the released loss, unchanged."""
+    from depth.geometry import warp
+    from depth.objective import pooled_intrinsics, pyramid_photometric_loss
+
+    ds = SimTripletDataset(indoor_data, "train", 96, 320, frame_ids=(0, "s"), train=False,
+                           with_depth=True)  # fmt: skip
+    b = collate([ds[i] for i in range(4)])
+    gt = b["depth_gt"].float()[:, None]
+    depth = torch.where(gt > 0, gt, torch.full_like(gt, 10.0))
+    target, sources, poses = b["color"][0], {"s": b["color"]["s"]}, {"s": b["stereo_T"]}
+    K = b["K"]
+    exact = pyramid_photometric_loss(target, sources, depth, poses, K, 4, automask=False)
+    assert len(exact) == 3 and all(float(v) < 0.06 for v in exact), exact
+    # pooled K of a 2x pool: focal halved, centre moved with the pixel edges
+    K2 = pooled_intrinsics(K, 2)
+    assert torch.allclose(K2[:, 0, 2], (K[:, 0, 2] + 0.5) / 2 - 0.5)
+    assert torch.allclose(K2[:, 1, 1], K[:, 1, 1] / 2)
+    log_s = torch.tensor(np.log(2.5), requires_grad=True)
+    far = depth * log_s.exp()
+    coarse = pyramid_photometric_loss(target, sources, far, poses, K, 4, automask=False)
+    assert all(float(c.detach()) > 2 * float(e) for c, e in zip(coarse, exact, strict=True))
+    (g_coarse,) = torch.autograd.grad(coarse[-1], log_s)
+    far = depth * log_s.exp()
+    full = L.photometric_loss(target, [warp(sources["s"], far, poses["s"], K)]).loss
+    (g_full,) = torch.autograd.grad(full, log_s)
+    rel_coarse = float(g_coarse) / float(coarse[-1].detach())
+    assert float(g_coarse) > 0 and rel_coarse > float(g_full) / float(full.detach())
+    # the objective's default is the released single-scale term
+    assert ObjectiveConfig().pyramid == 1
+    with pytest.raises(ValueError, match="pyramid must be 1 to 6"):
+        ObjectiveConfig(pyramid=0)
