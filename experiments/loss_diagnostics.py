@@ -91,6 +91,10 @@ def band_stats(batch: dict, depth: torch.Tensor, poses: dict, gt: torch.Tensor, 
                        float(stereo[m].sum()), float(temporal[m].sum()), n]  # fmt: skip
 
 
+def _f(x) -> str:
+    return "-" if x is None else f"{x:.4f}"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", required=True, help="a simdepth checkpoint (with its PoseNet)")
@@ -145,8 +149,9 @@ def main(argv=None) -> int:
         row = {"lo": EDGES[j], "hi": EDGES[j + 1], "pixels": int(acc["model"][j, 4])}
         for name, a in acc.items():
             n = max(a[j, 4], 1)
-            row[name] = dict(zip(("kept", "stereo_wins", "pe_stereo", "pe_temporal"),
-                                 (a[j, :4] / n).round(4).tolist(), strict=True))  # fmt: skip
+            vals = [None if np.isnan(v) or not a[j, 4] else v for v in (a[j, :4] / n).round(4)]
+            row[name] = dict(zip(("kept", "stereo_wins", "pe_stereo", "pe_temporal"), vals,
+                                 strict=True))  # fmt: skip
         bands.append(row)
     out = {"checkpoint": str(args.checkpoint), "data": str(args.data), "split": args.split,
            "frames": len(picked), "bands": bands}  # fmt: skip
@@ -159,10 +164,10 @@ def main(argv=None) -> int:
         m, e = b["model"], b["exact"]
         hi = "inf" if b["hi"] > 1e8 else f"{b['hi']:g}"
         print(
-            f"{b['lo']:g}-{hi:<10} {b['pixels']:8d}   {m['kept']:.3f} / {e['kept']:.3f}"
-            f"      {m['stereo_wins']:.3f} / {e['stereo_wins']:.3f}"
-            f"           {m['pe_stereo']:.4f} / {e['pe_stereo']:.4f}"
-            f"       {m['pe_temporal']:.4f} / {e['pe_temporal']:.4f}"
+            f"{b['lo']:g}-{hi:<10} {b['pixels']:8d}   {_f(m['kept'])} / {_f(e['kept'])}"
+            f"      {_f(m['stereo_wins'])} / {_f(e['stereo_wins'])}"
+            f"           {_f(m['pe_stereo'])} / {_f(e['pe_stereo'])}"
+            f"       {_f(m['pe_temporal'])} / {_f(e['pe_temporal'])}"
         )
     if pose_rows:
         r = np.array(pose_rows).mean(0)

@@ -210,7 +210,7 @@ def test_loss_diagnostics_against_the_true_poses(indoor_robot_data, tmp_path, ca
                                   str(indoor_robot_data), "--frames", "4", "--out", str(out)]) == 0  # fmt: skip
     d = json.loads((out / "diagnostics.json").read_text())
     assert d["frames"] == 4 and sum(b["pixels"] for b in d["bands"]) > 0.9 * 4 * 96 * 320
-    for b in d["bands"]:
+    for b in (b for b in d["bands"] if b["pixels"]):
         for which in ("model", "exact"):
             assert 0 <= b[which]["kept"] <= 1 and 0 <= b[which]["stereo_wins"] <= 1
     pose = d["posenet"]
