@@ -19,6 +19,10 @@ the exact depth under the PoseNet's pose, the true pose and no warp at all. A Po
 warp is no better than no warp makes the temporal sources noise that the minimum over sources
 can pick instead of the stereo partner: the depth then gets no stereo gradient there.
 
+And the shape of the stereo error (``scale_sweep``): over the pixels nearer than 1 m, its mean
+with the exact depth times a factor, at full resolution and with images, depth and K
+average-pooled by 2, 4 and 8 (what ``train-depth --pyramid`` adds to the loss).
+
 Writes ``OUT/diagnostics.json`` and prints the tables.
 """
 
@@ -42,6 +46,10 @@ from depth.geometry import disp_to_depth, pose_vec_to_matrix, relative_pose, war
 #: True-depth band edges [m] (indoor scale; the last band takes everything farther).
 EDGES = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 10.0, 1e9)
 TEMPORAL = (-1, 1)
+#: Factors on the exact depth, and the pooling factors, of the stereo-error sweep.
+SWEEP_SCALES = (0.35, 0.5, 0.7, 0.85, 1.0, 1.2, 1.5, 2.0, 2.8, 4.0)
+SWEEP_POOLS = (1, 2, 4, 8)
+NEAR = 1.0
 
 
 def posenet_poses(pose_net, batch: dict) -> dict:
@@ -91,6 +99,31 @@ def band_stats(batch: dict, depth: torch.Tensor, poses: dict, gt: torch.Tensor, 
                        float(stereo[m].sum()), float(temporal[m].sum()), n]  # fmt: skip
 
 
+def scale_sweep(batches: list[dict]) -> dict[int, list[float | None]]:
+    """Per pooling factor, the mean stereo error over pixels nearer than :data:`NEAR` with the
+    exact depth times each of :data:`SWEEP_SCALES`."""
+    import torch.nn.functional as F
+
+    from depth.objective import pooled_intrinsics
+
+    sums = {f: np.zeros((len(SWEEP_SCALES), 2)) for f in SWEEP_POOLS}
+    for b in batches:
+        gt = b["depth_gt"].float()[:, None]
+        depth = torch.where(gt > 0, gt, torch.full_like(gt, 10.0))
+        near = ((gt > 0) & (gt < NEAR)).float()
+        for f in SWEEP_POOLS:
+            pool = (lambda x: x) if f == 1 else (lambda x: F.avg_pool2d(x, f))  # noqa: B023
+            t, src, d = pool(b["color"][0]), pool(b["color"]["s"]), pool(depth)
+            K = pooled_intrinsics(b["K"], f) if f > 1 else b["K"]
+            m = pool(near) > 0.5
+            if not m.any():
+                continue
+            for k, scale in enumerate(SWEEP_SCALES):
+                pe = L.photometric_error(t, warp(src, d * scale, b["stereo_T"], K))
+                sums[f][k] += [float(pe[m].sum()), float(m.sum())]
+    return {f: [None if n == 0 else round(v / n, 4) for v, n in a] for f, a in sums.items()}
+
+
 def _f(x) -> str:
     return "-" if x is None else f"{x:.4f}"
 
@@ -118,11 +151,12 @@ def main(argv=None) -> int:
 
     nb = len(EDGES) - 1
     acc = {"model": np.zeros((nb, 5)), "exact": np.zeros((nb, 5))}
-    pose_rows = []
+    pose_rows, batches = [], []
     with torch.no_grad():
         for start in range(0, len(picked), 4):
             idx = picked[start : start + 4]
             batch = collate([ds[i] for i in idx])
+            batches.append(batch)
             gt = batch["depth_gt"].float()[:, None]
             exact = torch.where(gt > 0, gt, torch.full_like(gt, ck.meta.max_depth))
             _, model = disp_to_depth(net(batch["color"][0])[0].float(), ck.meta.min_depth,
@@ -178,6 +212,14 @@ def main(argv=None) -> int:
             f"temporal warp with the exact depth: pe {r[3]:.4f} under the PoseNet's pose, "
             f"{r[4]:.4f} under the true pose, {r[5]:.4f} unwarped"
         )
+    with torch.no_grad():
+        sweep = scale_sweep(batches)
+    out["scale_sweep"] = {"scales": list(SWEEP_SCALES), "near_m": NEAR,
+                          "pe_by_pool": {str(f): v for f, v in sweep.items()}}  # fmt: skip
+    print(f"stereo error over pixels nearer than {NEAR:g} m, the exact depth times:")
+    print("pool    " + " ".join(f"{s:>6g}" for s in SWEEP_SCALES))
+    for f, row in sweep.items():
+        print(f"1/{f:<5} " + " ".join(f"{_f(v)[:6]:>6}" for v in row))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "diagnostics.json").write_text(json.dumps(out, indent=1))
     return 0

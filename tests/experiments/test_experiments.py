@@ -213,6 +213,10 @@ def test_loss_diagnostics_against_the_true_poses(indoor_robot_data, tmp_path, ca
     for b in (b for b in d["bands"] if b["pixels"]):
         for which in ("model", "exact"):
             assert 0 <= b[which]["kept"] <= 1 and 0 <= b[which]["stereo_wins"] <= 1
+    # the stereo error of the exact depth is lowest unscaled, at every pooling
+    for pool, row in d["scale_sweep"]["pe_by_pool"].items():
+        best = d["scale_sweep"]["scales"][row.index(min(row))]
+        assert best == 1.0, (pool, row)
     pose = d["posenet"]
     assert pose["pe_true_pose"] < 0.5 * pose["pe_identity"], pose
     assert "PoseNet: |t|" in capsys.readouterr().out
