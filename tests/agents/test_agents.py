@@ -464,7 +464,13 @@ def test_depth_vs_task_runs_end_to_end(tmp_path):
     r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = {x["condition"]: x for x in json.loads((out / "depth_vs_task.json").read_text())["rows"]}
-    assert set(rows) == {"exact", "noise 30%/m", "blur 6 px", "no depth"}
+    # and a predicted-depth row for each shipped model of the (indoor) world
+    from depth.pretrained import known_models
+
+    shipped = {f"model {n}" for n in known_models() if "indoor" in n}
+    assert set(rows) == {"exact", "noise 30%/m", "blur 6 px", "no depth"} | shipped
+    for name in shipped:
+        assert 0 < rows[name]["depth_abs_rel"] < 1.5 and rows[name]["depth_coverage"] > 0.99
     assert rows["exact"]["depth_abs_rel"] < 0.02  # the uint8 encoding's rounding only
     assert rows["noise 30%/m"]["depth_abs_rel"] > 0.1
     assert rows["no depth"]["depth_coverage"] == 0.0 and rows["exact"]["depth_coverage"] > 0.99
