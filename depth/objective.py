@@ -18,6 +18,8 @@ L_sm of the SP view     restored disparity, ``I_t``     ``sp_smooth="permuted"``
 L_sd^rc (eq. 12)        crop disparity resized onto     ``rc_distill="exact"``: ``D_t``
                         the rounded box of ``D_t``      resampled onto the crop's pixels
 multi-scale decoder     every view at every scale       (the U-Net rows of Table V)
+photometric scales      full resolution                 ``pyramid=N``: also pooled by 2..2**(N-1)
+auto-mask               on                              ``automask=False``
 ======================  ==============================  =====================================
 """
 
