@@ -112,9 +112,9 @@ def scale_sweep(batches: list[dict]) -> dict[int, list[float | None]]:
         depth = torch.where(gt > 0, gt, torch.full_like(gt, 10.0))
         near = ((gt > 0) & (gt < NEAR)).float()
         for f in SWEEP_POOLS:
-            pool = (lambda x: x) if f == 1 else (lambda x: F.avg_pool2d(x, f))  # noqa: B023
+            pool = lambda x: F.avg_pool2d(x, f)  # noqa: B023, E731  (f = 1: the images)
             t, src, d = pool(b["color"][0]), pool(b["color"]["s"]), pool(depth)
-            K = pooled_intrinsics(b["K"], f) if f > 1 else b["K"]
+            K = pooled_intrinsics(b["K"], f)
             m = pool(near) > 0.5
             if not m.any():
                 continue
