@@ -863,6 +863,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
         nonlocal last_val, best
         net = depth_net.module if hasattr(depth_net, "module") else depth_net
         last_val = validate(cfg, net, val_ds, device, scene) | {"step": step, "epoch": epoch}
+        last_val["train_seconds"] = round(time.perf_counter() - t_start, 1)
         if writer is not None:
             for k in ("abs_rel", "rmse", "delta1", "spread"):
                 writer.add_scalar(f"val/{k}", last_val[k], step)

@@ -13,7 +13,8 @@ On this project's 2-core CPU (docs/results.md)::
 ``--variant NAME "OPTIONS"`` adds a BDEdepth row with more ``train-depth`` options, e.g.
 ``--variant ramp "--distill-ramp-steps 500"``. A killed experiment continues where it
 stopped: each run resumes with what is left of its time budget, and finished runs and reports
-are kept. The table goes to ``OUT/equal_time.md`` and ``OUT/equal_time.json``.
+are kept. The table goes to ``OUT/equal_time.md`` and ``OUT/equal_time.json``, the validation
+AbsRel of every run against its training minutes to ``OUT/equal_time_curves.png``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import json
 import shutil
 import sys
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -42,6 +45,7 @@ from experiments.common import (  # noqa: E402
     trained_seconds,
     write_result,
 )
+from depth.figures import scatter_plot, write_png  # noqa: E402
 from simdepth.io import markdown_table  # noqa: E402
 
 # (run name, row title, train-depth options)
@@ -85,6 +89,39 @@ def band_metrics(report: Path) -> dict:
         hit = [b for b in bins if (b["lo"], b["hi"]) == (lo, hi)]
         out[f"band_{lo:g}_{hi:g}"] = hit[0]["abs_rel"] if hit else float("nan")
     return out
+
+
+def validation_curve(run: Path) -> list[tuple[float, float]]:
+    """(training minutes, validation AbsRel) at each validation of ``run``. The minutes are the
+    ``train_seconds`` of the ``log.jsonl`` line; a run from before ``train-depth`` logged them
+    takes the time of its TensorBoard ``val/abs_rel`` event since the run's first event."""
+    path = run / "log.jsonl"
+    rows = [json.loads(x) for x in path.read_text().splitlines() if x] if path.is_file() else []
+    if all("train_seconds" in r for r in rows):
+        return [(r["train_seconds"] / 60, r["abs_rel"]) for r in rows]
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    curve = []
+    for events in sorted((run / "tb").glob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        acc.Reload()
+        tags = acc.Tags()["scalars"]
+        if "val/abs_rel" not in tags:
+            continue
+        t0 = min(acc.Scalars(t)[0].wall_time for t in tags)
+        curve += [((e.wall_time - t0) / 60, e.value) for e in acc.Scalars("val/abs_rel")]
+    return curve
+
+
+def curve_figure(curves: dict[str, list[tuple[float, float]]], minutes: float) -> np.ndarray:
+    """Validation AbsRel against training minutes, a joined series per run."""
+    y_top = max([y for c in curves.values() for _, y in c] or [1.0])
+    minutes = max([minutes] + [x for c in curves.values() for x, _ in c])
+    series = [(name, [(x, y, "") for x, y in c]) for name, c in curves.items()]
+    return scatter_plot(
+        series, x_max=minutes, y_max=float(np.ceil(y_top * 11) / 10), x_label="training minutes",
+        y_label="val AbsRel", title="Validation AbsRel during the equal-time runs", joined=True,
+    )  # fmt: skip
 
 
 def main(argv=None) -> int:
@@ -179,6 +216,10 @@ def main(argv=None) -> int:
         f"{args.data}; `sim` protocol, median scaling.\n\n"
     )
     text += "\n".join(markdown_table(header, table)) + "\n"
+    curves = {f"{n} seed {s}": validation_curve(runs[n, s]) for (n, s) in runs}
+    if any(curves.values()):
+        write_png(args.out / "equal_time_curves.png", curve_figure(curves, args.minutes))
+        text += "\n![validation AbsRel against training minutes](equal_time_curves.png)\n"
     write_result(args.out, "equal_time", text, {"args": vars(args) | {"data": str(args.data),
                  "out": str(args.out)}, "seeds": args.seeds, "rows": results})  # fmt: skip
     return 0

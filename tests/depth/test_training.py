@@ -182,6 +182,8 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
             for r in (stopped, clean)]  # fmt: skip
     assert [r["step"] for r in rows[0]] == [r["step"] for r in rows[1]] == [3, 4]
     assert [r["abs_rel"] for r in rows[0]] == [r["abs_rel"] for r in rows[1]]
+    for r in rows:  # each line has the training time so far, a resumed run's included
+        assert 0 < r[0]["train_seconds"] <= r[1]["train_seconds"]
 
 
 def test_init_depth_starts_from_a_checkpoint_and_refuses_another_architecture(tiny, tmp_path):

@@ -152,6 +152,37 @@ def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, c
     assert "[start]" not in capsys.readouterr().out
 
 
+def test_validation_curves_in_training_minutes_from_the_log_or_the_events(tmp_path):
+    """The curve's minutes are the log's ``train_seconds``; a run that logged none takes its
+    TensorBoard events' times since its first event; the figure draws each run's colour."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from depth.figures import SERIES_COLOURS
+    from experiments.equal_time import curve_figure, validation_curve
+
+    logged = tmp_path / "logged"
+    logged.mkdir()
+    lines = [{"step": 10, "abs_rel": 0.5, "train_seconds": 120.0},
+             {"step": 20, "abs_rel": 0.4, "train_seconds": 300.0}]  # fmt: skip
+    (logged / "log.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    assert validation_curve(logged) == [(2.0, 0.5), (5.0, 0.4)]
+
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "log.jsonl").write_text(json.dumps({"step": 20, "abs_rel": 0.3}) + "\n")
+    writer = SummaryWriter(old / "tb")
+    writer.add_scalar("loss/loss", 1.0, 1, walltime=1000.0)
+    writer.add_scalar("val/abs_rel", 0.3, 20, walltime=1000.0 + 90.0)
+    writer.close()
+    ((minutes, value),) = validation_curve(old)
+    assert minutes == pytest.approx(1.5) and value == pytest.approx(0.3)
+    assert validation_curve(tmp_path / "none") == []
+
+    image = curve_figure({"a": validation_curve(logged), "b": validation_curve(old)}, 4.0)
+    for colour in SERIES_COLOURS[:2]:
+        assert (image == colour).all(axis=-1).sum() > 20
+
+
 def test_equal_time_variants_are_named_rows(tmp_path, capsys):
     from experiments import equal_time
 
