@@ -29,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from depth.figures import scatter_plot, write_png  # noqa: E402
 from experiments.ablation import STREET, nan_mean, nan_std  # noqa: E402
 from experiments.common import (  # noqa: E402
     SIMDEPTH,
@@ -45,7 +46,6 @@ from experiments.common import (  # noqa: E402
     trained_seconds,
     write_result,
 )
-from depth.figures import scatter_plot, write_png  # noqa: E402
 from simdepth.io import markdown_table  # noqa: E402
 
 # (run name, row title, train-depth options)
