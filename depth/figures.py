@@ -357,7 +357,10 @@ def line_plot(
     return canvas
 
 
-SERIES_COLOURS = ((31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14))
+SERIES_COLOURS = (
+    (31, 119, 180), (214, 39, 40), (44, 160, 44), (148, 103, 189), (255, 127, 14),
+    (140, 86, 75), (23, 190, 207),
+)  # fmt: skip
 """RGB colours of the series of a :func:`scatter_plot`, in order."""
 
 
