@@ -94,22 +94,26 @@ def band_metrics(report: Path) -> dict:
 def validation_curve(run: Path) -> list[tuple[float, float]]:
     """(training minutes, validation AbsRel) at each validation of ``run``. The minutes are the
     ``train_seconds`` of the ``log.jsonl`` line; a run from before ``train-depth`` logged them
-    takes the time of its TensorBoard ``val/abs_rel`` event since the run's first event."""
+    takes the time of its TensorBoard ``val/abs_rel`` event since the run's first event (a
+    resumed run's event files one after the other, the pause between them left out)."""
     path = run / "log.jsonl"
     rows = [json.loads(x) for x in path.read_text().splitlines() if x] if path.is_file() else []
     if all("train_seconds" in r for r in rows):
         return [(r["train_seconds"] / 60, r["abs_rel"]) for r in rows]
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    curve = []
+    curve, before = [], 0.0  # before: seconds in the earlier event files
     for events in sorted((run / "tb").glob("events.out.tfevents.*")):
         acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
         acc.Reload()
         tags = acc.Tags()["scalars"]
-        if "val/abs_rel" not in tags:
+        if not tags:
             continue
-        t0 = min(acc.Scalars(t)[0].wall_time for t in tags)
-        curve += [((e.wall_time - t0) / 60, e.value) for e in acc.Scalars("val/abs_rel")]
+        times = [e.wall_time for t in tags for e in acc.Scalars(t)]
+        t0 = min(times) - before
+        if "val/abs_rel" in tags:
+            curve += [((e.wall_time - t0) / 60, e.value) for e in acc.Scalars("val/abs_rel")]
+        before = max(times) - t0
     return curve
 
 

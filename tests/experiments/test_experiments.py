@@ -174,8 +174,12 @@ def test_validation_curves_in_training_minutes_from_the_log_or_the_events(tmp_pa
     writer.add_scalar("loss/loss", 1.0, 1, walltime=1000.0)
     writer.add_scalar("val/abs_rel", 0.3, 20, walltime=1000.0 + 90.0)
     writer.close()
-    ((minutes, value),) = validation_curve(old)
-    assert minutes == pytest.approx(1.5) and value == pytest.approx(0.3)
+    resumed = SummaryWriter(old / "tb", filename_suffix=".resumed")  # a second file, later
+    resumed.add_scalar("loss/loss", 1.0, 21, walltime=5000.0)
+    resumed.add_scalar("val/abs_rel", 0.2, 40, walltime=5000.0 + 60.0)
+    resumed.close()
+    (a, b) = validation_curve(old)
+    assert a == pytest.approx((1.5, 0.3)) and b == pytest.approx((2.5, 0.2))  # pause left out
     assert validation_curve(tmp_path / "none") == []
 
     image = curve_figure({"a": validation_curve(logged), "b": validation_curve(old)}, 4.0)
