@@ -44,6 +44,7 @@ from experiments.common import (  # noqa: E402
     row_note,
     run_jobs,
     trained_seconds,
+    validations,
     write_result,
 )
 from simdepth.io import markdown_table  # noqa: E402
@@ -96,8 +97,7 @@ def validation_curve(run: Path) -> list[tuple[float, float]]:
     ``train_seconds`` of the ``log.jsonl`` line; a run from before ``train-depth`` logged them
     takes the time of its TensorBoard ``val/abs_rel`` event since the run's first event (a
     resumed run's event files one after the other, the pause between them left out)."""
-    path = run / "log.jsonl"
-    rows = [json.loads(x) for x in path.read_text().splitlines() if x] if path.is_file() else []
+    rows = validations(run)
     if all("train_seconds" in r for r in rows):
         return [(r["train_seconds"] / 60, r["abs_rel"]) for r in rows]
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

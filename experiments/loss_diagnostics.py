@@ -112,10 +112,9 @@ def scale_sweep(batches: list[dict]) -> dict[int, list[float | None]]:
         depth = torch.where(gt > 0, gt, torch.full_like(gt, 10.0))
         near = ((gt > 0) & (gt < NEAR)).float()
         for f in SWEEP_POOLS:
-            pool = lambda x: F.avg_pool2d(x, f)  # noqa: B023, E731  (f = 1: the images)
-            t, src, d = pool(b["color"][0]), pool(b["color"]["s"]), pool(depth)
-            K = pooled_intrinsics(b["K"], f)
-            m = pool(near) > 0.5
+            views = (b["color"][0], b["color"]["s"], depth, near)
+            t, src, d, m = (F.avg_pool2d(x, f) for x in views)  # f = 1: the images themselves
+            K, m = pooled_intrinsics(b["K"], f), m > 0.5
             if not m.any():
                 continue
             for k, scale in enumerate(SWEEP_SCALES):

@@ -169,7 +169,8 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
     _patch_terms(monkeypatch, terminate)
     argv += ["--out", str(stopped)]
     assert main(argv) == 143
-    assert int(load_checkpoint(stopped / "last.pth").extra["step"]) == 3
+    at_stop = load_checkpoint(stopped / "last.pth").extra
+    assert int(at_stop["step"]) == 3
     assert not (stopped / "log.jsonl").exists()  # stopped before the epoch's validation
     assert not (stopped / ".lock").exists()
     monkeypatch.undo()
@@ -184,6 +185,7 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
     assert [r["abs_rel"] for r in rows[0]] == [r["abs_rel"] for r in rows[1]]
     for r in rows:  # each line has the training time so far, a resumed run's included
         assert 0 < r[0]["train_seconds"] <= r[1]["train_seconds"]
+    assert rows[0][0]["train_seconds"] >= at_stop["train_seconds"] > 0  # resumed after the stop
 
 
 def test_init_depth_starts_from_a_checkpoint_and_refuses_another_architecture(tiny, tmp_path):
