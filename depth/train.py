@@ -367,6 +367,18 @@ class EpochSampler(torch.utils.data.Sampler):
         return len(self.indices)
 
 
+def ignore_stop_signals(worker_id: int) -> None:
+    """A DataLoader worker's start: SIGINT and SIGTERM are left to the trainer.
+
+    Ctrl-C reaches every process of the terminal's group, and ``pkill -f`` matches the workers
+    (forks with the trainer's command line) as well. A worker that died of the signal would
+    make the trainer fail with PyTorch's "DataLoader worker is killed" error instead of saving
+    and stopping at the end of its step; ignoring them here, the trainer stops cleanly and shuts
+    its workers down as it always does. SIGKILL still ends a worker (and the run, as a kill)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
 def learning_rate(cfg: TrainConfig, step: int, total_steps: int, elapsed_s: float = 0.0) -> float:
     """The paper's schedule: ``lr``, then ``lr / 10`` for the last quarter of the steps (or of
     the time budget, when one is set); with ``warmup_steps``, ramped up linearly first."""
@@ -904,6 +916,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                 collate_fn=collate,
                 drop_last=True,
                 persistent_workers=False,
+                worker_init_fn=ignore_stop_signals,
             )
             t0 = time.perf_counter()
             for batch in loader:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from _cli import start_cli
+from _cli import SIMDEPTH, cli_env, start_cli
 
 from depth import augment as A
 from depth.data import SimTripletDataset
@@ -186,6 +186,49 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
     for r in rows:  # each line has the training time so far, a resumed run's included
         assert 0 < r[0]["train_seconds"] <= r[1]["train_seconds"]
     assert rows[0][0]["train_seconds"] >= at_stop["train_seconds"] > 0  # resumed after the stop
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc for the workers")
+def test_sigterm_to_the_whole_group_with_loader_workers_stops_cleanly(tiny, tmp_path):
+    """Ctrl-C, or ``pkill -f train-depth``, signals the DataLoader workers too: the trainer still
+    saves and stops at the end of its step (exit 143, the resume hint) instead of failing with
+    "DataLoader worker is killed by signal"."""
+    from depth.checkpoint import load_checkpoint
+
+    out = tmp_path / "run"
+    args = ["train-depth", "--data", str(tiny), "--out", str(out), *TINY_ARGS,
+            "--workers", "1", "--max-steps", "100000", "--checkpoint-every", "1"]  # fmt: skip
+    proc = subprocess.Popen(
+        [*SIMDEPTH, *args],
+        env=cli_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline and not (
+            (out / "last.pth").exists() and _children(proc.pid)
+        ):
+            time.sleep(0.02)
+        assert _children(proc.pid), "a loader worker runs when the signal comes"
+        os.killpg(proc.pid, signal.SIGTERM)
+        err = proc.communicate(timeout=120)[1]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 143, err
+    assert "stopped by SIGTERM" in err and "--resume" in err
+    assert "killed by signal" not in err
+    assert int(load_checkpoint(out / "last.pth").extra["step"]) >= 1
+    assert not (out / ".lock").exists()
 
 
 def test_init_depth_starts_from_a_checkpoint_and_refuses_another_architecture(tiny, tmp_path):
