@@ -213,9 +213,7 @@ def test_sigterm_to_the_whole_group_with_loader_workers_stops_cleanly(tiny, tmp_
     )
     try:
         deadline = time.time() + 300
-        while time.time() < deadline and not (
-            (out / "last.pth").exists() and _children(proc.pid)
-        ):
+        while time.time() < deadline and not ((out / "last.pth").exists() and _children(proc.pid)):
             time.sleep(0.02)
         assert _children(proc.pid), "a loader worker runs when the signal comes"
         os.killpg(proc.pid, signal.SIGTERM)
