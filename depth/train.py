@@ -177,6 +177,9 @@ class TrainConfig:
     """steps between TensorBoard scalars"""
     val_images: int = 200
     """validation images per evaluation (0: all)"""
+    val_every: int = 0
+    """steps between validations within an epoch, besides each epoch's end (0: at epoch ends
+    only); every validation is a log.jsonl line, and the best of them is best.pth"""
     device: str = "cpu"
     """cpu or cuda"""
     sync_bn: bool = False
@@ -280,6 +283,7 @@ class TrainConfig:
             ("weight_decay", "0: off"),
             ("clip_grad", "0: off"),
             ("val_images", "0: all"),
+            ("val_every", "0: at epoch ends only"),
             ("workers", "0: load in the main process"),
             ("threads", "0: PyTorch's default"),
         ):
@@ -888,10 +892,17 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                 last_val, resume_state=False,
             )  # fmt: skip
 
-    # A kill between an epoch's last checkpoint and its validation: validate it now.
-    pending = step > 0 and step % per_epoch == 0 and (last_val or {}).get("step") != step
-    if val_ds is not None and rank == 0 and pending:
-        validate_epoch(step // per_epoch - 1)
+    def validates_at(n: int) -> bool:
+        """Whether the run validates after step ``n`` (an epoch's end, or --val-every)."""
+        return n % per_epoch == 0 or (cfg.val_every > 0 and n % cfg.val_every == 0)
+
+    def validated_at(n: int) -> bool:
+        return (last_val or {}).get("step") == n
+
+    # A kill (or a stop) between a checkpoint and the validation of its step: validate it now.
+    if val_ds is not None and rank == 0 and step > 0 and validates_at(step):
+        if not validated_at(step):
+            validate_epoch((step - 1) // per_epoch)
     depth_net.train()
     if pose_net is not None:
         pose_net.train()
@@ -1012,6 +1023,12 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                     )
                 if step % cfg.checkpoint_every == 0 or stop.signum is not None:
                     checkpoint(epoch)
+                # --val-every within the epoch (its end validates below, after the loop);
+                # a stop leaves it to the resume, which runs it first.
+                mid_epoch = step % per_epoch != 0 and step < total
+                if val_ds is not None and rank == 0 and stop.signum is None and mid_epoch:
+                    if validates_at(step):
+                        validate_epoch(epoch)
                 if stop.signum is not None:
                     name = signal.Signals(stop.signum).name
                     raise Interrupted(
@@ -1025,6 +1042,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                 val_ds is not None
                 and rank == 0
                 and (step % per_epoch == 0 or step >= total or out_of_time)
+                and not validated_at(step)
             ):
                 validate_epoch(epoch)
             if step >= total or out_of_time:

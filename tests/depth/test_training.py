@@ -188,6 +188,43 @@ def test_kill_and_stop_both_resume_to_the_unbroken_run(tiny, tmp_path, monkeypat
     assert rows[0][0]["train_seconds"] >= at_stop["train_seconds"] > 0  # resumed after the stop
 
 
+def test_val_every_validates_within_epochs_and_a_stop_resumes_to_the_same_log(
+    tiny, tmp_path, monkeypatch
+):
+    """``--val-every 2`` with 3 steps an epoch and 5 steps: validations after steps 2 and 4
+    (within the epochs) besides 3 and 5 (an epoch's end, the last step), once each. A run
+    stopped by SIGTERM at step 4 has saved last.pth but not validated; its resume validates step
+    4 first and ends with the unbroken run's log, line for line."""
+    from simdepth.cli import main
+
+    argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "5", "--seed", "2",
+            "--checkpoint-every", "10", "--val-images", "2", "--batch-size", "4",
+            "--val-every", "2"]  # fmt: skip
+    clean, stopped = tmp_path / "clean", tmp_path / "stopped"
+    assert main([*argv, "--out", str(clean)]) == 0
+
+    def log(run):
+        return [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+
+    assert [r["step"] for r in log(clean)] == [2, 3, 4, 5]
+    assert [r["epoch"] for r in log(clean)] == [0, 0, 1, 1]
+
+    def terminate(terms, n):
+        if n == 4:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    _patch_terms(monkeypatch, terminate)
+    assert main([*argv, "--out", str(stopped)]) == 143
+    assert [r["step"] for r in log(stopped)] == [2, 3]
+    monkeypatch.undo()
+    assert main([*argv, "--out", str(stopped), "--resume"]) == 0
+    a, b = log(stopped), log(clean)
+    assert [r["step"] for r in a] == [2, 3, 4, 5]
+    assert [r["abs_rel"] for r in a] == [r["abs_rel"] for r in b]
+    assert (stopped / "best.pth").is_file()
+    assert main([*argv, "--out", str(tmp_path / "bad"), "--val-every", "-1"]) == 2
+
+
 def _children(pid: int) -> list[int]:
     path = Path(f"/proc/{pid}/task/{pid}/children")
     return [int(c) for c in path.read_text().split()] if path.exists() else []
