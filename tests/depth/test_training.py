@@ -194,7 +194,8 @@ def test_val_every_validates_within_epochs_and_a_stop_resumes_to_the_same_log(
     """``--val-every 2`` with 3 steps an epoch and 5 steps: validations after steps 2 and 4
     (within the epochs) besides 3 and 5 (an epoch's end, the last step), once each. A run
     stopped by SIGTERM at step 4 has saved last.pth but not validated; its resume validates step
-    4 first and ends with the unbroken run's log, line for line."""
+    4 first and ends with the unbroken run's log, line for line; and the weights are those of
+    the same run without ``--val-every``."""
     from simdepth.cli import main
 
     argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--max-steps", "5", "--seed", "2",
@@ -222,6 +223,12 @@ def test_val_every_validates_within_epochs_and_a_stop_resumes_to_the_same_log(
     assert [r["step"] for r in a] == [2, 3, 4, 5]
     assert [r["abs_rel"] for r in a] == [r["abs_rel"] for r in b]
     assert (stopped / "best.pth").is_file()
+    # The validations leave the training as it is: the same weights as without them.
+    plain = tmp_path / "plain"
+    assert main([*argv[:-2], "--out", str(plain)]) == 0
+    assert [r["step"] for r in log(plain)] == [3, 5]
+    w, v = _weights(plain / "last.pth"), _weights(clean / "last.pth")
+    assert w.keys() == v.keys() and all(torch.equal(w[k], v[k]) for k in w)
     assert main([*argv, "--out", str(tmp_path / "bad"), "--val-every", "-1"]) == 2
 
 
