@@ -14,7 +14,8 @@ On this project's 2-core CPU (docs/results.md)::
 ``--variant ramp "--distill-ramp-steps 500"``. A killed experiment continues where it
 stopped: each run resumes with what is left of its time budget, and finished runs and reports
 are kept. The table goes to ``OUT/equal_time.md`` and ``OUT/equal_time.json``, the validation
-AbsRel of every run against its training minutes to ``OUT/equal_time_curves.png``.
+AbsRel of every run against its training minutes to ``OUT/equal_time_curves.png`` (a point
+at each epoch's end, and every ``--val-every`` steps besides).
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ def train_args(args, seed: int) -> list[str]:
     budget = Budget(
         steps=1_000_000, height=args.height, width=args.width, batch_size=args.batch_size,
         precision=args.precision, threads=args.threads, device=args.device, seed=seed,
-        train_extra=f"--time-budget-min {args.minutes}",
+        train_extra=f"--time-budget-min {args.minutes} --val-every {args.val_every}",
     )  # fmt: skip
     return ["--mode", "M", *budget.train_args()]
 
@@ -140,6 +141,12 @@ def main(argv=None) -> int:
     p.add_argument("--precision", default="auto", choices=("auto", "bf16", "bf16-encoder", "fp32"))
     p.add_argument("--threads", type=int, default=1, help="torch threads per run")
     p.add_argument("--device", default="cpu")
+    p.add_argument(
+        "--val-every",
+        type=int,
+        default=0,
+        help="train-depth's validations within an epoch, for the curves (0: epoch ends only)",
+    )
     p.add_argument(
         "--variant",
         nargs=2,

@@ -136,7 +136,7 @@ def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, c
 
     out = tmp_path / "eq"
     argv = ["--data", str(street_data), "--out", str(out), "--minutes", "0.05", "--seeds", "0",
-            "--height", "64", "--width", "96", "--batch-size", "2"]  # fmt: skip
+            "--height", "64", "--width", "96", "--batch-size", "2", "--val-every", "2"]  # fmt: skip
     assert equal_time.main(argv) == 0
     table = json.loads((out / "equal_time.json").read_text())
     assert [r["name"] for r in table["rows"]] == ["monodepth2", "bdedepth"]
@@ -144,6 +144,7 @@ def test_equal_time_rows_share_the_minutes_and_tabulate(street_data, tmp_path, c
         run = out / "seed0" / row["name"]
         cfg = json.loads((run / "config.json").read_text())
         assert cfg["time_budget_min"] == 0.05 and trained_seconds(run) >= 3.0
+        assert cfg["val_every"] == 2
         report = json.loads((run / "report_street" / "metrics.json").read_text())
         assert row["abs_rel"] == report["metrics"]["abs_rel"] and row["steps"] >= 1
         assert row["band_0_10"] == report["bins"][0]["abs_rel"]
