@@ -206,19 +206,24 @@ def run_demo(cfg: DemoConfig) -> Path:
     if (run_dir / "last.pth").exists() and (run_dir / "best.pth").exists():
         print(f"reusing the trained model in {run_dir}", file=sys.stderr)
         log = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x]
-        trained = {"step": log[-1]["step"], "val": log[-1]}
+        trained = {"step": log[-1]["step"], "val": log[-1], "reused": True,
+                   "train_seconds": log[-1].get("train_seconds")}  # fmt: skip
     else:
         shutil.rmtree(run_dir, ignore_errors=True)
         trained = train(tcfg)
     ckpt = run_dir / "best.pth"
     timings["train depth"] = time.perf_counter() - t0
     val = trained["val"] or {}
+    seconds = trained.get("train_seconds")
+    took = f"in {seconds:.0f} s" if seconds is not None else "in an earlier run"
+    if trained.get("reused"):
+        took += f", reused from {run_dir}"
     lines += [
         "## Depth training",
         "",
         f"BDEdepth (ResNet18, grid decoder, full-scale branch, RC + SP + self-distillation), "
         f"MS mode (video + stereo pairs: metric scale), {SIZE[1]}x{SIZE[0]}, batch 4, "
-        f"{tcfg.precision} on the CPU, depth range {tcfg.min_depth:g}-{tcfg.max_depth:g} m, {trained['step']} steps in {timings['train depth']:.0f} s "
+        f"{tcfg.precision} on the CPU, depth range {tcfg.min_depth:g}-{tcfg.max_depth:g} m, {trained['step']} steps {took} "
         f"(`simdepth train-depth --data {data} --mode MS --height {SIZE[0]} --width {SIZE[1]} "
         f"--time-budget-min {minutes:g} ...`). Last validation on the val split: abs_rel "
         f"{val.get('abs_rel', float('nan')):.3f}, δ<1.25 {val.get('delta1', float('nan')):.3f}. "

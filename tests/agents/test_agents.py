@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -423,6 +424,7 @@ def test_demo_quick_end_to_end(tmp_path):
     report = Path(r.stdout.strip().splitlines()[-1])
     assert report.is_file()
     text = report.read_text()
+    assert re.search(r"\d+ steps in \d+ s \(`simdepth train-depth", text)
     for heading in ("## Dataset", "## Depth against the exact depth", "## Navigation",
                     "## The shipped model `indoor` against the exact depth"):  # fmt: skip
         assert heading in text
