@@ -18,7 +18,6 @@ and the trained depth model of the first.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 import time
@@ -101,6 +100,25 @@ def _nav_row(name: str, summary: dict) -> list[str]:
         f"{s['collision_free_success']:.2f}", f"{s['spl']:.3f}",
         f"{s['collisions']:.1f}", f"{s['path_length']:.2f}",
     ]  # fmt: skip
+
+
+def reused_training(run_dir: Path) -> dict | None:
+    """What an earlier demo's finished depth run in ``run_dir`` reached, as ``train`` reports it
+    (step, last validation, training seconds) with ``reused`` set; None when there is none."""
+    from depth.train import validation_log
+
+    log = validation_log(run_dir)
+    if not (log and (run_dir / "last.pth").exists() and (run_dir / "best.pth").exists()):
+        return None
+    return {"step": log[-1]["step"], "val": log[-1], "train_seconds":
+            log[-1].get("train_seconds"), "reused": run_dir}  # fmt: skip
+
+
+def training_took(trained: dict) -> str:
+    """How long the depth run took, for the report ("in 312 s", and where it was reused from)."""
+    seconds = trained.get("train_seconds")
+    took = f"in {seconds:.0f} s" if seconds is not None else "in an earlier run"
+    return f"{took}, reused from {trained['reused']}" if trained.get("reused") else took
 
 
 def run_demo(cfg: DemoConfig) -> Path:
@@ -203,21 +221,16 @@ def run_demo(cfg: DemoConfig) -> Path:
         # ten times slower (docs/benchmarks.md, depth inference).
         threads=1,
     )
-    if (run_dir / "last.pth").exists() and (run_dir / "best.pth").exists():
+    trained = reused_training(run_dir)
+    if trained is not None:
         print(f"reusing the trained model in {run_dir}", file=sys.stderr)
-        log = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines() if x]
-        trained = {"step": log[-1]["step"], "val": log[-1], "reused": True,
-                   "train_seconds": log[-1].get("train_seconds")}  # fmt: skip
     else:
         shutil.rmtree(run_dir, ignore_errors=True)
         trained = train(tcfg)
     ckpt = run_dir / "best.pth"
     timings["train depth"] = time.perf_counter() - t0
     val = trained["val"] or {}
-    seconds = trained.get("train_seconds")
-    took = f"in {seconds:.0f} s" if seconds is not None else "in an earlier run"
-    if trained.get("reused"):
-        took += f", reused from {run_dir}"
+    took = training_took(trained)
     lines += [
         "## Depth training",
         "",

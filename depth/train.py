@@ -371,18 +371,6 @@ class EpochSampler(torch.utils.data.Sampler):
         return len(self.indices)
 
 
-def ignore_stop_signals(worker_id: int) -> None:
-    """A DataLoader worker's start: SIGINT and SIGTERM are left to the trainer.
-
-    Ctrl-C reaches every process of the terminal's group, and ``pkill -f`` matches the workers
-    (forks with the trainer's command line) as well. A worker that died of the signal would
-    make the trainer fail with PyTorch's "DataLoader worker is killed" error instead of saving
-    and stopping at the end of its step; ignoring them here, the trainer stops cleanly and shuts
-    its workers down as it always does. SIGKILL still ends a worker (and the run, as a kill)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-
-
 def learning_rate(cfg: TrainConfig, step: int, total_steps: int, elapsed_s: float = 0.0) -> float:
     """The paper's schedule: ``lr``, then ``lr / 10`` for the last quarter of the steps (or of
     the time budget, when one is set); with ``warmup_steps``, ramped up linearly first."""
@@ -673,6 +661,27 @@ def _clear_unstarted_run(out: Path) -> None:
         p.unlink(missing_ok=True)
 
 
+def _log_entries(lines: list[str]) -> list[tuple[str, dict]]:
+    """``(line, row)`` for each validation line of a ``log.jsonl``'s ``lines``; lines a kill cut
+    short (or that are not a JSON object) are left out."""
+    entries = []
+    for line in lines:
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(row, dict):
+            entries.append((line, row))
+    return entries
+
+
+def validation_log(run: Path | str) -> list[dict]:
+    """The validations of a training run (``RUN/log.jsonl``), oldest first; [] without one."""
+    path = Path(run) / "log.jsonl"
+    lines = path.read_text().splitlines() if path.is_file() else []
+    return [row for _, row in _log_entries(lines)]
+
+
 def truncate_log(path: Path, step: int) -> list[dict]:
     """Drop the validation lines of ``log.jsonl`` after ``step`` (a kill after a validation
     but before the next checkpoint would otherwise give them twice once the run resumes) and
@@ -682,18 +691,10 @@ def truncate_log(path: Path, step: int) -> list[dict]:
     if not path.is_file():
         return []
     lines = path.read_text().splitlines()
-    keep, rows = [], []
-    for line in lines:
-        try:
-            row = json.loads(line)
-            if int(row.get("step", 0)) <= step:
-                keep.append(line)
-                rows.append(row)
-        except (ValueError, AttributeError):
-            continue  # a line cut short by the kill
-    if keep != lines:
-        atomic_write_text(path, "".join(f"{line}\n" for line in keep))
-    return rows
+    keep = [(line, row) for line, row in _log_entries(lines) if int(row.get("step", 0)) <= step]
+    if [line for line, _ in keep] != lines:
+        atomic_write_text(path, "".join(f"{line}\n" for line, _ in keep))
+    return [row for _, row in keep]
 
 
 def train(cfg: TrainConfig, resume: bool = False, or_start: bool = False) -> dict:
@@ -927,7 +928,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                 collate_fn=collate,
                 drop_last=True,
                 persistent_workers=False,
-                worker_init_fn=ignore_stop_signals,
+                worker_init_fn=StopSignals.ignore_in_worker,
             )
             t0 = time.perf_counter()
             for batch in loader:
@@ -1026,9 +1027,14 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                 # --val-every within the epoch (its end validates below, after the loop);
                 # a stop leaves it to the resume, which runs it first.
                 mid_epoch = step % per_epoch != 0 and step < total
-                if val_ds is not None and rank == 0 and stop.signum is None and mid_epoch:
-                    if validates_at(step):
-                        validate_epoch(epoch)
+                if (
+                    val_ds is not None
+                    and rank == 0
+                    and stop.signum is None
+                    and mid_epoch
+                    and (validates_at(step))
+                ):
+                    validate_epoch(epoch)
                 if stop.signum is not None:
                     name = signal.Signals(stop.signum).name
                     raise Interrupted(

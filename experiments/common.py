@@ -227,16 +227,11 @@ def load_metrics(report: Path) -> dict:
     return row
 
 
-def validations(run: Path) -> list[dict]:
-    """The lines of ``run/log.jsonl``, one per validation, oldest first ([] without one)."""
-    path = run / "log.jsonl"
-    lines = path.read_text().splitlines() if path.is_file() else []
-    return [json.loads(x) for x in lines if x]
-
-
 def last_validation(run: Path) -> dict:
-    """The run's last validation, {} when there is none."""
-    return (validations(run) or [{}])[-1]
+    """The run's last validation (``depth.train.validation_log``), {} when there is none."""
+    from depth.train import validation_log
+
+    return (validation_log(run) or [{}])[-1]
 
 
 def train_minutes(run: Path) -> float:

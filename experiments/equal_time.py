@@ -31,6 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from depth.figures import scatter_plot, write_png  # noqa: E402
+from depth.train import validation_log  # noqa: E402
 from experiments.ablation import STREET, nan_mean, nan_std  # noqa: E402
 from experiments.common import (  # noqa: E402
     SIMDEPTH,
@@ -45,7 +46,6 @@ from experiments.common import (  # noqa: E402
     row_note,
     run_jobs,
     trained_seconds,
-    validations,
     write_result,
 )
 from simdepth.io import markdown_table  # noqa: E402
@@ -98,7 +98,7 @@ def validation_curve(run: Path) -> list[tuple[float, float]]:
     ``train_seconds`` of the ``log.jsonl`` line; a run from before ``train-depth`` logged them
     takes the time of its TensorBoard ``val/abs_rel`` event since the run's first event (a
     resumed run's event files one after the other, the pause between them left out)."""
-    rows = validations(run)
+    rows = validation_log(run)
     if all("train_seconds" in r for r in rows):
         return [(r["train_seconds"] / 60, r["abs_rel"]) for r in rows]
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

@@ -211,3 +211,16 @@ class StopSignals:
         for s, h in self._old.items():
             signal.signal(s, h)
         self._old = {}
+
+    @staticmethod
+    def ignore_in_worker(worker_id: int = 0) -> None:
+        """A worker process's start (a DataLoader's ``worker_init_fn``): SIGINT and SIGTERM are
+        left to the process that holds the ``StopSignals``.
+
+        Ctrl-C reaches every process of the terminal's group, and ``pkill -f`` matches workers
+        forked with the parent's command line as well. A worker that died of the signal would
+        make its parent fail (PyTorch's "DataLoader worker is killed") instead of saving and
+        stopping at the end of its step; ignoring them, the parent stops cleanly and shuts its
+        workers down as it always does. SIGKILL still ends a worker."""
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)

@@ -443,6 +443,31 @@ def test_demo_quick_end_to_end(tmp_path):
     cap.release()
 
 
+def test_demo_reuses_a_finished_depth_run_and_says_so(tmp_path):
+    """A second ``simdepth demo`` reuses its depth run: the report gives the step, validation
+    and training time the run logged, and where it came from; an unfinished run (no
+    checkpoint, or no validation yet) is trained again."""
+    from agents.demo import reused_training, training_took
+
+    run = tmp_path / "depth_full"
+    run.mkdir()
+    assert reused_training(run) is None
+    (run / "log.jsonl").write_text(
+        json.dumps({"step": 95, "abs_rel": 0.6, "train_seconds": 150.2}) + "\n"
+        + json.dumps({"step": 190, "abs_rel": 0.5, "train_seconds": 301.7}) + "\n"
+        + '{"step": 2'  # a line a kill cut short
+    )  # fmt: skip
+    (run / "last.pth").write_bytes(b"x")
+    assert reused_training(run) is None  # no best.pth: not finished
+    (run / "best.pth").write_bytes(b"x")
+    trained = reused_training(run)
+    assert trained["step"] == 190 and trained["val"]["abs_rel"] == 0.5
+    assert training_took(trained) == f"in 302 s, reused from {run}"
+    assert training_took({"train_seconds": 12.4}) == "in 12 s"  # a fresh run
+    (run / "log.jsonl").write_text(json.dumps({"step": 190, "abs_rel": 0.5}) + "\n")
+    assert training_took(reused_training(run)) == f"in an earlier run, reused from {run}"
+
+
 def test_delivered_depth_error_against_exact_values():
     from agents.evaluation import delivered_depth_error
     from envs.depth_encoding import encode_depth
