@@ -71,6 +71,23 @@ def fixed_batch(data: Path, h: int, w: int, batch: int, mode: str) -> dict:
     return collate([ds[i] for i in range(batch)])
 
 
+def street_batch(data: Path, h: int, w: int, batch: int, mode: str) -> dict:
+    """A street sequence generated into ``data`` (8 stereo frames at ``h`` x ``w``) and
+    ``batch`` training items of it, collated."""
+    from envs.generate import GenerateConfig, generate
+
+    generate(
+        GenerateConfig(
+            scene="street", sequences=1, frames=8, height=h, width=w, stereo=True,
+            val_sequences=0, test_sequences=0,
+        ),
+        data,
+        workers=1,
+        progress=False,
+    )  # fmt: skip
+    return fixed_batch(data, h, w, batch, mode)
+
+
 @contextlib.contextmanager
 def native_kernels(on: bool):
     """SSIM's 3x3 means by ``F.avg_pool2d`` while ``on`` (the step before issue 11)."""
@@ -192,7 +209,6 @@ def main() -> None:
 
     from depth.hardware import native_bf16
     from depth.train import TrainConfig
-    from envs.generate import GenerateConfig, generate
 
     names = [BASELINE] + [n for n in a.configs if n != BASELINE]
     auto = TrainConfig(data="unused", out="unused", preset=a.preset).precision
@@ -202,16 +218,7 @@ def main() -> None:
         for size in a.sizes:
             h, w = (int(v) for v in size.split("x"))
             data = Path(tmp) / size
-            generate(
-                GenerateConfig(
-                    scene="street", sequences=1, frames=8, height=h, width=w, stereo=True,
-                    val_sequences=0, test_sequences=0,
-                ),
-                data,
-                workers=1,
-                progress=False,
-            )  # fmt: skip
-            batch = fixed_batch(data, h, w, a.batch, a.mode)
+            batch = street_batch(data, h, w, a.batch, a.mode)
             steps = {n: make_step(n, a.preset, batch) for n in names}
             for step in steps.values():
                 step()  # warm-up: allocator, oneDNN kernels

@@ -1,0 +1,227 @@
+"""How far the training step is from what this CPU can do: the convolutions' share of a step,
+the rate they run at against the CPU's dense matrix-multiply rate, and the largest ratio to
+the float32 eager step that faster kernels could give on this machine.
+
+    python benchmarks/bench_train_ceiling.py [--size 96x320] [--batch 4] [--threads 2]
+        [--configs "fp32 eager joint" default]
+
+For each configuration of ``bench_train.py`` named (same networks, batch and step) it counts the
+floating-point operations of every convolution in one step (forward: 2 x output elements x
+input channels x kernel area; backward: twice that, less the input gradient of convolutions
+whose input needs none, such as the first layer on the images), profiles one step with the
+torch profiler (after two warm-up steps), and prints the time spent in convolution kernels
+(``mkldnn_convolution`` and ``convolution_backward``), their share of the step, and their
+rate. The reference rate is a 2048^3 matrix product in bf16 and in float32 with the same
+threads: oneDNN's convolutions rarely beat it on a CPU.
+
+The bounds printed for the default step: with its convolutions at the full bf16 matmul rate
+and everything else as it is now; and with the convolutions at that rate and everything else
+free (the ratio no kernel work on the rest can pass). ``--shapes`` also times each distinct
+convolution of the default step on its own, in bf16 and float32, channels-last and NCHW. Profiled times carry the profiler's
+overhead (a few per cent, most on the many small operations), so the shares are close, not
+exact; ``bench_train.py`` is the benchmark of record for step times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_train import BASELINE, CONFIGS, make_step, street_batch  # noqa: E402
+
+CONV_OPS = ("aten::mkldnn_convolution", "aten::convolution_backward")
+
+
+def matmul_rate(dtype, n: int = 2048, reps: int = 5) -> float:
+    """GFLOP/s of an ``n`` x ``n`` by ``n`` x ``n`` product, the best of ``reps``."""
+    import torch
+
+    a = torch.randn(n, n).to(dtype)
+    b = torch.randn(n, n).to(dtype)
+    a @ b
+    best = float("inf")
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 / best / 1e9
+
+
+def conv_flops(step) -> float:
+    """Floating-point operations of the convolutions in one run of ``step`` (forward and
+    backward), counted by a global forward hook."""
+    from torch import nn
+    from torch.nn.modules.module import register_module_forward_hook
+
+    total = [0.0]
+
+    def count(module, inputs, output) -> None:
+        if not isinstance(module, nn.Conv2d):
+            return
+        kh, kw = module.kernel_size
+        fwd = 2.0 * output.numel() * (module.in_channels // module.groups) * kh * kw
+        # backward: the weight gradient always, the input gradient only where it is needed
+        total[0] += fwd + fwd + (fwd if inputs[0].requires_grad else 0.0)
+
+    handle = register_module_forward_hook(count)
+    try:
+        step()
+    finally:
+        handle.remove()
+    return total[0]
+
+
+def conv_shapes(step) -> dict[tuple, int]:
+    """The distinct convolutions of one run of ``step``: (input shape, out channels, kernel,
+    stride, padding, groups, input needs a gradient) -> calls."""
+    from torch import nn
+    from torch.nn.modules.module import register_module_forward_hook
+
+    seen: dict[tuple, int] = {}
+
+    def record(module, inputs, output) -> None:
+        if isinstance(module, nn.Conv2d):
+            x = inputs[0]
+            key = (tuple(x.shape), module.out_channels, module.kernel_size, module.stride,
+                   module.padding, module.groups, x.requires_grad)  # fmt: skip
+            seen[key] = seen.get(key, 0) + 1
+
+    handle = register_module_forward_hook(record)
+    try:
+        step()
+    finally:
+        handle.remove()
+    return seen
+
+
+def time_conv(key: tuple, dtype, channels_last: bool, reps: int = 15) -> float:
+    """Seconds of one forward and backward of the convolution ``key`` (best of ``reps``)."""
+    import torch
+    import torch.nn.functional as F
+
+    shape, out_channels, kernel, stride, padding, groups, needs_grad = key
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    x = torch.randn(shape).to(dtype).contiguous(memory_format=fmt).requires_grad_(needs_grad)
+    w = torch.randn(out_channels, shape[1] // groups, *kernel).to(dtype)
+    w = w.contiguous(memory_format=fmt).requires_grad_()
+    best = float("inf")
+    for _ in range(reps + 1):
+        t0 = time.perf_counter()
+        y = F.conv2d(x, w, None, stride, padding, 1, groups)
+        y.backward(torch.ones_like(y))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def print_shapes(step) -> None:
+    """Each distinct convolution of ``step``: calls a step, operations, and its rate alone in
+    the four layout x precision choices."""
+    import torch
+
+    choices = [("bf16", torch.bfloat16, True), ("bf16", torch.bfloat16, False),
+               ("fp32", torch.float32, True), ("fp32", torch.float32, False)]  # fmt: skip
+    print("\nconvolutions of the default step alone (forward + backward), GFLOP/s:")
+    print(
+        "  input (N, C, H, W) -> C_out, kernel, stride | calls | bf16 CL, bf16 NCHW, fp32 CL, fp32 NCHW"
+    )
+    for key, calls in sorted(conv_shapes(step).items(), key=lambda kv: -kv[1]):
+        shape, out_channels, kernel, stride, padding, groups, needs_grad = key
+        oh = (shape[2] + 2 * padding[0] - kernel[0]) // stride[0] + 1
+        ow = (shape[3] + 2 * padding[1] - kernel[1]) // stride[1] + 1
+        fwd = 2.0 * shape[0] * out_channels * oh * ow * shape[1] // groups * kernel[0] * kernel[1]
+        flops = fwd * (3 if needs_grad else 2)
+        rates = [flops / time_conv(key, dt, cl) / 1e9 for _, dt, cl in choices]
+        print(
+            f"  {str(shape):18s} -> {out_channels:3d}, {kernel[0]}x{kernel[1]}, /{stride[0]} | "
+            f"{calls:3d} | " + ", ".join(f"{r:5.0f}" for r in rates),
+            flush=True,
+        )
+
+
+def profile_step(step) -> tuple[float, float]:
+    """(seconds in convolution kernels, seconds in all operations) of one profiled step."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        step()
+    events = prof.key_averages()
+    conv = sum(e.self_cpu_time_total for e in events if e.key in CONV_OPS)
+    total = sum(e.self_cpu_time_total for e in events)
+    return conv / 1e6, total / 1e6
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--size", default="96x320", help="HxW")
+    p.add_argument("--batch", type=int, default=4)
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--preset", default="bdedepth", choices=("bdedepth", "monodepth2"))
+    p.add_argument("--mode", default="M", choices=("M", "MS"))
+    p.add_argument("--configs", nargs="+", default=[BASELINE, "default"], choices=list(CONFIGS))
+    p.add_argument(
+        "--shapes",
+        action="store_true",
+        help="also time each distinct convolution of the step alone",
+    )
+    a = p.parse_args()
+
+    import torch
+
+    from depth.hardware import native_bf16
+
+    torch.set_num_threads(a.threads)
+    h, w = (int(v) for v in a.size.split("x"))
+    names = [BASELINE] + [n for n in a.configs if n != BASELINE]
+    rates = {"bf16": matmul_rate(torch.bfloat16), "fp32": matmul_rate(torch.float32)}
+    print(f"torch {torch.__version__}, {a.threads} threads, batch {a.batch}, {a.preset} {a.mode}")
+    print(f"native bf16 on this CPU: {'yes' if native_bf16('cpu') else 'no'}")
+    print(
+        f"2048^3 matmul: bf16 {rates['bf16']:.0f} GFLOP/s, float32 {rates['fp32']:.0f} GFLOP/s "
+        f"(x{rates['bf16'] / rates['fp32']:.2f})"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        batch = street_batch(Path(tmp) / a.size, h, w, a.batch, a.mode)
+        rows = {}
+        for name in names:
+            step = make_step(name, a.preset, batch)
+            step()  # warm-up: allocator, oneDNN kernels
+            flops = conv_flops(step)
+            conv_s, total_s = profile_step(step)
+            precision = CONFIGS[name][1]
+            if precision == "auto":
+                precision = "bf16" if native_bf16("cpu") else "fp32"
+            rate = rates["fp32" if precision == "fp32" else "bf16"]
+            rows[name] = (flops, conv_s, total_s, rate)
+            if a.shapes and name == "default":
+                shapes_of = step
+            print(
+                f"\n{name} ({w}x{h}): step {total_s:.3f} s profiled, convolutions "
+                f"{conv_s:.3f} s ({100 * conv_s / total_s:.0f} %), {flops / 1e9:.0f} GFLOP, "
+                f"{flops / conv_s / 1e9:.0f} GFLOP/s = {100 * flops / conv_s / 1e9 / rate:.0f} % "
+                f"of the {precision} matmul rate",
+                flush=True,
+            )
+        if a.shapes and "default" in rows:
+            print_shapes(shapes_of)
+    base_total = rows[BASELINE][2]
+    for name in names:
+        if name == BASELINE:
+            continue
+        flops, conv_s, total_s, _ = rows[name]
+        best_conv = flops / (rates["bf16"] * 1e9)
+        print(
+            f"\n{name} / {BASELINE}: x{base_total / total_s:.2f} now (profiled); with its "
+            f"convolutions at the bf16 matmul rate x{base_total / (best_conv + total_s - conv_s):.2f}"
+            f", and with everything else free as well x{base_total / best_conv:.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
