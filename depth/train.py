@@ -8,7 +8,8 @@ pure function of (seed, epoch, step), so ``--resume`` after a kill continues exa
 
 The run folder holds ``config.json``, TensorBoard logs (``tb/``), ``last.pth`` (every
 ``--checkpoint-every`` steps and at the end; what resume needs), ``best.pth`` (lowest
-validation abs_rel; the networks only, for inference) and
+validation AbsRel, metric or median-scaled as ``--select-by`` says; the networks only, for
+inference) and
 ``log.jsonl`` (one line per validation).
 """
 
@@ -34,6 +35,10 @@ PRESETS = ("bdedepth", "monodepth2")
 #: Training modes and the frames each target is warped from (Monodepth2's M, S and MS).
 MODES = {"M": (0, -1, 1), "MS": (0, -1, 1, "s"), "S": (0, "s")}
 PRECISIONS = ("auto", "bf16", "bf16-encoder", "fp32")
+SELECT_BY = ("auto", "metric", "median")
+#: Predicted depth this many times too long or too short on the val split, at the end of a
+#: stereo-trained run: its scale was not learnt, and a warning says how to calibrate it.
+SCALE_WARNING = 2.0
 SATURATED_DISP = 1e-4
 """A sigmoid disparity whose maximum over a batch is below this has collapsed to max depth;
 one whose minimum is above ``1 - SATURATED_DISP`` has collapsed to min depth."""
@@ -180,6 +185,11 @@ class TrainConfig:
     val_every: int = 0
     """steps between validations within an epoch, besides each epoch's end (0: at epoch ends
     only); every validation is a log.jsonl line, and the best of them is best.pth"""
+    select_by: str = "auto"
+    """the validation AbsRel that picks best.pth: metric (the depth as predicted), median (each
+    image median-scaled first: for a stereo-trained run whose scale is to be calibrated
+    afterwards) or auto (median for M, metric for S and MS: the protocol of the paper's
+    tables)"""
     device: str = "cpu"
     """cpu or cuda"""
     sync_bn: bool = False
@@ -198,6 +208,15 @@ class TrainConfig:
             problems.append(
                 "--pose-pretrained starts a PoseNet, and S training has none: drop it or "
                 "train --mode MS"
+            )
+        if self.select_by not in SELECT_BY:
+            problems.append(
+                f"--select-by must be one of {', '.join(SELECT_BY)}, got {self.select_by!r}"
+            )
+        elif self.select_by == "metric" and self.mode == "M":
+            problems.append(
+                "--select-by metric: a monocular (M) run learns depth up to an unknown scale, "
+                "so its metric AbsRel says nothing of its quality; use median (or auto)"
             )
         if self.preset not in PRESETS:
             problems.append(f"preset must be one of {PRESETS}, got {self.preset!r}")
@@ -439,6 +458,7 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
 
     protocol = get_protocol("sim", scene)
     acc = MetricAccumulator(protocol.metric_config(cfg.mode))
+    median = MetricAccumulator(protocol.metric_config(cfg.mode, median_scaling=True))
     was_training = depth_net.training
     depth_net.eval()
     n = len(val_ds) if not cfg.val_images else min(cfg.val_images, len(val_ds))
@@ -450,7 +470,9 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
         disp = depth_net(x)[0].float()
         _, depth = disp_to_depth(disp, cfg.min_depth, cfg.max_depth)
         gt = item["depth_gt"].numpy()
-        acc.add_result(protocol.evaluate(gt, depth[0, 0].cpu().numpy(), acc.config))
+        pred = depth[0, 0].cpu().numpy()
+        acc.add_result(protocol.evaluate(gt, pred, acc.config))
+        median.add_result(protocol.evaluate(gt, pred, median.config))
         spreads.append(float(depth.std() / depth.mean()))
     depth_net.train(was_training)
     s = acc.summary()
@@ -458,9 +480,37 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
         "abs_rel": float(s["metrics"]["abs_rel"]),
         "rmse": float(s["metrics"]["rmse"]),
         "delta1": float(s["metrics"]["delta1"]),
+        "abs_rel_median": float(median.summary()["metrics"]["abs_rel"]),
+        "scale": float(s["scaling"]["ratio_median"]),
         "spread": float(np.mean(spreads)),
         "n_images": int(s["n_images"]),
     }
+
+
+def selection_key(cfg: TrainConfig) -> str:
+    """The key of a validation (``validate``'s dict, a log.jsonl line) whose lowest value
+    makes best.pth: ``abs_rel`` (metric for S and MS, median-scaled for M) or
+    ``abs_rel_median``."""
+    median = cfg.select_by == "median" or (cfg.select_by == "auto" and cfg.mode == "M")
+    return "abs_rel_median" if median and cfg.mode != "M" else "abs_rel"
+
+
+def scale_warning(cfg: TrainConfig, val: dict | None) -> str | None:
+    """What to tell the user when a stereo-trained run's validation depth is off by
+    ``SCALE_WARNING`` or more (``val["scale"]`` = median of median(true) / median(predicted))."""
+    if cfg.mode == "M" or not val or "scale" not in val:
+        return None
+    k = float(val["scale"])
+    if not math.isfinite(k) or k <= 0 or 1 / SCALE_WARNING < k < SCALE_WARNING:
+        return None
+    how = f"{k:.1f} times too short" if k > 1 else f"{1 / k:.1f} times too long"
+    return (
+        f"the predicted depth is {how} on the val split (median of median(true) / "
+        f"median(predicted) {k:.3g}): the stereo term has not set the scale yet. Its shape "
+        f"may still be good (median-scaled AbsRel {val.get('abs_rel_median', math.nan):.3f}); "
+        "calibrate the file when you export it (simdepth export-model --checkpoint ... "
+        f"--calibrate {cfg.data}), train longer, or pick checkpoints with --select-by median"
+    )
 
 
 def save_run_checkpoint(
@@ -480,7 +530,7 @@ def save_run_checkpoint(
     """Write a run checkpoint (``depth.checkpoint`` layout, loadable with ``weights_only``).
 
     ``resume_state=True`` (``last.pth``): what an exact ``--resume`` needs, the networks plus
-    the AdamW state, step, epoch, best abs_rel, last validation and the seconds trained so far
+    the AdamW state, step, epoch, best validation AbsRel (``selection_key``), last validation and the seconds trained so far
     (a ``--time-budget-min`` run resumes with what is left of its budget). ``resume_state=False``
     (``best.pth``, files for inference): the networks, their metadata (size, depth range,
     config), the step and the validation numbers only. The AdamW moments are twice the
@@ -802,6 +852,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
     # The fused kernel does AdamW's update in one pass over each parameter (same update).
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     step, best, last_val, trained_s = 0, math.inf, None, 0.0
+    select = selection_key(cfg)
     if resume and last_path.exists():
         from depth.checkpoint import load_checkpoint, load_released
 
@@ -825,7 +876,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
             # Validations up to the checkpoint stay, later ones are run again; the best of
             # those kept counts (best.pth may have been written after the checkpoint).
             for row in truncate_log(out / "log.jsonl", step):
-                best = min(best, float(row.get("abs_rel", math.inf)))
+                best = min(best, float(row.get(select, math.inf)))
                 if int(row.get("step", -1)) == step:
                     last_val = row
     if world > 1:
@@ -882,12 +933,12 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
         last_val = validate(cfg, net, val_ds, device, scene) | {"step": step, "epoch": epoch}
         last_val["train_seconds"] = round(time.perf_counter() - t_start, 1)
         if writer is not None:
-            for k in ("abs_rel", "rmse", "delta1", "spread"):
+            for k in ("abs_rel", "rmse", "delta1", "abs_rel_median", "scale", "spread"):
                 writer.add_scalar(f"val/{k}", last_val[k], step)
         with open(out / "log.jsonl", "a") as f:
             f.write(json.dumps(last_val) + "\n")
-        if last_val["abs_rel"] < best:
-            best = last_val["abs_rel"]
+        if last_val[select] < best:
+            best = last_val[select]
             save_run_checkpoint(
                 out / "best.pth", cfg, depth_net, pose_net, optimizer, step, epoch, best,
                 last_val, resume_state=False,
@@ -1055,6 +1106,9 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
                 break
     checkpoint(epochs - 1)
     bar.close()
+    warning = scale_warning(cfg, last_val) if rank == 0 else None
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
     if writer is not None:
         writer.close()
     if world > 1:
@@ -1063,6 +1117,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict:
         "step": step,
         "val": last_val,
         "best_abs_rel": best,
+        "best_by": select,
         "losses": losses,
         "train_seconds": time.perf_counter() - t_start,
         "data_fraction": t_data / max(t_data + t_step, 1e-9),

@@ -742,3 +742,61 @@ def test_stereo_only_training_has_no_posenet_and_resumes(tiny, tmp_path):
         assert torch.allclose(got[k], src[k], atol=1e-9), k
     with pytest.raises(ValueError, match="S training has none"):
         _tiny_config(tiny, tmp_path, mode="S", pose_pretrained="weights.pth")
+
+
+def test_validation_scale_and_median_abs_rel_on_depth_four_times_too_short(tiny, tmp_path):
+    """A 'network' that predicts each val image's exact depth divided by 4: ``scale`` is 4,
+    the median-scaled AbsRel is 0 and the metric one 0.75 (|d/4 - d| / d), and the warning
+    names the factor and the calibration."""
+    from depth.train import build_datasets, scale_warning, selection_key, validate
+
+    cfg = _tiny_config(tiny, tmp_path, mode="MS", val_images=3)
+    val_ds = build_datasets(cfg)[1]
+    idx = np.linspace(0, len(val_ds) - 1, 3).round().astype(int)
+    truth = iter([val_ds[int(i)]["depth_gt"].clamp(1.0, 80.0) for i in idx])
+
+    class QuarterDepth(torch.nn.Module):
+        def forward(self, x):
+            depth = next(truth)[None, None] / 4  # (1, 1, H, W), within [0.25, 20] m
+            disp = (1 / depth - 1 / cfg.max_depth) / (1 / cfg.min_depth - 1 / cfg.max_depth)
+            return {0: disp}
+
+    val = validate(cfg, QuarterDepth(), val_ds, torch.device("cpu"), "street")
+    assert val["scale"] == pytest.approx(4.0, rel=1e-4)
+    assert val["abs_rel_median"] == pytest.approx(0.0, abs=1e-4)
+    assert val["abs_rel"] == pytest.approx(0.75, abs=1e-4)
+    assert val["n_images"] == 3
+    warning = scale_warning(cfg, val)
+    assert "4.0 times too short" in warning and f"--calibrate {tiny}" in warning
+    assert scale_warning(cfg, val | {"scale": 1.5}) is None
+    assert "2.5 times too long" in scale_warning(cfg, val | {"scale": 0.4})
+    assert scale_warning(_tiny_config(tiny, tmp_path, mode="M"), val) is None  # no scale in M
+    assert selection_key(cfg) == "abs_rel"  # MS: metric, as the paper's tables
+    assert selection_key(_tiny_config(tiny, tmp_path, mode="MS", select_by="median")) == (
+        "abs_rel_median"
+    )
+    assert selection_key(_tiny_config(tiny, tmp_path, mode="M")) == "abs_rel"  # median-scaled
+    with pytest.raises(ValueError, match="monocular"):
+        _tiny_config(tiny, tmp_path, mode="M", select_by="metric")
+    with pytest.raises(ValueError, match="--select-by must be one of"):
+        _tiny_config(tiny, tmp_path, select_by="best")
+
+
+def test_select_by_median_picks_best_pth_by_the_median_scaled_abs_rel(tiny, tmp_path, capsys):
+    """An MS run validated after every step with ``--select-by median``: best.pth is the step
+    whose median-scaled AbsRel is lowest, and the end says so when the scale is off."""
+    from depth.checkpoint import load_checkpoint
+    from simdepth.cli import main
+
+    run = tmp_path / "run"
+    argv = ["train-depth", "--data", str(tiny), *TINY_ARGS, "--mode", "MS", "--max-steps", "4",
+            "--val-every", "1", "--val-images", "2", "--select-by", "median", "--out", str(run)]  # fmt: skip
+    assert main(argv) == 0
+    rows = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 2, 3, 4]
+    best = min(rows, key=lambda r: r["abs_rel_median"])
+    assert load_checkpoint(run / "best.pth").extra["step"] == best["step"]
+    out = capsys.readouterr()
+    assert json.loads(out.out.strip().splitlines()[-1])["best_by"] == "abs_rel_median"
+    off = not 0.5 < rows[-1]["scale"] < 2.0
+    assert ("times too" in out.err) == off
