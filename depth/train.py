@@ -530,8 +530,9 @@ def save_run_checkpoint(
     """Write a run checkpoint (``depth.checkpoint`` layout, loadable with ``weights_only``).
 
     ``resume_state=True`` (``last.pth``): what an exact ``--resume`` needs, the networks plus
-    the AdamW state, step, epoch, best validation AbsRel (``selection_key``), last validation and the seconds trained so far
-    (a ``--time-budget-min`` run resumes with what is left of its budget). ``resume_state=False``
+    the AdamW state, step, epoch, best validation AbsRel (of ``selection_key``), last
+    validation and the seconds trained so far (a ``--time-budget-min`` run resumes with what
+    is left of its budget). ``resume_state=False``
     (``best.pth``, files for inference): the networks, their metadata (size, depth range,
     config), the step and the validation numbers only. The AdamW moments are twice the
     networks' size (244 of 366 MB at ResNet18), and nothing resumes from a best file."""
