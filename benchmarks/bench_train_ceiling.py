@@ -52,51 +52,37 @@ def matmul_rate(dtype, n: int = 2048, reps: int = 5) -> float:
     return 2 * n**3 / best / 1e9
 
 
-def conv_flops(step) -> float:
-    """Floating-point operations of the convolutions in one run of ``step`` (forward and
-    backward), counted by a global forward hook."""
+def conv_calls(step) -> list[tuple[tuple, float]]:
+    """Every convolution of one run of ``step``, recorded by a global forward hook: its key
+    (input shape, out channels, kernel, stride, padding, groups, input needs a gradient) and its
+    floating-point operations, forward and backward (the weight gradient always, the input
+    gradient only where it is needed)."""
     from torch import nn
     from torch.nn.modules.module import register_module_forward_hook
 
-    total = [0.0]
-
-    def count(module, inputs, output) -> None:
-        if not isinstance(module, nn.Conv2d):
-            return
-        kh, kw = module.kernel_size
-        fwd = 2.0 * output.numel() * (module.in_channels // module.groups) * kh * kw
-        # backward: the weight gradient always, the input gradient only where it is needed
-        total[0] += fwd + fwd + (fwd if inputs[0].requires_grad else 0.0)
-
-    handle = register_module_forward_hook(count)
-    try:
-        step()
-    finally:
-        handle.remove()
-    return total[0]
-
-
-def conv_shapes(step) -> dict[tuple, int]:
-    """The distinct convolutions of one run of ``step``: (input shape, out channels, kernel,
-    stride, padding, groups, input needs a gradient) -> calls."""
-    from torch import nn
-    from torch.nn.modules.module import register_module_forward_hook
-
-    seen: dict[tuple, int] = {}
+    calls: list[tuple[tuple, float]] = []
 
     def record(module, inputs, output) -> None:
-        if isinstance(module, nn.Conv2d):
-            x = inputs[0]
-            key = (tuple(x.shape), module.out_channels, module.kernel_size, module.stride,
-                   module.padding, module.groups, x.requires_grad)  # fmt: skip
-            seen[key] = seen.get(key, 0) + 1
+        if not isinstance(module, nn.Conv2d):
+            return
+        x = inputs[0]
+        kh, kw = module.kernel_size
+        fwd = 2.0 * output.numel() * (module.in_channels // module.groups) * kh * kw
+        key = (tuple(x.shape), module.out_channels, module.kernel_size, module.stride,
+               module.padding, module.groups, x.requires_grad)  # fmt: skip
+        calls.append((key, fwd * (3 if x.requires_grad else 2)))
 
     handle = register_module_forward_hook(record)
     try:
         step()
     finally:
         handle.remove()
-    return seen
+    return calls
+
+
+def conv_flops(step) -> float:
+    """Floating-point operations of the convolutions in one run of ``step``."""
+    return sum(flops for _, flops in conv_calls(step))
 
 
 def time_conv(key: tuple, dtype, channels_last: bool, reps: int = 15) -> float:
@@ -118,27 +104,27 @@ def time_conv(key: tuple, dtype, channels_last: bool, reps: int = 15) -> float:
     return best
 
 
-def print_shapes(step) -> None:
-    """Each distinct convolution of ``step``: calls a step, operations, and its rate alone in
-    the four layout x precision choices."""
+def print_shapes(calls: list[tuple[tuple, float]]) -> None:
+    """Each distinct convolution of ``calls`` (:func:`conv_calls`): calls a step and its rate
+    alone in the four layout x precision choices."""
     import torch
 
-    choices = [("bf16", torch.bfloat16, True), ("bf16", torch.bfloat16, False),
-               ("fp32", torch.float32, True), ("fp32", torch.float32, False)]  # fmt: skip
+    choices = [(torch.bfloat16, True), (torch.bfloat16, False),
+               (torch.float32, True), (torch.float32, False)]  # fmt: skip
+    distinct: dict[tuple, tuple[int, float]] = {}
+    for key, flops in calls:
+        n, _ = distinct.get(key, (0, flops))
+        distinct[key] = (n + 1, flops)
     print("\nconvolutions of the default step alone (forward + backward), GFLOP/s:")
     print(
         "  input (N, C, H, W) -> C_out, kernel, stride | calls | bf16 CL, bf16 NCHW, fp32 CL, fp32 NCHW"
     )
-    for key, calls in sorted(conv_shapes(step).items(), key=lambda kv: -kv[1]):
-        shape, out_channels, kernel, stride, padding, groups, needs_grad = key
-        oh = (shape[2] + 2 * padding[0] - kernel[0]) // stride[0] + 1
-        ow = (shape[3] + 2 * padding[1] - kernel[1]) // stride[1] + 1
-        fwd = 2.0 * shape[0] * out_channels * oh * ow * shape[1] // groups * kernel[0] * kernel[1]
-        flops = fwd * (3 if needs_grad else 2)
-        rates = [flops / time_conv(key, dt, cl) / 1e9 for _, dt, cl in choices]
+    for key, (n, flops) in sorted(distinct.items(), key=lambda kv: -kv[1][0]):
+        shape, out_channels, kernel, stride = key[:4]
+        rates = [flops / time_conv(key, dt, cl) / 1e9 for dt, cl in choices]
         print(
             f"  {str(shape):18s} -> {out_channels:3d}, {kernel[0]}x{kernel[1]}, /{stride[0]} | "
-            f"{calls:3d} | " + ", ".join(f"{r:5.0f}" for r in rates),
+            f"{n:3d} | " + ", ".join(f"{r:5.0f}" for r in rates),
             flush=True,
         )
 
@@ -175,32 +161,31 @@ def main() -> None:
     import torch
 
     from depth.hardware import native_bf16
+    from depth.train import TrainConfig
 
     torch.set_num_threads(a.threads)
     h, w = (int(v) for v in a.size.split("x"))
     names = [BASELINE] + [n for n in a.configs if n != BASELINE]
+    auto = TrainConfig(data="unused", out="unused", preset=a.preset).precision
     rates = {"bf16": matmul_rate(torch.bfloat16), "fp32": matmul_rate(torch.float32)}
     print(f"torch {torch.__version__}, {a.threads} threads, batch {a.batch}, {a.preset} {a.mode}")
-    print(f"native bf16 on this CPU: {'yes' if native_bf16('cpu') else 'no'}")
+    print(f"native bf16 on this CPU: {'yes' if native_bf16('cpu') else 'no'}; default = {auto}")
     print(
         f"2048^3 matmul: bf16 {rates['bf16']:.0f} GFLOP/s, float32 {rates['fp32']:.0f} GFLOP/s "
         f"(x{rates['bf16'] / rates['fp32']:.2f})"
     )
     with tempfile.TemporaryDirectory() as tmp:
         batch = street_batch(Path(tmp) / a.size, h, w, a.batch, a.mode)
-        rows = {}
+        rows, calls = {}, {}
         for name in names:
             step = make_step(name, a.preset, batch)
             step()  # warm-up: allocator, oneDNN kernels
-            flops = conv_flops(step)
+            calls[name] = conv_calls(step)
+            flops = sum(f for _, f in calls[name])
             conv_s, total_s = profile_step(step)
-            precision = CONFIGS[name][1]
-            if precision == "auto":
-                precision = "bf16" if native_bf16("cpu") else "fp32"
+            precision = auto if CONFIGS[name][1] == "auto" else CONFIGS[name][1]
             rate = rates["fp32" if precision == "fp32" else "bf16"]
-            rows[name] = (flops, conv_s, total_s, rate)
-            if a.shapes and name == "default":
-                shapes_of = step
+            rows[name] = (flops, conv_s, total_s)
             print(
                 f"\n{name} ({w}x{h}): step {total_s:.3f} s profiled, convolutions "
                 f"{conv_s:.3f} s ({100 * conv_s / total_s:.0f} %), {flops / 1e9:.0f} GFLOP, "
@@ -208,13 +193,13 @@ def main() -> None:
                 f"of the {precision} matmul rate",
                 flush=True,
             )
-        if a.shapes and "default" in rows:
-            print_shapes(shapes_of)
+        if a.shapes and "default" in calls:
+            print_shapes(calls["default"])
     base_total = rows[BASELINE][2]
     for name in names:
         if name == BASELINE:
             continue
-        flops, conv_s, total_s, _ = rows[name]
+        flops, conv_s, total_s = rows[name]
         best_conv = flops / (rates["bf16"] * 1e9)
         print(
             f"\n{name} / {BASELINE}: x{base_total / total_s:.2f} now (profiled); with its "

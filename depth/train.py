@@ -458,7 +458,12 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
 
     protocol = get_protocol("sim", scene)
     acc = MetricAccumulator(protocol.metric_config(cfg.mode))
-    median = MetricAccumulator(protocol.metric_config(cfg.mode, median_scaling=True))
+    # M is median-scaled already: its median-scaled AbsRel is the same accumulator's.
+    median = (
+        acc
+        if acc.config.median_scaling
+        else MetricAccumulator(protocol.metric_config(cfg.mode, median_scaling=True))
+    )
     was_training = depth_net.training
     depth_net.eval()
     n = len(val_ds) if not cfg.val_images else min(cfg.val_images, len(val_ds))
@@ -472,7 +477,8 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
         gt = item["depth_gt"].numpy()
         pred = depth[0, 0].cpu().numpy()
         acc.add_result(protocol.evaluate(gt, pred, acc.config))
-        median.add_result(protocol.evaluate(gt, pred, median.config))
+        if median is not acc:
+            median.add_result(protocol.evaluate(gt, pred, median.config))
         spreads.append(float(depth.std() / depth.mean()))
     depth_net.train(was_training)
     s = acc.summary()
@@ -489,10 +495,9 @@ def validate(cfg: TrainConfig, depth_net, val_ds, device, scene: str) -> dict:
 
 def selection_key(cfg: TrainConfig) -> str:
     """The key of a validation (``validate``'s dict, a log.jsonl line) whose lowest value
-    makes best.pth: ``abs_rel`` (metric for S and MS, median-scaled for M) or
-    ``abs_rel_median``."""
-    median = cfg.select_by == "median" or (cfg.select_by == "auto" and cfg.mode == "M")
-    return "abs_rel_median" if median and cfg.mode != "M" else "abs_rel"
+    makes best.pth: ``abs_rel`` (the mode's protocol: metric for S and MS, median-scaled for
+    M) unless ``--select-by median`` asks for ``abs_rel_median``."""
+    return "abs_rel_median" if cfg.select_by == "median" else "abs_rel"
 
 
 def scale_warning(cfg: TrainConfig, val: dict | None) -> str | None:

@@ -753,7 +753,8 @@ def test_validation_scale_and_median_abs_rel_on_depth_four_times_too_short(tiny,
     cfg = _tiny_config(tiny, tmp_path, mode="MS", val_images=3)
     val_ds = build_datasets(cfg)[1]
     idx = np.linspace(0, len(val_ds) - 1, 3).round().astype(int)
-    truth = iter([val_ds[int(i)]["depth_gt"].clamp(1.0, 80.0) for i in idx])
+    maps = [val_ds[int(i)]["depth_gt"].clamp(1.0, 80.0) for i in idx]
+    truth = iter(maps)
 
     class QuarterDepth(torch.nn.Module):
         def forward(self, x):
@@ -766,6 +767,11 @@ def test_validation_scale_and_median_abs_rel_on_depth_four_times_too_short(tiny,
     assert val["abs_rel_median"] == pytest.approx(0.0, abs=1e-4)
     assert val["abs_rel"] == pytest.approx(0.75, abs=1e-4)
     assert val["n_images"] == 3
+    truth = iter(maps)  # M: median-scaled already, so both AbsRels are the median-scaled one
+    val_m = validate(_tiny_config(tiny, tmp_path, mode="M", val_images=3), QuarterDepth(),
+                     val_ds, torch.device("cpu"), "street")  # fmt: skip
+    assert val_m["abs_rel"] == val_m["abs_rel_median"] == pytest.approx(0.0, abs=1e-4)
+    assert val_m["scale"] == pytest.approx(4.0, rel=1e-4)
     warning = scale_warning(cfg, val)
     assert "4.0 times too short" in warning and f"--calibrate {tiny}" in warning
     assert scale_warning(cfg, val | {"scale": 1.5}) is None
@@ -798,5 +804,6 @@ def test_select_by_median_picks_best_pth_by_the_median_scaled_abs_rel(tiny, tmp_
     assert load_checkpoint(run / "best.pth").extra["step"] == best["step"]
     out = capsys.readouterr()
     assert json.loads(out.out.strip().splitlines()[-1])["best_by"] == "abs_rel_median"
-    off = not 0.5 < rows[-1]["scale"] < 2.0
-    assert ("times too" in out.err) == off
+    # Four steps from random weights do not learn the scale, and the end says so.
+    assert not 0.5 < rows[-1]["scale"] < 2.0
+    assert "times too" in out.err and "--calibrate" in out.err
