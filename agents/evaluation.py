@@ -25,6 +25,9 @@ from agents.observations import ObsConfig, max_depth_of, mean_or_nan
 from simdepth.io import atomic_write_text, markdown_table
 
 VIDEO_FILE = "episodes.mp4"
+EVALUATION_SCENES = range(100, 200)
+"""Scene seeds kept for evaluation (the fixed episodes' scenes, 100-107 by default, and the
+rest of the block for new evaluations): ``simdepth record`` refuses them for training video."""
 NEAR_FRACTION = 0.04
 """Near end of the video's depth colour scale as a fraction of ``max_depth`` (0.4 m indoors,
 3.2 m on the street; the far end is ``max_depth``)."""

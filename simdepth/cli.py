@@ -19,6 +19,10 @@ __all__ = ["COMMANDS", "UserError", "main"]
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("agents.demo", "the main job on built-in defaults, written as demo_out/report.md"),
     "generate": ("envs.generate", "render a sequence dataset (RGB, stereo, exact depth and poses)"),
+    "record": (
+        "agents.record",
+        "record depth-training video from the robot's own driving (stereo, exact depth, poses)",
+    ),
     "show": ("envs.show", "write a contact sheet (RGB | colourised depth) of a dataset"),
     "train-depth": (
         "depth.train",
