@@ -23,6 +23,7 @@ import torch.nn.functional as F
 from depth.checkpoint import CheckpointMeta, load_checkpoint
 from depth.geometry import disp_to_depth
 from depth.networks.depth_net import MIN_INPUT_SIZE, DepthNet
+from depth.rig import Rig, checkpoint_rig
 from simdepth.errors import SimdepthError
 
 
@@ -119,6 +120,9 @@ class DepthEstimator:
         batch_size: images per forward pass (bounds memory for long batches).
         input_size: ``(height, width)`` to run the network at instead of the checkpoint's
             training size (resolution adaptation, paper Table VI); each side >= 32.
+        rig: the camera rig the network learnt on (:class:`depth.rig.Rig`), or None when
+            unknown; ``from_checkpoint`` reads it from the file or the shipped models'
+            manifest.
     """
 
     def __init__(
@@ -129,6 +133,7 @@ class DepthEstimator:
         fast: FastPath | bool | None = None,
         batch_size: int = 8,
         input_size: tuple[int, int] | None = None,
+        rig: Rig | None = None,
     ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -140,6 +145,7 @@ class DepthEstimator:
         self._input_size = (int(size[0]), int(size[1]))
         self.device = torch.device(device)
         self.meta = meta
+        self._rig = rig
         self.fast = _fast_path(fast, self.device)
         self.batch_size = batch_size
         self.net = net.to(self.device).eval()
@@ -164,10 +170,12 @@ class DepthEstimator:
     ) -> DepthEstimator:
         """Load a checkpoint (ours, a released BDEdepth file, or a shipped model by name).
         ``backbone``, when given (``"resnet18"`` / ``"hrnet18"``), must be the checkpoint's;
-        ``input_size`` overrides the training size the network runs at."""
+        ``input_size`` overrides the training size the network runs at. The camera rig it
+        learnt on (:attr:`rig`) is the file's ``rig`` entry, else its manifest entry's."""
         ckpt = load_checkpoint(path, map_location="cpu")
         net = ckpt.build_depth_net(backbone)
-        return cls(net, ckpt.meta, device, fast, batch_size, input_size)
+        rig = checkpoint_rig(ckpt.path, ckpt.extra)
+        return cls(net, ckpt.meta, device, fast, batch_size, input_size, rig=rig)
 
     @classmethod
     def from_pretrained(
@@ -184,6 +192,14 @@ class DepthEstimator:
         """``"metric"`` (stereo-trained: metres) or ``"relative"`` (monocular: correct up to
         one unknown factor per scene; compare after median scaling)."""
         return self.meta.scale
+
+    @property
+    def rig(self) -> Rig | None:
+        """The camera rig the network learnt on (intrinsics at its training size, camera
+        height in metres, pitch and field of view in degrees, baseline in metres), or None when
+        the checkpoint does not record it. Its depth is right only for cameras like it:
+        ``depth.rig.check_rig(est.rig, camera_rig)`` lists the differences."""
+        return self._rig
 
     @property
     def input_size(self) -> tuple[int, int]:

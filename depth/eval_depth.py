@@ -15,6 +15,12 @@
 ``abs_rel_vs_distance.png`` abs_rel of the fine distance bins against true depth
 ==========================  ====================================================================
 
+The camera rig: a metric model is metric only for the rig it learnt on. For a generated
+dataset (``sim`` protocols) the evaluated split's ``calib.json`` rig is compared with the
+model's (``DepthEstimator.rig``, ``depth.rig.compare_rigs``); where they differ, a
+``depth.rig.RigMismatchWarning`` names both side by side, the run prints one line on it, and
+``metrics.json`` records both under ``eval.rig``.
+
 The evaluation core is ``depth.evaluation`` (:func:`~depth.evaluation.evaluate` takes any
 ``predict(rgb) -> depth`` callable), the report writer ``depth.eval_report``; this module reads
 the data sources and runs the command.
@@ -255,6 +261,53 @@ def checkpoint_info(path: Path, est: Any) -> dict[str, Any]:
     }
 
 
+def data_rig(args: argparse.Namespace, source: DataSource) -> Any:
+    """The camera rig of a generated dataset's evaluated split (``depth.rig.dataset_rig``), or
+    None for other data and for a dataset whose calib.json does not say it."""
+    if not args.protocol.startswith("sim"):
+        return None
+    from depth.rig import RigError, dataset_rig
+
+    try:
+        return dataset_rig(args.data, source.split)
+    except (RigError, OSError):
+        return None
+
+
+def check_data_rig(args: argparse.Namespace, est: Any, rig: Any) -> dict[str, Any] | None:
+    """Compare the model's rig with the data's: warn (``RigMismatchWarning``) and print one
+    line where they differ. Returns what ``metrics.json`` records (None: a rig unknown)."""
+    from depth.rig import warn_if_mismatch
+
+    comparison = warn_if_mismatch(
+        est.rig, rig, f"the model {args.checkpoint}", "dataset", stacklevel=2
+    )
+    if comparison is None:
+        if rig is not None:
+            print(
+                f"the model {args.checkpoint} records no camera rig: not compared with the data's"
+            )
+        return None
+    if not comparison.same:
+        hint = ""
+        if comparison.focal_scale is not None:
+            hint = (
+                f"; only the focal length differs: --scale-factor {comparison.focal_scale:.4g} "
+                "applies focal-length rescaling"
+            )
+        print(
+            f"warning: the data's camera rig is not the one {args.checkpoint} learnt on "
+            f"({len(comparison.differences)} difference(s), see the warning above): "
+            f"its depth will be off{hint}"
+        )
+    return {
+        "model": est.rig.to_dict(),
+        "data": rig.to_dict(),
+        "differences": comparison.differences,
+        "notes": comparison.notes,
+    }
+
+
 def model_type(scale: str) -> str:
     """Protocol model type of an estimator scale: relative -> "M", metric -> "MS"."""
     return "MS" if scale == "metric" else "M"
@@ -272,6 +325,7 @@ def run(args: argparse.Namespace) -> int:
     input_size = parse_size(args.input_size) if args.input_size else None
     source = open_data(args)
     est = _load_estimator(args, input_size)
+    rig_info = check_data_rig(args, est, data_rig(args, source))
     config = source.protocol.metric_config(
         model_type(est.scale), median_scaling=args.median_scaling, scale_factor=args.scale_factor
     )
@@ -305,6 +359,7 @@ def run(args: argparse.Namespace) -> int:
             "input_size": list(est.input_size),
             "max_images": args.max_images,
             "device": str(est.device),
+            "rig": rig_info,
         },
     }
     report = write_report(args.out, evaluation, info, args.error_max)
@@ -318,4 +373,4 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["add_arguments", "checkpoint_info", "open_data", "run"]
+__all__ = ["add_arguments", "check_data_rig", "checkpoint_info", "data_rig", "open_data", "run"]

@@ -13,7 +13,10 @@ takes a model name: a string without a path separator or a ``.pth`` / ``.pt`` su
 not an existing file.
 
 ``simdepth export-model --checkpoint RUN/best.pth --name NAME`` writes such a file from a
-training run and records it in the manifest.
+training run and records it in the manifest, with the camera rig it learnt on (``rig``:
+``depth.rig.Rig`` as plain data, read from the training data's calib.json), which
+``DepthEstimator.rig`` gives back and the predicted-depth wrappers and ``eval-depth`` compare
+with the camera they are given.
 """
 
 from __future__ import annotations
@@ -24,8 +27,12 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from depth.networks.weights import CheckpointError
+
+if TYPE_CHECKING:
+    from depth.rig import Rig
 
 MODEL_DIR = Path(__file__).resolve().parent / "pretrained"
 MANIFEST = "MANIFEST.json"
@@ -147,6 +154,7 @@ def export_model(
     description: str = "",
     storage: str = "int8",
     calibrate: str | os.PathLike[str] | None = None,
+    rig: Rig | None = None,
 ) -> Path:
     """Write ``model_dir/{name}.pth`` from a training checkpoint (the DepthNet only, with the
     checkpoint's metadata, training config, step and validation numbers) and record it in the
@@ -162,8 +170,15 @@ def export_model(
     (:func:`depth.evaluation.calibrate_scale`, median over its images of the median true /
     predicted depth), multiplied into the file's ``depth_scale`` and recorded in the
     manifest: for a model whose own scale is not the world's (an M model, or an MS one whose
-    stereo term has not yet anchored it)."""
+    stereo term has not yet anchored it).
+
+    ``rig``: the camera rig the model learnt on; None takes the checkpoint's own ``rig``
+    entry, else reads it from the training data (``depth.rig.training_rig``: the
+    ``calib.json`` of the training split's sequences of the config's ``--data``). It is
+    written into the file and the manifest entry (``"rig"``); when it cannot be found the
+    entry says why under ``"rig_unknown"`` and the model warns about no camera."""
     from depth.checkpoint import STORAGES, load_checkpoint, save_checkpoint
+    from depth.rig import Rig, RigError, training_rig
 
     if storage not in STORAGES:
         raise PretrainedModelError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
@@ -187,7 +202,19 @@ def export_model(
         from depth.evaluation import calibrate_scale
 
         factor = calibrate_scale(DepthEstimator(net, m, fast=False), calibrate)
+    rig_unknown = ""
+    if rig is None and isinstance(ck.extra.get("rig"), dict):
+        try:
+            rig = Rig.from_dict(ck.extra["rig"])
+        except RigError as err:
+            rig_unknown = f"the checkpoint's rig entry is unreadable ({err})"
+    if rig is None and not rig_unknown:
+        rig, rig_unknown = training_rig(m.config, m.height, m.width)
+    if rig is not None:
+        rig = rig.resized(m.height, m.width)
     extra = {k: ck.extra[k] for k in ("step", "val") if k in ck.extra}
+    if rig is not None:
+        extra["rig"] = rig.to_dict()
     save_checkpoint(
         out, net, height=m.height, width=m.width, use_stereo=m.use_stereo,
         min_depth=m.min_depth, max_depth=m.max_depth, depth_scale=m.depth_scale * factor,
@@ -205,6 +232,10 @@ def export_model(
     }
     if calibrate:
         models[name]["calibration"] = {"data": str(calibrate), "split": "val", "factor": factor}
+    if rig is not None:
+        models[name]["rig"] = rig.to_dict()
+    else:
+        models[name]["rig_unknown"] = rig_unknown
     _write_json_atomic(model_dir / MANIFEST, {"models": models})
     return out
 
@@ -263,4 +294,15 @@ def run(args) -> int:
         args.calibrate or None,
     )  # fmt: skip
     print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MB); load it as {args.name!r}")
+    entry = known_models(model_dir).get(args.name, {})
+    if "rig" in entry:
+        from depth.rig import Rig
+
+        rig = Rig.from_dict(entry["rig"])
+        print(f"camera rig it learnt on: {rig.describe()} (from {rig.source})")
+    else:
+        print(
+            f"no camera rig recorded: {entry.get('rig_unknown', 'unknown')}; the model will not "
+            "warn when it is given another camera's frames"
+        )
     return 0

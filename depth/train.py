@@ -540,11 +540,19 @@ def save_run_checkpoint(
     is left of its budget). ``resume_state=False``
     (``best.pth``, files for inference): the networks, their metadata (size, depth range,
     config), the step and the validation numbers only. The AdamW moments are twice the
-    networks' size (244 of 366 MB at ResNet18), and nothing resumes from a best file."""
+    networks' size (244 of 366 MB at ResNet18), and nothing resumes from a best file. Both
+    carry the training data's camera rig (``rig``, ``depth.rig.training_rig``) when its
+    calib.json says it."""
     from depth.checkpoint import save_checkpoint
+    from depth.rig import training_rig
 
     unwrap = lambda m: m.module if hasattr(m, "module") else m  # noqa: E731
     extra = {"step": step, "val": val or {}}
+    # The camera rig of the training data (calib.json), for DepthEstimator.rig and
+    # export-model; absent when the data does not record one (KITTI).
+    rig, _ = training_rig(asdict(cfg), cfg.height, cfg.width)
+    if rig is not None:
+        extra["rig"] = rig.to_dict()
     if resume_state:
         extra |= {
             "optimizer": optimizer.state_dict(),

@@ -14,6 +14,14 @@ Scale of the prediction (``scale``):
 ``"median-true"`` and ``depth_error=True`` need the exact depth of each frame: make the
 environment with ``info_depth_true=True`` (``info["depth_true"]``). Every step's ``info`` says
 which scale was used (``info["depth_pred_scale"]``).
+
+The camera rig: a metric model is metric only for the camera rig it learnt on
+(``DepthEstimator.rig``, ``depth.rig``). The wrappers compare it with the environment's camera
+(:func:`env_camera_rig`: the robot's rig of the loaded world, intrinsics at the environment's
+image size) when they are made and when a reset loads another world, and warn once
+(``depth.rig.RigMismatchWarning``, a ``UserWarning``) with both rigs side by side where they
+differ. ``rescale_focal=True`` multiplies the depth by ``f_camera / f_model`` where the focal
+length is the only difference (``depth.rig.RigComparison.focal_scale``).
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from gymnasium.vector.utils import batch_space
 
 from depth.estimator import DepthEstimator
 from depth.metrics import MIN_DEPTH, compute_metrics, median_ratio, valid_mask
+from depth.rig import Rig, RigComparison, scene_rig, warn_if_mismatch
 from envs.depth_encoding import DepthEncoding, depth_space, encode_depth
 from envs.wrappers.truth import need_truth
 
@@ -62,6 +71,8 @@ class DepthPrediction:
         threads: torch CPU threads of the forward pass (None: the process's setting). A
             batched wrapper over subprocess environments can give the network every core
             while the workers, which only render, wait for the next action.
+        rescale_focal: where the camera's rig differs from the model's in the focal length
+            alone, multiply the depth by ``f_camera / f_model`` (:meth:`check_camera`).
     """
 
     def __init__(
@@ -76,6 +87,7 @@ class DepthPrediction:
         check_aspect: bool = True,
         device: str = "cpu",
         threads: int | None = None,
+        rescale_focal: bool = False,
     ) -> None:
         if not isinstance(estimator, DepthEstimator):
             estimator = DepthEstimator.from_checkpoint(estimator, device=device)
@@ -126,9 +138,42 @@ class DepthPrediction:
         self.max_depth = float(max_depth)
         self.depth_error = depth_error
         self.needs_truth = scale == "median-true" or depth_error
+        self.rescale_focal = bool(rescale_focal)
+        self.depth_factor = 1.0
+        """what the prediction is multiplied by: ``f_camera / f_model`` with
+        ``rescale_focal`` where the focal length is the only rig difference, else 1"""
+        self.rig_comparison: RigComparison | None = None
+        """the last :meth:`check_camera` result (None: not compared, a rig unknown)"""
+        self._rig_warned = False
         spaces_ = dict(observation_space.spaces)
         spaces_[self.key] = depth_space(h, w, encoding, self.max_depth)
         self.observation_space = spaces.Dict(spaces_)
+
+    def check_camera(
+        self, camera: Rig | None, camera_name: str = "camera", stacklevel: int = 1
+    ) -> RigComparison | None:
+        """Compare the camera's rig with the model's (``estimator.rig``) and warn
+        (``RigMismatchWarning``, once per wrapper) with both rigs side by side when they differ;
+        with ``rescale_focal``, set :attr:`depth_factor` to the focal-length factor where the
+        focal length is the only difference. Nothing happens when either rig is unknown.
+        ``stacklevel`` 1 attributes the warning to the caller, 2 to its caller, ..."""
+        model = self.estimator.rig
+        if model is None or camera is None:
+            return None
+        if self._rig_warned:
+            from depth.rig import compare_rigs
+
+            comparison = compare_rigs(model, camera)
+        else:
+            comparison = warn_if_mismatch(
+                model, camera, "the depth model", camera_name, stacklevel=stacklevel + 1
+            )
+            assert comparison is not None
+            self._rig_warned = not comparison.same
+        self.rig_comparison = comparison
+        scale = comparison.focal_scale
+        self.depth_factor = float(scale) if self.rescale_focal and scale is not None else 1.0
+        return comparison
 
     @property
     def privileged(self) -> bool:
@@ -146,6 +191,8 @@ class DepthPrediction:
                 pred = self.estimator.predict(rgb)
             finally:
                 torch.set_num_threads(before)
+        if self.depth_factor != 1.0:
+            pred *= np.float32(self.depth_factor)
         if self.scale == "median-true":
             for k in range(len(pred)):
                 valid = valid_mask(truth[k], MIN_DEPTH, self.max_depth)
@@ -183,6 +230,68 @@ class DepthPrediction:
         return entries
 
 
+def env_camera_rig(env: gym.Env) -> Rig | None:
+    """The rig of a navigation environment's camera (``robot/cam2``): its loaded world's
+    (``world.scene.rig``: height, pitch, baseline; ``K`` from ``envs.camera.camera_intrinsics``
+    at the environment's ``height`` x ``width``), or before the first reset the nominal robot
+    rig of its scene family with the per-scene spread (``depth.rig.scene_rig``). None for an
+    environment that is not one (no ``height`` / ``width`` / ``scene_name`` / ``world``)."""
+    u = env.unwrapped
+    h, w = getattr(u, "height", None), getattr(u, "width", None)
+    if not isinstance(h, int) or not isinstance(w, int):
+        return None
+    world = getattr(u, "world", None)
+    name = env.spec.id if env.spec is not None else type(u).__name__
+    if world is not None:
+        from envs.camera import camera_intrinsics
+
+        try:
+            K = camera_intrinsics(world.model, "robot/cam2", h, w)
+            r = world.scene.rig
+        except (AttributeError, KeyError, ValueError):
+            return None
+        seed = getattr(u, "_world_seed", None)
+        return Rig.from_K(
+            K, h, w, camera_height=float(r.height), pitch_deg=float(r.pitch_deg),
+            baseline=float(r.baseline), source=f"{name}, the world of scene seed {seed}",
+        )  # fmt: skip
+    scene = getattr(u, "scene_name", None)
+    if scene in ("street", "indoor"):
+        from dataclasses import replace
+
+        rig = scene_rig(scene, "robot", h, w)
+        return replace(rig, source=f"{name}: the {scene} robot rig (before the first reset)")
+    return None
+
+
+def vector_camera_rig(env: gym.vector.VectorEnv) -> Rig | None:
+    """The rig of a vector environment's cameras: the sub-environments' loaded worlds merged
+    (``depth.rig.merge_rigs``) for a ``SyncVectorEnv``, else the nominal robot rig of their
+    scene family (read with ``get_attr``; one family for all). None when unknown."""
+    from dataclasses import replace
+
+    from depth.rig import merge_rigs
+
+    subs = getattr(env, "envs", None)
+    if subs:
+        rigs = [env_camera_rig(e) for e in subs]
+        if all(r is not None for r in rigs):
+            return merge_rigs(rigs, f"the {len(rigs)} sub-environments' cameras")  # type: ignore[arg-type]
+        return None
+    try:
+        scenes = set(env.get_attr("scene_name"))
+        h, w = env.get_attr("height")[0], env.get_attr("width")[0]
+    except (AttributeError, TypeError, ValueError, RuntimeError):
+        return None
+    if len(scenes) != 1 or not isinstance(h, int) or not isinstance(w, int):
+        return None
+    (scene,) = scenes
+    if scene not in ("street", "indoor"):
+        return None
+    rig = scene_rig(scene, "robot", h, w)
+    return replace(rig, source=f"the sub-environments' {scene} robot rig")
+
+
 def max_depth_or_env(given: float | None, lookup) -> float | None:
     if given is not None:
         return given
@@ -211,20 +320,32 @@ class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
         depth_error: bool = False,
         check_aspect: bool = True,
         threads: int | None = None,
+        rescale_focal: bool = False,
     ) -> None:
         # What env.spec records to rebuild this wrapper (as Gymnasium's own wrappers do).
         gym.utils.RecordConstructorArgs.__init__(
             self, estimator=estimator, scale=scale, mode=mode, encoding=encoding,
             max_depth=max_depth, depth_error=depth_error, check_aspect=check_aspect,
-            threads=threads,
+            threads=threads, rescale_focal=rescale_focal,
         )  # fmt: skip
         gym.Wrapper.__init__(self, env)
         max_depth = max_depth_or_env(max_depth, lambda: env.get_wrapper_attr("max_depth"))
         self.prediction = DepthPrediction(
             estimator, env.observation_space, scale, mode, encoding, max_depth, depth_error,
-            check_aspect, threads=threads,
+            check_aspect, threads=threads, rescale_focal=rescale_focal,
         )  # fmt: skip
         self.observation_space = self.prediction.observation_space
+        self._checked_world: Any = None
+        self._check_rig()
+
+    def _check_rig(self) -> None:
+        """Compare the model's rig with the camera's, now and whenever another world is
+        loaded (each scene draws its own rig)."""
+        world = getattr(self.env.unwrapped, "world", None)
+        if world is not None and world is self._checked_world:
+            return
+        self._checked_world = world
+        self.prediction.check_camera(env_camera_rig(self.env), "environment camera", 3)
 
     def _apply(self, obs: dict, info: dict) -> tuple[dict, dict]:
         truth = info.get("depth_true")
@@ -235,6 +356,7 @@ class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
+        self._check_rig()
         return self._apply(obs, info)
 
     def step(self, action):
@@ -245,7 +367,12 @@ class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 class PredictedDepthVector(gym.vector.VectorWrapper):
     """:class:`PredictedDepth` for a Gymnasium ``VectorEnv`` (sync or async): one forward pass
-    per step for all environments. ``info["depth_error"]`` holds arrays ``abs_rel``, ``rmse``."""
+    per step for all environments. ``info["depth_error"]`` holds arrays ``abs_rel``, ``rmse``.
+
+    The camera rig is compared when the wrapper is made: each sub-environment's loaded world
+    for a ``SyncVectorEnv``, else the nominal robot rig of the sub-environments' scene family
+    (their ``scene_name``, ``height``, ``width``); ``rescale_focal`` then applies one factor
+    to all."""
 
     def __init__(
         self,
@@ -258,13 +385,15 @@ class PredictedDepthVector(gym.vector.VectorWrapper):
         depth_error: bool = False,
         check_aspect: bool = True,
         threads: int | None = None,
+        rescale_focal: bool = False,
     ) -> None:
         super().__init__(env)
         max_depth = max_depth_or_env(max_depth, lambda: env.get_attr("max_depth")[0])
         self.prediction = DepthPrediction(
             estimator, env.single_observation_space, scale, mode, encoding, max_depth, depth_error,
-            check_aspect, threads=threads,
+            check_aspect, threads=threads, rescale_focal=rescale_focal,
         )  # fmt: skip
+        self.prediction.check_camera(vector_camera_rig(env), "environment camera", 2)
         self.single_observation_space = self.prediction.observation_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
