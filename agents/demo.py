@@ -5,7 +5,7 @@
 | generate | a small indoor stereo dataset, and its contact sheet | ``simdepth generate``, ``simdepth show`` |
 | train depth | BDEdepth (MS: stereo pairs give metres) for a few minutes on the CPU | ``simdepth train-depth`` |
 | eval depth | the trained model against the exact depth of the test split | ``simdepth eval-depth`` |
-| navigate | the gap-following baseline on true and on predicted depth, same episodes | ``simdepth baseline`` |
+| navigate | the mapping planner and the gap-following baseline on true, shipped-predicted, the demo's own predicted and no depth, same episodes | ``simdepth baseline`` |
 | PPO | a short PPO run on predicted depth, scored on the same episodes | ``simdepth train-agent``, ``simdepth eval-agent`` |
 
 Everything lands in ``--out`` (default ``demo_out/``): ``report.md`` with the metrics, the
@@ -60,6 +60,8 @@ FULL = Budget(8, 40, 5.0, 10, 200, 1024, 3)
 QUICK = Budget(3, 10, 0.3, 2, 40, 128, 1)
 SIZE = (64, 192)  # camera and network alike; small, so that minutes of CPU training do something
 SHIPPED = "indoor"  # the shipped model the demo navigates on beside its own
+NOISY_PLANNER = dict(depth_filter=5, depth_error=0.1)
+"""The mapping planner's settings for depth that is not exact (predicted, or none)."""
 
 
 def _shipped_model():
@@ -371,16 +373,23 @@ def run_demo(cfg: DemoConfig) -> Path:
         ("no-depth", "no depth (every pixel dropped)",
          ObsConfig(obs="noisy-depth", noise_missing=1.0, **nav)),
     ]  # fmt: skip
-    for key, title, ocfg in nav_rows:
-        t0 = _stage(f"navigate: baseline on {title}")
-        folder = out / f"nav_baseline_{key}"
-        ecfg = EvalConfig(
-            out=str(folder), video_episodes=2 if key == "pred-depth" else 0, **episodes
-        )
-        res = evaluate_baseline(ocfg, ecfg, GapFollowerConfig())
-        results[f"baseline {key}"] = res["summary"]
-        rows.append(_nav_row(f"gap-following baseline, {title}", res["summary"]))
-        timings[f"baseline {key}"] = time.perf_counter() - t0
+    from agents.planner import PlannerConfig
+
+    for policy, name in (("planner", "mapping planner"), ("gap", "gap-following baseline")):
+        for key, title, ocfg in nav_rows:
+            t0 = _stage(f"navigate: {name} on {title}")
+            # The planner's error allowance for depth that is not exact (docs/agents.md).
+            planner = PlannerConfig() if key == "true-depth" else PlannerConfig(**NOISY_PLANNER)
+            tag = key if policy == "gap" else f"{policy}_{key}"
+            video_here = key == "pred-depth" and policy == "gap"
+            ecfg = EvalConfig(
+                out=str(out / f"nav_baseline_{tag}"), video_episodes=2 if video_here else 0,
+                **episodes,
+            )  # fmt: skip
+            res = evaluate_baseline(ocfg, ecfg, GapFollowerConfig(), policy=policy, planner=planner)
+            results[f"baseline {tag}"] = res["summary"]
+            rows.append(_nav_row(f"{name}, {title}", res["summary"]))
+            timings[f"baseline {tag}"] = time.perf_counter() - t0
     video = out / "nav_baseline_pred-depth" / "episodes.mp4"
 
     # -- 5. a short PPO run on predicted depth, the same episodes
@@ -429,15 +438,16 @@ def run_demo(cfg: DemoConfig) -> Path:
         "",
         f"PointNav indoors (unseen scenes 100-107, {SIZE[1]}x{SIZE[0]} camera, "
         f"{b.max_episode_steps}-step limit), episodes `reset(seed={1000 + cfg.seed} + i)`, the "
-        "same for every row (`simdepth baseline --obs true-depth|pred-depth --episodes "
-        f"{b.episodes} --seed {1000 + cfg.seed} --max-episode-steps {b.max_episode_steps}`; "
-        f"the shipped model: `--obs pred-depth --depth-model {SHIPPED}`; no depth: `--obs "
-        "noisy-depth --noise-missing 1`).",
+        "same for every row (`simdepth baseline --policy planner|gap --obs "
+        f"true-depth|pred-depth --episodes {b.episodes} --seed {1000 + cfg.seed} "
+        f"--max-episode-steps {b.max_episode_steps}`, the planner with `--depth-filter 5 "
+        f"--depth-error 0.1` on depth that is not exact; the shipped model: `--obs pred-depth "
+        f"--depth-model {SHIPPED}`; no depth: `--obs noisy-depth --noise-missing 1`).",
         "",
         *markdown_table(NAV_HEADER, rows),
         "",
         *ppo_note,
-        f"Video ([{_rel(video, out)}]({_rel(video, out)})): the baseline on predicted depth, "
+        f"Video ([{_rel(video, out)}]({_rel(video, out)})): the gap follower on predicted depth, "
         "RGB | predicted depth | true depth beside the top-down map (path driven red, "
         "shortest path blue, goal green). First frame:",
         "",

@@ -69,4 +69,3 @@ class ExplorePolicy:
         self._phase += [np.array([0.0, side], np.float32)] * turns
         self._new_approach()
         return self._phase.pop(0)
-

@@ -87,6 +87,37 @@ def masked_median(levels: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+def floor_scale(
+    depth_m: np.ndarray, floor_depth: np.ndarray, min_share: float = 0.1, min_pixels: int = 100
+) -> float | None:
+    """How many times too far ``depth_m`` (H, W, metres, 0 = no reading) puts the floor: the
+    floor's pixels all read ``s`` times their ray's exact floor depth ``floor_depth`` (H, W;
+    where the ray from the camera at its known height and pitch meets the floor, 0 for rays
+    that never do), while a pixel that sees an obstacle reads less. So ``s`` is the highest
+    strong mode of ``depth / floor_depth`` (log-histogram, bins of 1 %, a mode holding at
+    least half of the largest one's mass); None where fewer than ``min_pixels`` rays meet the
+    floor or the mode holds less than ``min_share`` of them (a wall fills the view).
+
+    A horizontal surface above the floor (a table top) makes a mode too, at a lower ratio;
+    nothing but noise reads beyond the floor, hence the highest mode."""
+    ok = (floor_depth > 0) & (depth_m > 0)
+    if ok.sum() < min_pixels:
+        return None
+    ratio = np.log(depth_m[ok] / floor_depth[ok])
+    edges = np.arange(-0.7, 0.7001, 0.01)
+    hist = np.convolve(np.histogram(ratio, edges)[0], np.ones(5) / 5, mode="same")
+    strong = np.flatnonzero(
+        (hist >= 0.5 * hist.max()) & (hist >= np.roll(hist, 1)) & (hist >= np.roll(hist, -1))
+    )
+    if hist.max() <= 0 or len(strong) == 0:
+        return None
+    peak = 0.5 * (edges[strong[-1]] + edges[strong[-1] + 1])
+    near = np.abs(ratio - peak) < 0.03
+    if near.sum() < max(min_pixels // 2, min_share * ok.sum()):
+        return None
+    return float(np.exp(np.median(ratio[near])))
+
+
 @dataclass
 class PlannerConfig:
     """Knobs of the mapping planner."""
@@ -151,6 +182,16 @@ class PlannerConfig:
     scan: bool = True
     """turn a full circle on the spot before driving, mapping the surroundings (turning adds
     nothing to the path length that SPL counts)"""
+    obstacle_range: float = 0.0
+    """obstacle points farther from the robot than this are left off the map, m (0: none)"""
+    floor_scale: bool = True
+    """rescale each frame's depth so that the floor it sees lies at the camera's known height
+    (:func:`floor_scale`, averaged over frames): a global scale error of the depth (a network's
+    metric scale off by 10 %) lifts or sinks the whole floor, which the floor test would read
+    as a field of obstacles or as no obstacles at all"""
+    floor_memory: float = 0.3
+    """weight of each frame's floor scale in the running estimate after the first frame that
+    shows floor (1: each frame's alone)"""
 
     def __post_init__(self) -> None:
         from simdepth.errors import UserError
@@ -260,6 +301,36 @@ class MappingPlanner:
         self._escape_heading: float | None = None  # a heading turned to, to drive next step
         turns = math.ceil(2 * math.pi / self._sensor.step_turn) if self.config.scan else 0
         self._scan_left = turns
+        self._log_scale = 0.0  # running floor-scale estimate of the depth, log
+        self._scale_seen = False
+        s = self._sensor
+        # Planar depth at which each ray meets the floor (0 where it never does): the camera's
+        # height over the downward part of the ray's height change per metre of depth.
+        down = -(s._rays @ s.T_robot_cam[:3, :3][2])
+        floor = np.where(down > 1e-3, s.T_robot_cam[2, 3] / np.maximum(down, 1e-3), 0.0)
+        self._floor_depth = np.where(floor < s.max_depth, floor, 0.0).reshape(
+            self._sensor_shape(env)
+        )
+
+    def _sensor_shape(self, env) -> tuple[int, int]:
+        base = env.unwrapped
+        k = self._sensor.config.stride
+        return (len(range(0, base.height, k)), len(range(0, base.width, k)))
+
+    def depth_scale(self) -> float:
+        """The running floor-scale estimate: how many times too far the depth reads (1 until
+        a frame shows enough floor, and always without ``floor_scale``)."""
+        return math.exp(self._log_scale)
+
+    def _rescale(self, depth: np.ndarray) -> np.ndarray:
+        """``depth`` divided by the running floor scale, updated with this frame's."""
+        k = self._sensor.config.stride
+        scale = floor_scale(depth[::k, ::k], self._floor_depth)
+        if scale is not None:  # the first frame with floor sets it, the next ones move it
+            w = self.config.floor_memory if self._scale_seen else 1.0
+            self._log_scale += w * (math.log(scale) - self._log_scale)
+            self._scale_seen = True
+        return depth / math.exp(self._log_scale) if self._log_scale else depth
 
     # -- map frame: the episode's start pose, x forward, y left; cell (i, j) <-> (x, y)
     def _cell(self, p: np.ndarray) -> tuple[int, int]:
@@ -305,6 +376,11 @@ class MappingPlanner:
         low = self._sensor.config.min_height + tolerance
         high = self._sensor.config.max_height
         on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
+        if self.config.obstacle_range > 0:
+            # Beyond it a point's range error smears walls over the floor in front of them,
+            # where the camera, once near, cannot see the floor to clear them again.
+            far = np.hypot(pts[:, 0], pts[:, 1]) > self.config.obstacle_range
+            above &= ~far
         self._points.ravel()[self._flat(pts[above, :2], FINE)] = True
         self._clearance_here = None  # the map changed: measured anew
         if not self.config.votes:
@@ -381,6 +457,8 @@ class MappingPlanner:
             levels = masked_median(levels, self.config.depth_filter)
         depth = decode_depth(levels[..., None], "uint8", self._sensor.max_depth)
         depth[levels == 0] = 0.0  # level 0: a dropped reading
+        if self.config.floor_scale:
+            depth = self._rescale(depth)
         self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))
         self._grown: dict[int, np.ndarray] = {}
 

@@ -312,7 +312,9 @@ def _open_manifest(cfg: RecordConfig, out: Path, resume: bool) -> dict:
         try:
             old = json.loads(path.read_text())
         except (OSError, ValueError):
-            raise UserError(f"{out} has no readable manifest.json: not a recording to resume")
+            raise UserError(
+                f"{out} has no readable manifest.json: not a recording to resume"
+            ) from None
         if old.get("format") != FORMAT or old.get("recorded") is not True:
             raise UserError(f"{out} is not a simdepth recording (its manifest says otherwise)")
         if old["config"] != cfg.manifest_config():
@@ -364,9 +366,7 @@ def record(cfg: RecordConfig, out: str | Path, resume: bool = False, progress: b
         env.close()
         bar.close()
     write_splits(cfg, out, manifest)
-    manifest["complete"] = all(
-        manifest["sequences"].get(n, {}).get("complete") for n in names
-    )
+    manifest["complete"] = all(manifest["sequences"].get(n, {}).get("complete") for n in names)
     manifest["seconds"] = round(manifest.get("seconds", 0.0) + time.perf_counter() - t0, 2)
     atomic_write_json(out / "manifest.json", manifest)
     return manifest

@@ -38,7 +38,7 @@ from typing import Any
 
 from depth.eval_report import write_report
 from depth.evaluation import EvalSample, evaluate, sim_samples
-from depth.protocols import Protocol, get_protocol, protocol_names
+from depth.protocols import Protocol, get_protocol, protocol_names, reads_generated
 from simdepth.errors import UserError
 
 # --------------------------------------------------------------------------------------------
@@ -93,7 +93,7 @@ def open_data(args: argparse.Namespace) -> DataSource:
     name, root = args.protocol, Path(args.data)
     if not root.exists():
         raise UserError(f"--data {root}: no such file or folder")
-    if name.startswith("sim"):
+    if reads_generated(name):
         from depth.readers.sim import DatasetError, SimDataset
 
         _refuse(args, name, "--split-file", "--gt")
@@ -186,7 +186,7 @@ class EvalDepthOptions:
     data: Path = field(metadata={"metavar": "DIR"})
     """a generated dataset (sim) or the real dataset's root (NYUv2: also its .mat file)"""
     protocol: str = field(metadata={"metavar": "NAME"})
-    """the evaluation protocol (depth.protocols): sim (sim-street, sim-indoor), kitti-eigen,
+    """the evaluation protocol (depth.protocols): sim (sim-street, sim-indoor), robot (robot-street, robot-indoor: a `simdepth record --evaluation` folder), kitti-eigen,
     kitti-benchmark, make3d, nyuv2, cityscapes"""
     out: Path = field(metadata={"metavar": "REPORT"})
     """report folder"""
@@ -264,7 +264,7 @@ def checkpoint_info(path: Path, est: Any) -> dict[str, Any]:
 def data_rig(args: argparse.Namespace, source: DataSource) -> Any:
     """The camera rig of a generated dataset's evaluated split (``depth.rig.dataset_rig``), or
     None for other data and for a dataset whose calib.json does not say it."""
-    if not args.protocol.startswith("sim"):
+    if not reads_generated(args.protocol):
         return None
     from depth.rig import RigError, dataset_rig
 

@@ -5,6 +5,8 @@ protocol            images   crop                                   gt range    
 ==================  =======  =====================================  ==========  =========  =====
 ``sim-street``      test     none                                   (1e-3, 80)  1e-3..80   bil.
 ``sim-indoor``      test     none                                   (1e-3, 10)  1e-3..10   bil.
+``robot-street``    test     none (recorded robot episodes)         (1e-3, 20)  1e-3..20   bil.
+``robot-indoor``    test     none (recorded robot episodes)         (1e-3, 10)  1e-3..10   bil.
 ``kitti-eigen``     697      Garg: rows .40810811-.99189189 H,      (1e-3, 80)  1e-3..80   bil.
                              cols .03594771-.96405229 W
 ``kitti-benchmark`` 652      none (improved gt, PNG / 256)          (0, inf)    1e-3..80   bil.
@@ -18,7 +20,10 @@ protocol            images   crop                                   gt range    
 The KITTI, Make3D, NYUv2 and Cityscapes rows reproduce BDEdepth's released ``evaluate_depth.py``
 (the code behind paper Tables I-IV): bilinear resizes use ``align_corners=True`` on disparity
 (inverse depth), nearest resizes act on depth. ``kitti-benchmark`` masks only ``gt > 0``, as that
-code does. ``sim`` resolves to ``sim-street`` or ``sim-indoor`` by the scene kind.
+code does. ``sim`` resolves to ``sim-street`` or ``sim-indoor`` by the scene kind, ``robot`` to
+``robot-street`` or ``robot-indoor``: the frames a navigating robot sees (``simdepth record
+--evaluation``), capped where the navigation environment's depth observation ends (10 m indoors,
+20 m on the street) and binned finely in the near range, where its obstacles are.
 
 Scaling: median scaling for monocular ("M") models everywhere, and for every model on NYUv2
 (BDEdepth median-scales NYUv2 whatever the training); models trained with stereo ("S", "MS") are
@@ -34,7 +39,7 @@ input is cut from before it is resized to the network size (:meth:`Protocol.prep
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import cv2
@@ -299,11 +304,32 @@ def _sim(scene: str, cap: float, bins: tuple[float, ...]) -> Protocol:
     )
 
 
+ROBOT_BINS: dict[str, tuple[float, ...]] = {
+    "street": (0.0, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0),
+    "indoor": (0.0, 0.5, 1.0, 2.0, 4.0, 10.0),
+}
+"""Distance bins of the robot-frame protocols [m]: the near range 0-2 m in three bands."""
+ROBOT_CAPS: dict[str, float] = {"street": 20.0, "indoor": 10.0}
+"""The navigation environments' depth range (``envs.depth_encoding.NAV_MAX_DEPTH``) [m]."""
+
+
+def _robot(scene: str) -> Protocol:
+    cap = ROBOT_CAPS[scene]
+    return replace(
+        _sim(scene, cap, ROBOT_BINS[scene]),
+        name=f"robot-{scene}",
+        description=f"frames of recorded {scene} navigation episodes (simdepth record "
+        f"--evaluation), exact depth capped at {cap:g} m, no crop",
+    )
+
+
 PROTOCOLS: dict[str, Protocol] = {
     p.name: p
     for p in (
         _sim("street", MAX_DEPTH_STREET, STREET_BINS),
         _sim("indoor", MAX_DEPTH_INDOOR, INDOOR_BINS),
+        _robot("street"),
+        _robot("indoor"),
         Protocol(
             name="kitti-eigen",
             description="KITTI Eigen test split (697), velodyne ground truth, Garg crop, cap 80 m",
@@ -379,20 +405,28 @@ PROTOCOLS: dict[str, Protocol] = {
 }
 
 SCENE_PROTOCOLS: dict[str, str] = {"street": "sim-street", "indoor": "sim-indoor"}
+GENERATED_PROTOCOLS: tuple[str, ...] = ("sim", "robot")
+"""Protocols of the project's own datasets (``generate`` or ``record`` folders), resolved by
+the dataset's scene kind."""
+
+
+def reads_generated(name: str) -> bool:
+    """Whether protocol ``name`` scores a simdepth dataset (``SimDataset``)."""
+    return name.split("-")[0] in GENERATED_PROTOCOLS
 
 
 def get_protocol(name: str, scene: str | None = None) -> Protocol:
     """The protocol called ``name``; ``"sim"`` needs the generated dataset's ``scene`` kind
     ("street" or "indoor")."""
-    if name == "sim":
+    if name in GENERATED_PROTOCOLS:
         if scene not in SCENE_PROTOCOLS:
-            raise ValueError(f"protocol 'sim' needs scene 'street' or 'indoor', got {scene!r}")
-        name = SCENE_PROTOCOLS[scene]
+            raise ValueError(f"protocol {name!r} needs scene 'street' or 'indoor', got {scene!r}")
+        name = f"{name}-{scene}"
     if name not in PROTOCOLS:
-        raise ValueError(f"unknown protocol {name!r}; known: sim, {', '.join(PROTOCOLS)}")
+        raise ValueError(f"unknown protocol {name!r}; known: {', '.join(protocol_names())}")
     return PROTOCOLS[name]
 
 
 def protocol_names() -> list[str]:
     """Names a ``--protocol`` option accepts."""
-    return ["sim", *PROTOCOLS]
+    return [*GENERATED_PROTOCOLS, *PROTOCOLS]

@@ -431,13 +431,16 @@ def test_demo_quick_end_to_end(tmp_path):
     for row in ("true depth", "shipped model `indoor` (320x96 camera)", "the demo's 0.3-minute model",
                 "no depth (every pixel dropped)"):  # fmt: skip
         assert f"| gap-following baseline, {row}" in text, row
+        assert f"| mapping planner, {row}" in text, row
     folder = report.parent
     for name in ("contact_sheet.png", "eval_depth/examples.png", "eval_depth/abs_rel_vs_distance.png",
                  "eval_shipped/examples.png", "nav_baseline_pred-depth/episodes.mp4",
                  "video_frame.png", "timings.json"):  # fmt: skip
         assert (folder / name).is_file(), name
     results = json.loads((folder / "results.json").read_text())
-    assert {"baseline shipped-depth", "baseline no-depth"} <= set(results["navigation"])
+    assert {"baseline shipped-depth", "baseline no-depth", "baseline planner_true-depth",
+            "baseline planner_shipped-depth", "baseline planner_no-depth",
+            "baseline planner_pred-depth"} <= set(results["navigation"])  # fmt: skip
     cap = cv2.VideoCapture(str(folder / "nav_baseline_pred-depth" / "episodes.mp4"))
     assert cap.isOpened() and cap.read()[0]
     cap.release()

@@ -10,7 +10,7 @@ import pytest
 
 from agents.env_factory import make_eval_env
 from agents.observations import ObsConfig
-from agents.planner import MappingPlanner, PlannerConfig, astar
+from agents.planner import MappingPlanner, PlannerConfig, astar, floor_scale
 from simdepth.errors import UserError
 
 
@@ -302,14 +302,35 @@ def test_depth_error_keeps_a_shrunk_floor_on_the_floor():
     _, tol_allowed = sensor.points_and_tolerance(0.9 * depth, relative_error=0.12)
     assert (short[floor, 2] <= low + tol_allowed[floor]).all()
 
-    # The planner maps with it: the shrunk floor paves its map unless --depth-error allows it.
+    # The planner maps with it: without the floor's scale the shrunk floor paves its map
+    # unless --depth-error allows it; with it the frame is put back to the floor's height.
     shrunk = dict(obs, depth=encode_depth(0.9 * depth, "uint8", sensor.max_depth))
-    occupied = {e: _occupied_after(env, shrunk, depth_error=e) for e in (0.0, 0.12)}
+    occupied = {e: _occupied_after(env, shrunk, depth_error=e, floor_scale=False)
+                for e in (0.0, 0.12)}  # fmt: skip
     truth = _occupied_after(env, obs)
+    rescaled = _occupied_after(env, shrunk)
     env.close()
     assert occupied[0.0] > 2 * truth, occupied
     # (the obstacles' own points come nearer too: a few cells more than on exact depth)
     assert occupied[0.12] < 1.2 * truth
+    # (the rescaled uint8 levels are 11 % coarser than the encoding's: a few cells more)
+    assert rescaled < 1.3 * truth, (rescaled, truth)
+
+
+@pytest.mark.parametrize("scale", [0.8, 0.9, 1.0, 1.1, 1.25])
+def test_the_floor_gives_the_depths_scale(scale):
+    from envs.depth_encoding import decode_depth
+
+    env, obs = _room_view()
+    planner = MappingPlanner()
+    planner.reset(env)
+    depth = decode_depth(obs["depth"], "uint8", planner._sensor.max_depth)
+    depth[depth >= planner._sensor.max_depth] = 0.0
+    env.close()
+    assert floor_scale(scale * depth, planner._floor_depth) == pytest.approx(scale, rel=0.01)
+    # A view without floor (a wall fills it) gives no scale, not a wrong one.
+    wall = np.full_like(depth, 0.6)
+    assert floor_scale(wall, planner._floor_depth) is None
 
 
 def test_a_median_filter_keeps_noisy_depth_off_the_floor():

@@ -51,8 +51,12 @@ def test_recording_holds_the_environments_exact_depth_and_poses(recording):
                 np.testing.assert_array_equal(ds.depth(seq, i), info["depth_true"])
                 np.testing.assert_array_equal(ds.rgb(seq, i), obs["rgb"])
                 np.testing.assert_array_equal(ds.rgb(seq, i, "r"), obs["stereo_rgb"])
-                np.testing.assert_allclose(ds.pose(seq, i), camera_pose(data, "robot/cam2"), atol=1e-8)
-                np.testing.assert_allclose(ds.pose(seq, i, "r"), camera_pose(data, "robot/cam3"), atol=1e-8)
+                np.testing.assert_allclose(
+                    ds.pose(seq, i), camera_pose(data, "robot/cam2"), atol=1e-8
+                )
+                np.testing.assert_allclose(
+                    ds.pose(seq, i, "r"), camera_pose(data, "robot/cam3"), atol=1e-8
+                )
                 if i + 1 < n:
                     obs, _, _, _, info = env.step(policy(obs))
             right = env.unwrapped._renderer.render_depth(data, "robot/cam3")
