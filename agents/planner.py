@@ -118,6 +118,26 @@ def floor_scale(
     return float(np.exp(np.median(ratio[near])))
 
 
+def column_median(depth: np.ndarray, mask: np.ndarray, k: int) -> np.ndarray:
+    """``depth`` (H, W) with each ``mask`` pixel replaced by the median of the ``mask`` pixels
+    within ``k // 2`` rows of it in its column (edges: fewer of them); the others unchanged.
+
+    An obstacle's pixels in one image column see one surface at nearly one range (a wall, a
+    box's side), so their noise averages out along the column; the floor's pixels, whose
+    range changes row by row, are left to the image's own median (``depth_filter``)."""
+    h = depth.shape[0]
+    vals = np.where(mask, depth, np.nan)
+    pad = np.pad(vals, ((k // 2, k // 2), (0, 0)), constant_values=np.nan)
+    window = np.lib.stride_tricks.sliding_window_view(pad, k, axis=0)[:h]
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows (no mask)
+            med = np.nanmedian(window, axis=-1)
+    return np.where(mask, med, depth).astype(depth.dtype)
+
+
 @dataclass
 class PlannerConfig:
     """Knobs of the mapping planner."""
@@ -182,8 +202,18 @@ class PlannerConfig:
     scan: bool = True
     """turn a full circle on the spot before driving, mapping the surroundings (turning adds
     nothing to the path length that SPL counts)"""
-    obstacle_range: float = 0.0
-    """obstacle points farther from the robot than this are left off the map, m (0: none)"""
+    column_filter: int = 0
+    """median of each obstacle pixel's reading over the obstacle pixels within this many rows
+    of it in its image column (odd; 0: none), :func:`column_median`: a wall seen from afar
+    smears over the floor in front of it by its readings' noise, which this divides"""
+    obstacle_range: float | None = None
+    """obstacle points farther from the robot than this are left off the map, m (0: no
+    limit; None: ``range_error / depth_error``, no limit for exact depth)"""
+    range_error: float = 0.3
+    """the range error (m) up to which obstacle points are mapped when ``obstacle_range`` is
+    None: at ``depth_error`` 0.1, 3 m. Farther, a wall's readings smear over the floor in
+    front of it, and once the robot is near, the camera (looking ahead and down) cannot see
+    that floor to clear it again"""
     floor_scale: bool = True
     """rescale each frame's depth so that the floor it sees lies at the camera's known height
     (:func:`floor_scale`, averaged over frames): a global scale error of the depth (a network's
@@ -205,6 +235,21 @@ class PlannerConfig:
             )
         if self.depth_error < 0:
             raise UserError(f"--depth-error must be >= 0, got {self.depth_error}")
+        if self.column_filter not in (0, 1) and (
+            self.column_filter < 3 or self.column_filter % 2 == 0
+        ):
+            raise UserError(
+                f"column_filter must be 0 or an odd number >= 3, got {self.column_filter}"
+            )
+        if (self.obstacle_range is not None and self.obstacle_range < 0) or self.range_error <= 0:
+            raise UserError("obstacle_range must be >= 0 (or None) and range_error > 0")
+
+    @property
+    def mapped_range(self) -> float:
+        """How far from the robot obstacle points are mapped, m (inf: no limit)."""
+        if self.obstacle_range is None:
+            return self.range_error / self.depth_error if self.depth_error > 0 else math.inf
+        return self.obstacle_range if self.obstacle_range > 0 else math.inf
 
 
 def astar(
@@ -312,6 +357,20 @@ class MappingPlanner:
             self._sensor_shape(env)
         )
 
+    def _column_median(self, depth: np.ndarray) -> np.ndarray:
+        """``depth`` with each obstacle pixel's reading replaced by the median of the obstacle
+        readings within ``column_filter`` rows of it in its column (:func:`column_median`)."""
+        s = self._sensor
+        k = s.config.stride
+        d = depth[::k, ::k]
+        pts, tol = s.points_and_tolerance(d, self.config.depth_error)
+        keep = ((d > 0) & (d < 0.999 * s.max_depth)).reshape(-1)
+        above = np.zeros(d.size, bool)
+        above[keep] = (pts[:, 2] > s.config.min_height + tol) & (pts[:, 2] < s.config.max_height)
+        out = depth.copy()
+        out[::k, ::k] = column_median(d, above.reshape(d.shape), self.config.column_filter)
+        return out
+
     def _sensor_shape(self, env) -> tuple[int, int]:
         base = env.unwrapped
         k = self._sensor.config.stride
@@ -376,11 +435,9 @@ class MappingPlanner:
         low = self._sensor.config.min_height + tolerance
         high = self._sensor.config.max_height
         on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
-        if self.config.obstacle_range > 0:
-            # Beyond it a point's range error smears walls over the floor in front of them,
-            # where the camera, once near, cannot see the floor to clear them again.
-            far = np.hypot(pts[:, 0], pts[:, 1]) > self.config.obstacle_range
-            above &= ~far
+        reach = self.config.mapped_range
+        if reach < math.inf:
+            above &= np.hypot(pts[:, 0], pts[:, 1]) <= reach
         self._points.ravel()[self._flat(pts[above, :2], FINE)] = True
         self._clearance_here = None  # the map changed: measured anew
         if not self.config.votes:
@@ -459,6 +516,8 @@ class MappingPlanner:
         depth[levels == 0] = 0.0  # level 0: a dropped reading
         if self.config.floor_scale:
             depth = self._rescale(depth)
+        if self.config.column_filter > 1:
+            depth = self._column_median(depth)
         self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))
         self._grown: dict[int, np.ndarray] = {}
 

@@ -333,6 +333,61 @@ def test_the_floor_gives_the_depths_scale(scale):
     assert floor_scale(wall, planner._floor_depth) is None
 
 
+def _wall_view(planner, wall_x: float) -> np.ndarray:
+    """Exact planar depth (H, W) of a hand-made scene through the planner's camera: a flat
+    floor and a 2.5 m wall across the view ``wall_x`` metres ahead (inf: nothing)."""
+    s = planner._sensor
+    R, c = s.T_robot_cam[:3, :3], s.T_robot_cam[:3, 3]
+    dirs = s._rays @ R.T
+    t_floor = np.where(dirs[:, 2] < -1e-6, -c[2] / np.minimum(dirs[:, 2], -1e-6), np.inf)
+    t_wall = np.where(dirs[:, 0] > 1e-6, (wall_x - c[0]) / np.maximum(dirs[:, 0], 1e-6), np.inf)
+    t = np.minimum(t_floor, t_wall)
+    t[c[2] + t * dirs[:, 2] > 2.5] = np.inf  # above the wall
+    return t.reshape(planner._floor_depth.shape)
+
+
+def _wall_cells(config: PlannerConfig, wall_x: float, noise: float) -> tuple[int, int]:
+    """(phantom cells more than 0.3 m in front of the wall, cells within 0.3 m of it) after
+    eight frames of the wall scene with independent noise of ``noise`` times the depth."""
+    from envs.depth_encoding import encode_depth
+
+    env, _ = _room_view()  # for the camera's calibration only
+    planner = MappingPlanner(config)
+    planner.reset(env)
+    far = env.unwrapped.max_depth
+    env.close()
+    depth = _wall_view(planner, wall_x)
+    rng = np.random.default_rng(0)
+    goal = np.array([12.0, 0.0], np.float32)
+    for _ in range(8):
+        noisy = np.maximum(depth * (1 + noise * rng.standard_normal(depth.shape)), 1e-3)
+        d = np.where(np.isfinite(depth), noisy, far).astype(np.float32)
+        planner.observe({"depth": encode_depth(d, "uint8", far), "pointgoal": goal})
+    x = planner._x0 + (np.nonzero(planner._occupied)[1] + 0.5) * planner.config.map_resolution
+    return int((x < wall_x - 0.3).sum()), int((np.abs(x - wall_x) <= 0.3).sum())
+
+
+def test_a_far_wall_under_ten_percent_noise_leaves_the_floor_before_it_free():
+    noisy = dict(depth_filter=5, depth_error=0.1)
+    # The map before the floor's scale and the error-dependent range: a wall 7 m ahead, its
+    # readings 10 % noisy (AbsRel 0.1 before the median filter), smears into some 400 false
+    # obstacle cells over the floor in front of it (measured: 445).
+    old, _ = _wall_cells(PlannerConfig(**noisy, floor_scale=False, obstacle_range=0), 7.0, 0.125)
+    assert old > 200, old
+    phantom, wall = _wall_cells(PlannerConfig(), 7.0, 0.0)  # exact depth: the wall alone
+    assert phantom == 0 and wall > 300, (phantom, wall)
+    # Today's: obstacles are mapped to range_error / depth_error = 3 m, where the smear is a
+    # few centimetres; the floor before the far wall stays free, and the wall maps once near.
+    new, _ = _wall_cells(PlannerConfig(**noisy), 7.0, 0.125)
+    assert new <= 10, new
+    phantom, wall = _wall_cells(PlannerConfig(**noisy), 2.5, 0.125)
+    assert phantom <= 10 and wall > 100, (phantom, wall)
+    # The column median keeps the far wall on the map, with a fraction of the smear.
+    far_wall = PlannerConfig(**noisy, obstacle_range=0, column_filter=15)
+    phantom, wall = _wall_cells(far_wall, 7.0, 0.125)
+    assert phantom < 0.25 * old and wall > 400, (phantom, wall, old)
+
+
 def test_a_median_filter_keeps_noisy_depth_off_the_floor():
     from envs.depth_encoding import decode_depth, encode_depth
 
