@@ -278,6 +278,27 @@ def record_sequence(env, cfg: RecordConfig, k: int, out: Path) -> dict:
     }
 
 
+def depth_bands(root: str | Path, edges: tuple[float, ...], stride: int = 1) -> dict[str, float]:
+    """Share of the left camera's pixels with a surface whose exact depth falls in each band
+    ``edges[i]..edges[i + 1]`` (m), over every ``stride``-th frame of a dataset; the key
+    ``"a-b"``. Pixels beyond the last edge count in none."""
+    from depth.readers.sim import SimDataset
+
+    ds = SimDataset(root)
+    counts = np.zeros(len(edges) - 1)
+    total = 0
+    for seq in ds.sequences:
+        for i in range(0, ds.num_frames(seq), stride):
+            d = ds.depth(seq, i)
+            d = d[d > 0]
+            counts += np.histogram(d, edges)[0]
+            total += d.size
+    return {
+        f"{a:g}-{b:g}": float(c / max(total, 1))
+        for a, b, c in zip(edges[:-1], edges[1:], counts, strict=True)
+    }
+
+
 def write_splits(cfg: RecordConfig, out: Path, manifest: dict) -> None:
     """Split files over the finished sequences: train and val list frames with both
     neighbours that are not static, both cameras; test lists every frame, left camera."""
@@ -368,6 +389,9 @@ def record(cfg: RecordConfig, out: str | Path, resume: bool = False, progress: b
     write_splits(cfg, out, manifest)
     manifest["complete"] = all(manifest["sequences"].get(n, {}).get("complete") for n in names)
     manifest["seconds"] = round(manifest.get("seconds", 0.0) + time.perf_counter() - t0, 2)
+    from depth.protocols import ROBOT_BINS
+
+    manifest["depth_bands"] = depth_bands(out, ROBOT_BINS[cfg.scene])
     atomic_write_json(out / "manifest.json", manifest)
     return manifest
 
@@ -392,10 +416,12 @@ def run(args) -> int:
     manifest = record(cfg, args.out, resume=args.resume, progress=args.progress)
     seqs = manifest["sequences"].values()
     frames = sum(s["frames"] for s in seqs)
+    bands = ", ".join(f"{k} m {v:.1%}" for k, v in manifest["depth_bands"].items())
     print(
         f"recorded {len(manifest['sequences'])} sequences, {frames} stereo frames, to "
         f"{args.out} in {manifest['seconds']:.1f} s ({sum(s['success'] for s in seqs)} reached "
-        f"their goal, {sum(s['collisions'] > 0 for s in seqs)} collided)",
+        f"their goal, {sum(s['collisions'] > 0 for s in seqs)} collided); pixels by exact "
+        f"depth: {bands}",
         file=sys.stderr,
     )
     return 0

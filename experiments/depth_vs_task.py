@@ -62,9 +62,9 @@ def _degraded(name: str, family: str, **noise: float) -> Condition:
 
 DEGRADATIONS = [
     Condition("exact", "exact", {"obs": "true-depth"}),
-    *(_degraded(f"noise {p}%/m", "noise", noise_std_per_m=p / 100) for p in (5, 15, 30)),
+    *(_degraded(f"noise {p:g}%/m", "noise", noise_std_per_m=p / 100) for p in (5, 12.5, 15, 30)),
     *(_degraded(f"dropped {p}%", "dropped pixels", noise_missing=p / 100) for p in (50, 90)),
-    *(_degraded(f"scale x{s:g}", "scale error", noise_scale=s) for s in (0.8, 1.25)),
+    *(_degraded(f"scale x{s:g}", "scale error", noise_scale=s) for s in (0.8, 0.9, 1.1, 1.25)),
     *(_degraded(f"blur {b:g} px", "edge blur", noise_blur=b) for b in (2.0, 6.0)),
     _degraded("no depth", "no depth", noise_missing=1.0),
 ]
@@ -105,7 +105,10 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     settings = {k: getattr(args, k) for k in SETTINGS} | {"obs": cond.obs}
     if done.is_file():  # kept from an earlier run, if that ran these very episodes
         row = json.loads(done.read_text(encoding="utf-8"))
-        kept = {**planner_defaults(), **row.get("settings", {})}  # rows from before the knobs
+        # Rows from before a knob existed ran with its value of then (the map before the
+        # floor's scale and the error-dependent range).
+        then = {**planner_defaults(), "floor_scale": False, "obstacle_range": 0.0}
+        kept = {**then, **row.get("settings", {})}
         if kept == settings:
             return row
     obs = ObsConfig(env_id=args.env_id, height=args.height, width=args.width,
@@ -131,7 +134,7 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     return row
 
 
-PLANNER_KNOBS = ("depth_filter", "depth_error")
+PLANNER_KNOBS = ("depth_filter", "depth_error", "floor_scale", "obstacle_range")
 """The planner's settings the command takes (rows from before they existed had defaults)."""
 
 
@@ -214,6 +217,12 @@ def main(argv=None) -> int:
                    help="planner: median filter of the depth, pixels (0: none)")  # fmt: skip
     p.add_argument("--depth-error", type=float, default=defaults["depth_error"],
                    help="planner: relative depth error its floor test allows for")  # fmt: skip
+    p.add_argument("--floor-scale", action=argparse.BooleanOptionalAction,
+                   default=defaults["floor_scale"],
+                   help="planner: rescale the depth to the floor it sees")  # fmt: skip
+    p.add_argument("--obstacle-range", type=float, default=defaults["obstacle_range"],
+                   help="planner: map obstacles this far, m (0: no limit; default: "
+                   "range_error / depth_error)")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("runs/depth_vs_task"), help="output folder")
     p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
@@ -251,7 +260,8 @@ def main(argv=None) -> int:
         f"Depth against task success: {args.env_id}, {args.episodes} fixed episodes (seed "
         f"{args.seed}, scenes {args.scene_seeds}), collisions end an episode, camera "
         f"{args.width}x{args.height}; planner depth filter {args.depth_filter} px, depth "
-        f"error allowed {args.depth_error:g}.\n\n{table(rows)}\n\n![depth vs task](depth_vs_task.png)\n"
+        f"error allowed {args.depth_error:g}, floor scale {'on' if args.floor_scale else 'off'}, "
+        f"obstacle range {args.obstacle_range if args.obstacle_range is not None else 'auto'}.\n\n{table(rows)}\n\n![depth vs task](depth_vs_task.png)\n"
     )
     from depth.figures import write_png
 

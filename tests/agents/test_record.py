@@ -99,6 +99,14 @@ def test_splits_and_manifest(recording):
     assert val == {names[-1]} and train <= set(names[:-1]) and train
     assert ds.split("test") == []
     assert ds.manifest["complete"] and ds.manifest["recorded"]
+    bands = ds.manifest["depth_bands"]
+    assert list(bands) == ["0-0.5", "0.5-1", "1-2", "2-4", "4-10"]
+    d = np.concatenate(
+        [ds.depth(s, i).ravel() for s in ds.sequences for i in range(ds.num_frames(s))]
+    )
+    d = d[d > 0]
+    assert bands["0.5-1"] == pytest.approx(((d >= 0.5) & (d < 1.0)).mean())
+    assert sum(bands.values()) == pytest.approx((d < 10.0).mean())
     assert [e["policy"] for e in ds.manifest["sequences"].values()] == [
         "planner", "explore", "planner"
     ]  # fmt: skip
