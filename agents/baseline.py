@@ -43,7 +43,7 @@ import numpy as np
 from agents.observations import ObsConfig
 from simdepth.errors import UserError
 
-if TYPE_CHECKING:  # the depth model is loaded only for pred-depth
+if TYPE_CHECKING:  # the depth model is loaded only for pred-depth and fused-depth
     from agents.depth_source import DepthSource
 
 
@@ -294,10 +294,11 @@ def evaluate_baseline(
         raise UserError(f"unknown --policy {policy!r}; the known ones: {', '.join(POLICIES)}")
     if obs_cfg.obs == "rgb":
         raise UserError(
-            "the baseline reads depth: choose --obs true-depth, noisy-depth or pred-depth"
+            "the baseline reads depth: choose --obs true-depth, noisy-depth, pred-depth, "
+            "stereo-depth or fused-depth"
         )
     out = Path(eval_cfg.out) if eval_cfg.out else None
-    if obs_cfg.obs == "pred-depth" and source is None:
+    if obs_cfg.predicted and source is None:
         from agents.depth_source import load_depth_source
 
         source = load_depth_source(obs_cfg)  # once, so that a --calibrate runs once

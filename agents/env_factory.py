@@ -52,6 +52,20 @@ def _noise(env: gym.Env, cfg: ObsConfig, seed: int | None) -> gym.Env:
     )
 
 
+def _stereo(env: gym.Env, cfg: ObsConfig, mode: str = "replace") -> gym.Env:
+    """``env`` with its depth from the stereo pair (``stereo-depth``; ``fused-depth``: over an
+    env whose depth is already the prediction, which it keeps where SGBM has no match, or,
+    with ``mode="add"``, beside it as ``depth_stereo`` for :class:`VecFuseStereo`)."""
+    from envs.wrappers import StereoDepth
+
+    fill = "incoming" if cfg.obs == "fused-depth" and mode == "replace" else "none"
+    try:
+        return StereoDepth(env, fill=fill, mode=mode, encoding="uint8")
+    except ValueError as err:
+        env.close()
+        raise UserError(str(err)) from None
+
+
 def _waypoint(env: gym.Env, cfg: ObsConfig) -> gym.Env:
     """``env`` with the planner's waypoint (and shield) where ``cfg`` asks for them: on the
     depth the agent is handed, so after any noise or depth-prediction wrapper."""
@@ -76,12 +90,17 @@ class _EnvFactory:
         if cfg.obs == "pred-depth":
             keys: tuple[str, ...] = ("rgb", "pointgoal")
             extra = {"info_depth_true": cfg.pred_scale == "median-true"}
+        elif cfg.stereo:  # StereoDepth adds the depth (fused-depth: VecFuseStereo fuses it)
+            keys = ("rgb", "stereo_rgb", "pointgoal")
+            extra = {"info_depth_true": cfg.predicted and cfg.pred_scale == "median-true"}
         else:
             keys, extra = (cfg.image_key, "pointgoal"), {}
         extra = {"terminate_on_collision": bool(cfg.terminate_on_collision), **extra}
         env = gym.make(cfg.env_id, **env_kwargs(cfg, keys, **extra))
         if cfg.obs == "noisy-depth":
             env = _noise(env, cfg, self.seed)
+        elif cfg.stereo:
+            env = _stereo(env, cfg, mode="add" if cfg.obs == "fused-depth" else "replace")
         env = _waypoint(env, cfg)
         env = Monitor(env, info_keywords=("is_success", "spl", "collisions"))
         env.reset(seed=self.seed)
@@ -94,17 +113,17 @@ def make_train_env(cfg: ObsConfig, n_envs: int, seed: int, subprocess: bool) -> 
     rank``; predicted depth runs once per step for all of them in this process."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    if cfg.waypoint and cfg.obs == "pred-depth":
+    if cfg.waypoint and cfg.predicted:
         raise UserError(
-            "--waypoint trains on true-depth or noisy-depth: in training the depth network "
-            "runs batched over all environments, after the planner would need its depth; "
-            "evaluate a waypoint agent on predicted depth with eval-agent instead"
+            "--waypoint trains on true-depth or noisy-depth, or on stereo-depth: in training "
+            "the depth network runs batched over all environments, after the planner would "
+            f"need its depth; evaluate a waypoint agent on {cfg.obs} with eval-agent instead"
         )
     fns = [_EnvFactory(cfg, seed + rank) for rank in range(n_envs)]
     venv: VecEnv = SubprocVecEnv(fns, start_method="spawn") if subprocess else DummyVecEnv(fns)
     venv.seed(seed)
-    if cfg.obs == "pred-depth":
-        from agents.vec_depth import VecPredictedDepth
+    if cfg.predicted:
+        from agents.vec_depth import VecFuseStereo, VecPredictedDepth
 
         source = load_depth_source(cfg)
         try:
@@ -112,6 +131,9 @@ def make_train_env(cfg: ObsConfig, n_envs: int, seed: int, subprocess: bool) -> 
         except ValueError as err:
             venv.close()
             raise UserError(str(err)) from None
+        if cfg.obs == "fused-depth":
+            venv = VecFuseStereo(venv)
+    if cfg.predicted or cfg.stereo:  # drop the images the depth was made from
         venv = VecKeepKeys(venv, cfg.policy_keys)
     return venv
 
@@ -120,15 +142,18 @@ def make_eval_env(
     cfg: ObsConfig, render: bool = False, source: DepthSource | None = None
 ) -> gym.Env:
     """One environment of ``cfg`` for fixed-episode evaluation: the delivered ``depth``
-    (true, noisy or predicted) and ``pointgoal``, the exact depth in ``info["depth_true"]``,
-    and with ``render`` the top-down map and ``rgb`` for the videos. ``rgb`` is rendered
-    only where something reads it (a video, the depth network, an RGB agent): it is half of
-    a step's time. ``source``: an already loaded :class:`~agents.depth_source.DepthSource`
-    to reuse."""
-    rgb = render or cfg.obs in ("pred-depth", "rgb")
+    (true, noisy, predicted, stereo or fused) and ``pointgoal``, the exact depth in
+    ``info["depth_true"]``, and with ``render`` the top-down map and ``rgb`` for the videos.
+    ``rgb`` is rendered only where something reads it (a video, the depth network, an RGB
+    agent, the stereo matcher with ``stereo_rgb``): it is half of a step's time.
+    ``source``: an already loaded :class:`~agents.depth_source.DepthSource` to reuse."""
+    rgb = render or cfg.obs in ("pred-depth", "rgb") or cfg.stereo
+    keys = ("rgb", "depth", "pointgoal") if rgb else ("depth", "pointgoal")
+    if cfg.stereo:
+        keys = ("rgb", "stereo_rgb", "depth", "pointgoal")
     kwargs = env_kwargs(
         cfg,
-        ("rgb", "depth", "pointgoal") if rgb else ("depth", "pointgoal"),
+        keys,
         info_depth_true=True,
         render_mode="rgb_array" if render else None,
         terminate_on_collision=cfg.terminate_on_collision is not False,
@@ -136,7 +161,7 @@ def make_eval_env(
     env = gym.make(cfg.env_id, **kwargs)
     if cfg.obs == "noisy-depth":
         env = _noise(env, cfg, None)
-    elif cfg.obs == "pred-depth":
+    elif cfg.predicted:
         from envs.wrappers import PredictedDepth
 
         source = source or load_depth_source(cfg)
@@ -145,4 +170,6 @@ def make_eval_env(
         except ValueError as err:
             env.close()
             raise UserError(str(err)) from None
+    if cfg.stereo:  # fused-depth: over the prediction, kept where SGBM has no match
+        env = _stereo(env, cfg)
     return _waypoint(env, cfg)

@@ -8,6 +8,8 @@ behind ``pred-depth`` ``agents.depth_source``, the policy's feature extractor
 | ``true-depth`` | the simulator's exact depth (uint8, ``max_depth / 255`` per level) | ``depth`` |
 | ``noisy-depth`` | the exact depth through :class:`envs.wrappers.DepthNoise` | ``depth`` |
 | ``pred-depth`` | BDEdepth's depth from the RGB image (:mod:`envs.wrappers`) | ``rgb`` |
+| ``stereo-depth`` | classical stereo depth, OpenCV SGBM on the stereo pair (:class:`envs.wrappers.StereoDepth`); unmatched pixels read level 0 (no reading) | ``rgb``, ``stereo_rgb`` |
+| ``fused-depth`` | ``stereo-depth`` where SGBM matches, ``pred-depth`` elsewhere | ``rgb``, ``stereo_rgb`` |
 | ``rgb`` | the RGB image itself | ``rgb`` |
 
 Every kind also sees ``pointgoal`` (distance and bearing to the goal), and with ``waypoint``
@@ -28,7 +30,13 @@ import numpy as np
 import envs  # noqa: F401  (registers the SimDepth ids)
 from simdepth.errors import UserError
 
-OBS_KINDS: tuple[str, ...] = ("true-depth", "noisy-depth", "pred-depth", "rgb")
+OBS_KINDS: tuple[str, ...] = (
+    "true-depth", "noisy-depth", "pred-depth", "stereo-depth", "fused-depth", "rgb",
+)  # fmt: skip
+STEREO_KINDS: tuple[str, ...] = ("stereo-depth", "fused-depth")
+"""The kinds whose depth comes from the stereo pair (the env renders ``rgb`` and ``stereo_rgb``)."""
+PRED_KINDS: tuple[str, ...] = ("pred-depth", "fused-depth")
+"""The kinds that run the depth network (``--depth-checkpoint``)."""
 PRED_SCALES: tuple[str, ...] = ("auto", "metric", "none", "median-true")
 
 
@@ -39,13 +47,13 @@ class ObsConfig:
     env_id: str = "SimDepth/PointNav-Indoor-v0"
     """registered environment id"""
     obs: str = "true-depth"
-    """observation kind: true-depth, noisy-depth, pred-depth or rgb"""
+    """observation kind: true-depth, noisy-depth, pred-depth, stereo-depth (OpenCV SGBM on the stereo pair), fused-depth (stereo where it matches, pred-depth elsewhere) or rgb"""
     height: int = 96
     """camera image height, pixels"""
     width: int = 320
     """camera image width, pixels"""
     depth_checkpoint: str = field(default="", metadata={"aliases": ("--depth-model",)})
-    """depth checkpoint for --obs pred-depth: a file, or the name of a shipped model"""
+    """depth checkpoint for --obs pred-depth and fused-depth: a file, or the name of a shipped model"""
     pred_scale: str = "auto"
     """scale of predicted depth: auto (metric for stereo-trained checkpoints, else none), metric, none (the network's scale times --depth-scale-factor) or median-true (privileged: rescaled by the exact depth)"""
     depth_scale_factor: float = 1.0
@@ -95,8 +103,8 @@ class ObsConfig:
             problems.append(f"--obs must be one of {', '.join(OBS_KINDS)}, got {self.obs!r}")
         if self.pred_scale not in PRED_SCALES:
             problems.append(f"--pred-scale must be one of {', '.join(PRED_SCALES)}")
-        if self.obs == "pred-depth" and not self.depth_checkpoint:
-            problems.append("--obs pred-depth needs --depth-checkpoint")
+        if self.obs in PRED_KINDS and not self.depth_checkpoint:
+            problems.append(f"--obs {self.obs} needs --depth-checkpoint")
         if self.env_id not in gym.registry:
             problems.append(f"unknown --env-id {self.env_id!r}")
         if not self.depth_scale_factor > 0:
@@ -109,13 +117,13 @@ class ObsConfig:
             problems.append("--noise-scale must be positive and --noise-blur >= 0")
         if self.calibrate and self.depth_scale_factor != 1.0:
             problems.append("give either --calibrate or --depth-scale-factor, not both")
-        if self.calibrate and self.obs != "pred-depth":
-            problems.append("--calibrate is for --obs pred-depth")
+        if self.calibrate and self.obs not in PRED_KINDS:
+            problems.append("--calibrate is for --obs pred-depth or fused-depth")
         if self.max_episode_steps < 1 or self.height < 8 or self.width < 8:
             problems.append("--max-episode-steps must be >= 1 and the camera at least 8x8")
         if self.device not in ("cpu", "cuda"):
             problems.append(f"--device must be cpu or cuda, got {self.device!r}")
-        elif self.device == "cuda" and self.obs == "pred-depth":
+        elif self.device == "cuda" and self.obs in PRED_KINDS:
             import torch
 
             if not torch.cuda.is_available():
@@ -133,6 +141,17 @@ class ObsConfig:
     def image_key(self) -> str:
         """The image observation the policy reads: ``depth`` or ``rgb``."""
         return "rgb" if self.obs == "rgb" else "depth"
+
+    @property
+    def stereo(self) -> bool:
+        """Whether the delivered depth comes from the stereo pair (``stereo-depth``,
+        ``fused-depth``): the env renders ``rgb`` and ``stereo_rgb``."""
+        return self.obs in STEREO_KINDS
+
+    @property
+    def predicted(self) -> bool:
+        """Whether the depth network runs (``pred-depth``, ``fused-depth``)."""
+        return self.obs in PRED_KINDS
 
     @property
     def policy_keys(self) -> tuple[str, ...]:

@@ -291,7 +291,7 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
 
         eval_obs = replace(obs, scene_seeds=cfg.eval_scene_seeds)
         parse_seeds(cfg.eval_scene_seeds)
-        if obs.obs == "pred-depth":
+        if obs.predicted or obs.stereo:  # the images the depth is made from are dropped
             eval_env = make_train_env(eval_obs, 1, cfg.seed + 10_000, subprocess=False)
         else:
             eval_env = DummyVecEnv([_EnvFactory(eval_obs, cfg.seed + 10_000)])

@@ -83,3 +83,40 @@ class VecPredictedDepth(VecEnvWrapper):
                     self.prediction.info_entries(errors[i] if errors else None)
                 )
         return result, rewards, dones, infos
+
+
+class VecFuseStereo(VecEnvWrapper):
+    """``fused-depth`` in training: ``depth`` becomes the stereo depth (``depth_stereo``, from
+    per-environment :class:`envs.wrappers.StereoDepth` wrappers with ``mode="add"``) where SGBM
+    matched and stays what it is (:class:`VecPredictedDepth`'s prediction) elsewhere; the
+    ``depth_stereo`` key is dropped. Terminal observations included. Both depths in one
+    encoding; an unmatched stereo pixel reads 0 (uint8 level 0 or float 0 m)."""
+
+    def __init__(self, venv: VecEnv, key: str = "depth_stereo") -> None:
+        space = venv.observation_space
+        if key not in space.spaces or "depth" not in space.spaces:
+            raise ValueError(
+                f"VecFuseStereo needs 'depth' and {key!r} observations (StereoDepth with "
+                "mode='add' in every environment)"
+            )
+        if space[key] != space["depth"]:
+            raise ValueError(f"{key!r} {space[key]} and 'depth' {space['depth']} differ")
+        self.key = key
+        kept = type(space)({k: v for k, v in space.spaces.items() if k != key})
+        super().__init__(venv, observation_space=kept)
+
+    def _fuse(self, obs: dict) -> dict:
+        stereo = obs[self.key]
+        out = {k: v for k, v in obs.items() if k != self.key}
+        out["depth"] = np.where(stereo > 0, stereo, obs["depth"]).astype(stereo.dtype)
+        return out
+
+    def reset(self):
+        return self._fuse(dict(self.venv.reset()))
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = self._fuse(info["terminal_observation"])
+        return self._fuse(dict(obs)), rewards, dones, infos

@@ -5,6 +5,7 @@
 | :class:`PredictedDepth` | one ``gymnasium.Env`` | depth predicted from the ``rgb`` observation, one image per forward pass |
 | :class:`PredictedDepthVector` | a ``gymnasium.vector.VectorEnv`` | the same, one forward pass for all environments |
 | :class:`DepthNoise` | one ``gymnasium.Env`` | depth-sensor noise on the ``depth`` observation |
+| :class:`StereoDepth` | one ``gymnasium.Env`` | classical stereo depth (OpenCV SGBM) from ``rgb`` and ``stereo_rgb`` |
 | :class:`RecordDepthVideo` | one ``gymnasium.Env`` | mp4 per episode: RGB, predicted depth, true depth |
 
 The predicted-depth wrappers, and ``agents.vec_depth.VecPredictedDepth`` for a
@@ -12,7 +13,7 @@ stable-baselines3 ``VecEnv``, share :class:`DepthPrediction`, so they give the s
 observations (to the float tolerance of batched convolutions, at most one uint8 level).
 
 Scales of the prediction: :mod:`envs.wrappers.prediction`. Exported lazily, so that
-``from envs.wrappers import DepthNoise`` does not import torch.
+``from envs.wrappers import DepthNoise`` (or ``StereoDepth``) does not import torch.
 """
 
 from typing import Any
@@ -22,6 +23,7 @@ _LAZY = {
     "DepthScale": "prediction", "DepthTruthMissing": "truth",
     "PredictedDepth": "prediction", "PredictedDepthVector": "prediction",
     "DepthNoise": "noise", "depth_noise": "noise", "RecordDepthVideo": "video",
+    "StereoDepth": "stereo",
 }  # fmt: skip
 __all__ = sorted(_LAZY)
 
