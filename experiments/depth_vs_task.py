@@ -92,6 +92,18 @@ def model_conditions(models: list[str], env_id: str, calibrate: str) -> list[Con
     return out
 
 
+def stereo_conditions(env_id: str, models: list[str]) -> list[Condition]:
+    """Classical stereo (SGBM on the robot's pair), and stereo filled in by each predicted-depth
+    model where it has no match (``fused-depth``)."""
+    from depth.pretrained import known_models
+
+    world = world_of(env_id)
+    names = list(models) + [n for n in known_models() if n == world]
+    fused = [Condition(f"fused {n}", "stereo", {"obs": "fused-depth", "depth_checkpoint": n})
+             for n in names]  # fmt: skip
+    return [Condition("stereo (SGBM)", "stereo", {"obs": "stereo-depth"}), *fused]
+
+
 def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     """The summary of ``policy`` on ``cond``, from ``folder`` when already run."""
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
@@ -117,7 +129,7 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
                     collision_resolution=args.collision_resolution,
                     **cond.obs)  # fmt: skip
     source = None
-    if obs.obs == "pred-depth":
+    if obs.predicted:
         try:
             source = load_depth_source(obs)
         except UserError as err:
@@ -202,6 +214,10 @@ def main(argv=None) -> int:
     p.add_argument("--scene-seeds", default="100-107", help="unseen scenes of the episodes")
     p.add_argument("--models", nargs="*", default=[], help="depth checkpoints or shipped names")
     p.add_argument("--conditions", nargs="+", default=None, help="only these degradations")
+    p.add_argument("--stereo", action="store_true",
+                   help="also classical stereo depth and stereo filled in by the models")  # fmt: skip
+    p.add_argument("--no-models", dest="with_models", action="store_false",
+                   help="leave out the predicted-depth models (the shipped ones included)")  # fmt: skip
     p.add_argument("--calibrate", default="", help="data set calibrating relative-scale models")
     p.add_argument("--height", type=int, default=96, help="camera height, pixels")
     p.add_argument("--width", type=int, default=320, help="camera width, pixels")
@@ -244,7 +260,10 @@ def main(argv=None) -> int:
         conditions = [c for c in conditions if c.name in QUICK_NAMES]
         args = replace_args(args, episodes=min(args.episodes, 2), max_episode_steps=30,
                             height=48, width=160, texture_size=16)  # fmt: skip
-    conditions = conditions + model_conditions(args.models, args.env_id, args.calibrate)
+    if args.with_models:
+        conditions = conditions + model_conditions(args.models, args.env_id, args.calibrate)
+    if args.stereo:
+        conditions = conditions + stereo_conditions(args.env_id, args.models)
 
     import torch
 
