@@ -166,3 +166,34 @@ def test_an_interrupted_recording_resumes_to_the_unbroken_files(tmp_path, record
         record(replace(SMALL, steps=7), tmp_path, resume=True, progress=False)
     record(SMALL, tmp_path, resume=True, progress=False)
     assert _files(tmp_path) == _files(recording)
+
+
+def test_the_robot_protocol_scores_a_recording_per_near_band(tmp_path):
+    import json
+    import warnings
+
+    from depth.protocols import ROBOT_BINS, get_protocol
+    from depth.rig import RigMismatchWarning
+    from simdepth.cli import main
+
+    cfg = replace(SMALL, evaluation=True, sequences=1, steps=3, height=96, width=320)
+    record(cfg, tmp_path / "rec", progress=False)
+    protocol = get_protocol("robot", "indoor")
+    assert protocol.name == "robot-indoor" and protocol.max_depth == 10.0
+    ds = SimDataset(tmp_path / "rec")
+    seq, i, _ = ds.split("test")[0]
+    gt = ds.depth(seq, i)
+    scored = protocol.evaluate(gt, gt, protocol.metric_config("S"))
+    assert scored.metrics["abs_rel"] == pytest.approx(0.0)
+    assert scored.n_pixels == ((gt > 1e-3) & (gt < 10.0)).sum()
+    # The shipped indoor model on frames of its own rig: scored per band, and no rig warning.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RigMismatchWarning)
+        code = main(["eval-depth", "--checkpoint", "indoor", "--data", str(tmp_path / "rec"),
+                     "--protocol", "robot", "--out", str(tmp_path / "rep"), "--no-progress"])  # fmt: skip
+    assert code == 0
+    report = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert report["protocol"]["name"] == "robot-indoor"
+    assert report["eval"]["bin_edges"] == list(ROBOT_BINS["indoor"])
+    assert report["n_images"] == len(ds.split("test"))
+    assert 0 < report["metrics"]["abs_rel"] < 1
