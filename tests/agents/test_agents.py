@@ -22,12 +22,15 @@ from _cli import run_cli
 from agents.baseline import EvalConfig, GapFollower, GapFollowerConfig, evaluate_baseline
 from agents.env_factory import make_eval_env
 from agents.eval_agent import evaluate_agent, load_agent
-from agents.observations import OBS_KINDS, ObsConfig
+from agents.observations import OBS_KINDS, PRED_KINDS, ObsConfig
 from agents.train_agent import AgentConfig, train_agent
 from depth.checkpoint import save_checkpoint
 from depth.networks import build_depth_net
 
 ROOT = Path(__file__).resolve().parents[2]
+#: One PPO run per kind; fused-depth's training env is stereo-depth's and pred-depth's together
+#: (tests/envs/test_stereo.py builds it).
+RUN_KINDS = tuple(k for k in OBS_KINDS if k != "fused-depth")
 H, W = 48, 64  # camera; the tiny depth network runs at 96 x 128 (same aspect)
 TINY_ENV = dict(height=H, width=W, texture_size=16, rooms="1x1", max_episode_steps=40)
 TINY_PPO = dict(envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32)
@@ -47,7 +50,7 @@ def depth_ckpt(tmp_path_factory) -> Path:
 
 
 def _obs(kind: str, ckpt: Path | None = None, **kw) -> ObsConfig:
-    extra = {"depth_checkpoint": str(ckpt)} if kind == "pred-depth" else {}
+    extra = {"depth_checkpoint": str(ckpt)} if kind in PRED_KINDS else {}
     return ObsConfig(obs=kind, **{**TINY_ENV, **extra, **kw})
 
 
@@ -56,7 +59,7 @@ def runs(tmp_path_factory, depth_ckpt) -> dict[str, Path]:
     """One 128-step PPO run (a rollout and an evaluation) per observation kind."""
     root = tmp_path_factory.mktemp("agents")
     out = {}
-    for kind in OBS_KINDS:
+    for kind in RUN_KINDS:
         cfg = AgentConfig(
             out=str(root / kind),
             steps=128,
@@ -71,7 +74,7 @@ def runs(tmp_path_factory, depth_ckpt) -> dict[str, Path]:
     return out
 
 
-@pytest.mark.parametrize("kind", OBS_KINDS)
+@pytest.mark.parametrize("kind", RUN_KINDS)
 def test_train_agent_writes_a_complete_run(runs, kind):
     run = runs[kind]
     for name in ("config.json", "model.zip", "last.zip", "best_model.zip", "summary.json"):
