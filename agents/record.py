@@ -24,6 +24,7 @@ one and writes exactly the files that are missing; finished ones are skipped.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import shutil
@@ -34,8 +35,23 @@ from pathlib import Path
 
 import numpy as np
 
+from depth.readers.sim import (
+    depth_file,
+    image_file,
+    poses_file,
+    sequence_dir,
+    split_file,
+    split_line,
+)
+from envs.plan import SPLITS, calibration, poses_text
 from simdepth.errors import UserError
-from simdepth.io import atomic_write_json, atomic_write_npy, atomic_write_png, atomic_write_text
+from simdepth.io import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_npy,
+    atomic_write_png,
+    atomic_write_text,
+)
 
 POLICIES: tuple[str, ...] = ("planner", "explore", "mixed")
 FORMAT = "simdepth-sequences"
@@ -163,44 +179,23 @@ def make_policy(name: str, seed: int):
 
 
 def _seq_dir(out: Path, name: str) -> Path:
-    from depth.readers.sim import sequence_dir
 
     return sequence_dir(out, name)
 
 
 def _frame_paths(seq: Path, i: int) -> list[Path]:
-    from depth.readers.sim import depth_file, image_file
-
     return [f(seq, s, i) for s in ("02", "03") for f in (image_file, depth_file)]
 
 
 def _calib(env, cfg: RecordConfig, T_world_cam2: np.ndarray, T_world_cam3: np.ndarray) -> dict:
     """``calib.json`` of a recorded sequence: the robot rig's K, pose and stereo geometry."""
     from depth.geometry import relative_pose
-    from envs.camera import FAR_M, NEAR_M, camera_intrinsics
+    from envs.camera import camera_intrinsics
 
     base = env.unwrapped
-    rig = base.world.scene.rig
     K = camera_intrinsics(base.world.model, "robot/cam2", cfg.height, cfg.width)
-    return {
-        "K": K.tolist(),
-        "height": cfg.height,
-        "width": cfg.width,
-        "fovy_deg": rig.fovy_deg,
-        "camera_height": rig.height,
-        "pitch_deg": rig.pitch_deg,
-        "near": NEAR_M,
-        "far": FAR_M,
-        "depth": "planar z-depth, float32 metres, 0 = no surface within far",
-        "pixel_centre": "pixel (u, v) centre at x = u, y = v (OpenCV)",
-        "fps": 1.0 / base.control_dt,
-        "baseline": rig.baseline,
-        "T_cam2_cam3": np.round(relative_pose(T_world_cam3, T_world_cam2), 9).tolist(),
-    }
-
-
-def _poses_text(poses: list[np.ndarray]) -> str:
-    return "".join(" ".join(f"{v:.9e}" for v in T[:3].reshape(-1)) + "\n" for T in poses)
+    T23 = relative_pose(T_world_cam3, T_world_cam2)  # cam3 -> cam2 frame
+    return calibration(K, cfg.height, cfg.width, base.world.scene.rig, 1.0 / base.control_dt, T23)
 
 
 def _static(poses: list[np.ndarray]) -> list[int]:
@@ -229,8 +224,6 @@ def record_sequence(env, cfg: RecordConfig, k: int, out: Path) -> dict:
     policy.reset(env)
     poses2, poses3, collisions = [], [], 0
     done, i = False, 0
-    from depth.readers.sim import depth_file, image_file
-
     while True:
         T2 = camera_pose(base.world.data, "robot/cam2")
         T3 = camera_pose(base.world.data, "robot/cam3")
@@ -251,18 +244,14 @@ def record_sequence(env, cfg: RecordConfig, k: int, out: Path) -> dict:
         collisions += int(info["collided"])
         done = terminated or truncated
         i += 1
-    from depth.readers.sim import poses_file
-
-    atomic_write_text(poses_file(seq, "02"), _poses_text(poses2))
-    atomic_write_text(poses_file(seq, "03"), _poses_text(poses3))
+    atomic_write_text(poses_file(seq, "02"), poses_text(poses2))
+    atomic_write_text(poses_file(seq, "03"), poses_text(poses3))
     atomic_write_text(
         seq / "timestamps.txt", "".join(f"{t * base.control_dt:.6f}\n" for t in range(i + 1))
     )
     atomic_write_text(seq / "static_frames.txt", "".join(f"{s}\n" for s in _static(poses2)))
     scene_dir = seq / "scene"
     if not (scene_dir / "scene.xml").exists():
-        from simdepth.io import atomic_write_bytes
-
         for asset, data in base.world.scene.assets.items():
             atomic_write_bytes(scene_dir / asset, data)
         atomic_write_text(scene_dir / "scene.xml", base.world.scene.spec.to_xml())
@@ -302,9 +291,6 @@ def depth_bands(root: str | Path, edges: tuple[float, ...], stride: int = 1) -> 
 def write_splits(cfg: RecordConfig, out: Path, manifest: dict) -> None:
     """Split files over the finished sequences: train and val list frames with both
     neighbours that are not static, both cameras; test lists every frame, left camera."""
-    from depth.readers.sim import split_file, split_line
-    from envs.plan import SPLITS
-
     lines: dict[str, list[str]] = {s: [] for s in SPLITS}
     for name, entry in manifest["sequences"].items():
         if not entry.get("complete"):
@@ -406,7 +392,7 @@ def add_arguments(p) -> None:
     add_dataclass_arguments(p, RecordConfig)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue an interrupted recording")
-    p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=True)
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
 
 
 def run(args) -> int:

@@ -185,20 +185,23 @@ def set_rig(model, data, traj, i: int) -> None:
     mujoco.mj_camlight(model, data)
 
 
-def _poses_text(poses: np.ndarray) -> str:
+def poses_text(poses) -> str:
+    """Poses ``(N, 4, 4)`` as KITTI-odometry lines: the top 3x4 rows, 12 numbers a line."""
     return "".join(" ".join(f"{v:.9e}" for v in T[:3].reshape(-1)) + "\n" for T in poses)
 
 
-def write_sequence_metadata(cfg: GenerateConfig, plan: SequencePlan, seq_dir: Path) -> None:
-    """calib.json, poses, timestamps, static frames and the scene XML of one sequence."""
-    from depth.geometry import relative_pose
+def calibration(
+    K: np.ndarray, height: int, width: int, rig, fps: float, T_cam2_cam3: np.ndarray | None
+) -> dict:
+    """The ``calib.json`` of a sequence: ``K`` (pixels) at ``height`` x ``width``, the rig's
+    height, pitch and field of view, the depth conventions, and with ``T_cam2_cam3`` (the
+    right camera in the left one's frame) the stereo baseline."""
     from envs.camera import FAR_M, NEAR_M
 
-    rig = plan.scene.rig
     calib = {
-        "K": plan.K.tolist(),
-        "height": cfg.height,
-        "width": cfg.width,
+        "K": K.tolist(),
+        "height": height,
+        "width": width,
         "fovy_deg": rig.fovy_deg,
         "camera_height": rig.height,
         "pitch_deg": rig.pitch_deg,
@@ -206,16 +209,26 @@ def write_sequence_metadata(cfg: GenerateConfig, plan: SequencePlan, seq_dir: Pa
         "far": FAR_M,
         "depth": "planar z-depth, float32 metres, 0 = no surface within far",
         "pixel_centre": "pixel (u, v) centre at x = u, y = v (OpenCV)",
-        "fps": cfg.fps,
+        "fps": fps,
     }
+    if T_cam2_cam3 is not None:
+        calib["baseline"] = rig.baseline
+        calib["T_cam2_cam3"] = np.round(T_cam2_cam3, 9).tolist()
+    return calib
+
+
+def write_sequence_metadata(cfg: GenerateConfig, plan: SequencePlan, seq_dir: Path) -> None:
+    """calib.json, poses, timestamps, static frames and the scene XML of one sequence."""
+    from depth.geometry import relative_pose
+
+    T23 = None
     if cfg.stereo:
         T23 = relative_pose(plan.poses["cam3"][0], plan.poses["cam2"][0])  # cam3 -> cam2 frame
-        calib["baseline"] = rig.baseline
-        calib["T_cam2_cam3"] = np.round(T23, 9).tolist()
+    calib = calibration(plan.K, cfg.height, cfg.width, plan.scene.rig, cfg.fps, T23)
     atomic_write_json(seq_dir / "calib.json", calib)
-    atomic_write_text(poses_file(seq_dir, "02"), _poses_text(plan.poses["cam2"]))
+    atomic_write_text(poses_file(seq_dir, "02"), poses_text(plan.poses["cam2"]))
     if cfg.stereo:
-        atomic_write_text(poses_file(seq_dir, "03"), _poses_text(plan.poses["cam3"]))
+        atomic_write_text(poses_file(seq_dir, "03"), poses_text(plan.poses["cam3"]))
     atomic_write_text(
         seq_dir / "timestamps.txt", "".join(f"{t:.6f}\n" for t in plan.trajectory.timestamps)
     )
