@@ -325,37 +325,6 @@ def training_rig(config: Mapping[str, Any], height: int, width: int) -> tuple[Ri
     return rig.resized(int(height), int(width)), ""
 
 
-class _Edge:
-    """A stand-in random generator whose ``uniform(lo, hi)`` gives ``lo + t (hi - lo)``."""
-
-    def __init__(self, t: float) -> None:
-        self.t = t
-
-    def uniform(self, lo: float, hi: float) -> float:
-        return lo + self.t * (hi - lo)
-
-
-def scene_rig(scene: str, camera: str = "robot", height: int = 96, width: int = 320) -> Rig:
-    """The nominal rig of ``envs.scenes`` scenes of family ``scene`` with camera rig
-    ``camera`` (``robot``: the navigation robot's, ``dataset``: the KITTI / NYUv2-like one) at
-    ``height`` x ``width``, with the spread of the per-scene jitter of the default
-    ``SceneConfig`` in the ranges."""
-    from envs.scenes.config import SceneConfig
-
-    cfg = SceneConfig(scene=scene, camera=camera)
-    lo, mid, hi = (cfg.rig(_Edge(t)) for t in (0.0, 0.5, 1.0))  # type: ignore[arg-type]
-    rig = Rig.from_fovy(
-        mid.fovy_deg, height, width,
-        camera_height=mid.height, pitch_deg=mid.pitch_deg, baseline=mid.baseline,
-        camera_height_range=(lo.height, hi.height),
-        pitch_range_deg=(lo.pitch_deg, hi.pitch_deg),
-        source=f"envs/scenes/config.py: the {scene} scenes' {camera} rig",
-    )  # fmt: skip
-    f_lo = intrinsics_from_fovy(hi.fovy_deg, height, width)[1, 1]
-    f_hi = intrinsics_from_fovy(lo.fovy_deg, height, width)[1, 1]
-    return replace(rig, focal_range=(float(f_lo), float(f_hi)))
-
-
 # ------------------------------------------------------------------------------------------
 # Comparison
 
@@ -586,7 +555,6 @@ __all__ = [
     "dataset_rig",
     "merge_rigs",
     "mismatch_message",
-    "scene_rig",
     "side_by_side",
     "training_rig",
     "warn_if_mismatch",

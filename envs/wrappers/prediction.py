@@ -38,8 +38,9 @@ from gymnasium.vector.utils import batch_space
 
 from depth.estimator import DepthEstimator
 from depth.metrics import MIN_DEPTH, compute_metrics, median_ratio, valid_mask
-from depth.rig import Rig, RigComparison, scene_rig, warn_if_mismatch
+from depth.rig import Rig, RigComparison, warn_if_mismatch
 from envs.depth_encoding import DepthEncoding, depth_space, encode_depth
+from envs.rig import scene_rig
 from envs.wrappers.truth import need_truth
 
 DepthScale = Literal["metric", "median-true", "none"]
@@ -234,7 +235,7 @@ def env_camera_rig(env: gym.Env) -> Rig | None:
     """The rig of a navigation environment's camera (``robot/cam2``): its loaded world's
     (``world.scene.rig``: height, pitch, baseline; ``K`` from ``envs.camera.camera_intrinsics``
     at the environment's ``height`` x ``width``), or before the first reset the nominal robot
-    rig of its scene family with the per-scene spread (``depth.rig.scene_rig``). None for an
+    rig of its scene family with the per-scene spread (``envs.rig.scene_rig``). None for an
     environment that is not one (no ``height`` / ``width`` / ``scene_name`` / ``world``)."""
     u = env.unwrapped
     h, w = getattr(u, "height", None), getattr(u, "width", None)

@@ -25,10 +25,10 @@ from depth.rig import (
     check_rig,
     compare_rigs,
     dataset_rig,
-    scene_rig,
     training_rig,
 )
 from envs.generate import GenerateConfig, generate
+from envs.rig import scene_rig
 from envs.wrappers.prediction import PredictedDepth, PredictedDepthVector, env_camera_rig
 from simdepth.cli import main
 
