@@ -28,9 +28,9 @@ from depth.checkpoint import save_checkpoint
 from depth.networks import build_depth_net
 
 ROOT = Path(__file__).resolve().parents[2]
-#: One PPO run per kind; fused-depth's training env is stereo-depth's and pred-depth's together
-#: (tests/envs/test_stereo.py builds it).
-RUN_KINDS = tuple(k for k in OBS_KINDS if k != "fused-depth")
+#: One PPO run per kind but the stereo ones, whose training environments tests/envs/test_stereo.py
+#: builds and steps (a PPO run on them adds nothing the pred-depth run does not cover).
+RUN_KINDS = tuple(k for k in OBS_KINDS if k not in ("stereo-depth", "fused-depth"))
 H, W = 48, 64  # camera; the tiny depth network runs at 96 x 128 (same aspect)
 TINY_ENV = dict(height=H, width=W, texture_size=16, rooms="1x1", max_episode_steps=40)
 TINY_PPO = dict(envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32)
