@@ -489,6 +489,7 @@ def test_delivered_depth_error_against_exact_values():
     assert np.isnan(delivered_depth_error(delivered * 0, truth, "float", 10.0)[0])
 
 
+@pytest.mark.slow  # 71 s of the default suite on an AVX2-only CPU; make test-slow runs it
 def test_depth_vs_task_runs_end_to_end(tmp_path):
     out = tmp_path / "dvt"
     argv = [sys.executable, "experiments/depth_vs_task.py", "--quick", "--no-progress",

@@ -195,6 +195,7 @@ def test_the_steering_shield_drives_a_straight_ahead_policy_round_walls():
     assert travelled[True][1] > 0.5 and travelled[True][0] > travelled[False][0] + 1.0, travelled
 
 
+@pytest.mark.slow  # 81 s of the default suite on an AVX2-only CPU; make test-slow runs it
 def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
     import json
     import os
