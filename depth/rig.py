@@ -522,7 +522,7 @@ def checkpoint_rig(path: Path, extra: Mapping[str, Any]) -> Rig | None:
         try:
             return Rig.from_dict(raw)
         except RigError:
-            pass
+            raw = None  # a malformed entry in the file: the manifest's, if any, stands instead
     from depth.pretrained import MANIFEST
 
     manifest = Path(path).parent / MANIFEST
