@@ -21,8 +21,10 @@ import argparse
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+
+from depth.engine import ENGINE_CHOICES
 
 
 @dataclass
@@ -41,6 +43,8 @@ class DemoConfig:
     """depth-training budget of the full run, minutes (quick: 0.3)"""
     ppo: bool = True
     """include the short PPO stage"""
+    engine: str = field(default="auto", metadata={"choices": ENGINE_CHOICES})
+    """depth inference engine: auto (OpenVINO where the fast extra is installed), torch or openvino"""
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,7 @@ NOISY_PLANNER = dict(depth_filter=5, depth_error=0.1)
 """The mapping planner's settings for depth that is not exact (predicted, or none)."""
 
 
-def _shipped_model():
+def _shipped_model(engine: str):
     """The shipped indoor model's estimator, or None where none is shipped."""
     from depth.estimator import DepthEstimator
     from depth.pretrained import known_models
@@ -72,7 +76,7 @@ def _shipped_model():
     if SHIPPED not in known_models():
         print(f"no shipped {SHIPPED!r} depth model: its rows are left out", file=sys.stderr)
         return None
-    return DepthEstimator.from_pretrained(SHIPPED)
+    return DepthEstimator.from_pretrained(SHIPPED, engine=engine)
 
 
 def _stage(name: str) -> float:
@@ -250,7 +254,7 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     # -- 3. depth evaluation against the exact depth
     t0 = _stage("evaluate depth against the exact depth")
-    est = DepthEstimator.from_checkpoint(ckpt)
+    est = DepthEstimator.from_checkpoint(ckpt, engine=cfg.engine)
     protocol = get_protocol("sim", "indoor")
     config = protocol.metric_config("MS")
     entries = ds.split("test")
@@ -295,7 +299,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     ]
 
     # -- 3b. the shipped indoor model on unseen frames at its input size
-    shipped = _shipped_model()
+    shipped = _shipped_model(cfg.engine)
     if shipped is not None:
         from depth.pretrained import model_path
 
@@ -353,6 +357,7 @@ def run_demo(cfg: DemoConfig) -> Path:
         height=SIZE[0],
         width=SIZE[1],
         max_episode_steps=b.max_episode_steps,
+        depth_engine=cfg.engine,
     )
     episodes = dict(episodes=b.episodes, seed=1000 + cfg.seed, eval_scene_seeds="100-107")
     rows = []

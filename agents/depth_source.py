@@ -41,7 +41,9 @@ def load_depth_source(cfg: ObsConfig) -> DepthSource:
     if not os.path.isfile(path):
         raise UserError(f"--depth-checkpoint {path}: not found")
     try:
-        est = DepthEstimator.from_checkpoint(path, cfg.device, fast=cfg.depth_fast)
+        est = DepthEstimator.from_checkpoint(
+            path, cfg.device, fast=cfg.depth_fast, engine=cfg.depth_engine
+        )
     except CheckpointError as err:
         raise UserError(str(err)) from None
     factor = cfg.depth_scale_factor
@@ -51,7 +53,7 @@ def load_depth_source(cfg: ObsConfig) -> DepthSource:
         # train-agent loads the estimator for its training and its evaluation environments:
         # calibrate once per checkpoint file, data set and numeric path.
         key = (os.path.abspath(path), os.stat(path).st_mtime_ns, os.path.abspath(cfg.calibrate),
-               cfg.device, cfg.depth_fast)  # fmt: skip
+               cfg.device, cfg.depth_fast, est.engine)  # fmt: skip
         if key not in _CALIBRATIONS:
             _CALIBRATIONS[key] = calibrate_scale(est, cfg.calibrate)
             print(
@@ -62,7 +64,7 @@ def load_depth_source(cfg: ObsConfig) -> DepthSource:
         factor = _CALIBRATIONS[key]
     if factor != 1.0:
         meta = replace(est.meta, depth_scale=est.meta.depth_scale * factor)
-        est = DepthEstimator(est.net, meta, est.device, est.fast, est.batch_size, est.input_size)
+        est = est.rescaled(meta)
     scale = cfg.pred_scale
     if scale == "auto":
         scale = "metric" if est.scale == "metric" else "none"

@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 import envs  # noqa: F401  (registers the SimDepth ids)
+from depth.engine import ENGINE_CHOICES
 from simdepth.errors import UserError
 
 OBS_KINDS: tuple[str, ...] = (
@@ -96,6 +97,8 @@ class ObsConfig:
     """with --shield: a refused forward command is steered to the allowed heading nearest the one asked for (an arc, or a turn on the spot toward it), as the planner steers round what it refuses; --no-shield-steer: turned on the spot with the policy's own turn (the shield of the first PPO runs, where a policy turning little stood at the wall)"""
     depth_fast: bool = True
     """run the depth network channels-last, with bf16 autocast where the device has native bf16 (depth.estimator.FastPath.recommended; about 1 % depth difference)"""
+    depth_engine: str = field(default="auto", metadata={"choices": ENGINE_CHOICES})
+    """inference engine of the depth network: auto (OpenVINO where the fast extra is installed, else torch), torch or openvino (depth.engine)"""
 
     def __post_init__(self) -> None:
         problems = []
@@ -105,6 +108,10 @@ class ObsConfig:
             problems.append(f"--pred-scale must be one of {', '.join(PRED_SCALES)}")
         if self.obs in PRED_KINDS and not self.depth_checkpoint:
             problems.append(f"--obs {self.obs} needs --depth-checkpoint")
+        if self.depth_engine not in ENGINE_CHOICES:
+            problems.append(
+                f"--depth-engine must be one of {', '.join(ENGINE_CHOICES)}, got {self.depth_engine!r}"
+            )
         if self.env_id not in gym.registry:
             problems.append(f"unknown --env-id {self.env_id!r}")
         if not self.depth_scale_factor > 0:

@@ -7,7 +7,9 @@ each observation kind at 1 and 4 environments, and the demo's wall time by stage
 Each cell trains a fresh agent for ``--warmup`` steps (process start, scene building, first
 update), then times ``--steps`` more. ``pred-depth`` runs the default BDEdepth network
 (ResNet18, grid decoder, full-scale branch) with untrained weights: speed does not depend on
-them. Prints a Markdown table (for ``docs/benchmarks.md``).
+them; it runs on each of ``--engines`` (depth.engine), with the fast path (bf16 where the CPU
+has it natively), and its rows give the speed-up over the torch engine at the same number of
+environments. Prints a Markdown table (for ``docs/benchmarks.md``) with the CPU's name.
 """
 
 from __future__ import annotations
@@ -41,11 +43,13 @@ class BenchConfig:
     """observation kinds, comma-separated"""
     envs: str = "1,4"
     """environment counts, comma-separated"""
+    engines: str = "torch,openvino"
+    """depth engines of the pred-depth cells, comma-separated"""
     demo: str = ""
     """a demo's timings.json to add to the report"""
 
 
-def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, root: Path) -> dict:
+def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, engine: str = "torch") -> dict:
     import torch
     from stable_baselines3 import PPO
 
@@ -59,6 +63,7 @@ def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, root: Path)
         height=cfg.height,
         width=cfg.width,
         depth_checkpoint=str(ckpt) if kind == "pred-depth" else "",
+        depth_engine=engine,
     )
     subprocess = n_envs > 1 and (os.cpu_count() or 1) > 1
     venv = make_train_env(obs, n_envs, 0, subprocess)
@@ -80,6 +85,7 @@ def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, root: Path)
     venv.close()
     return {
         "kind": kind,
+        "engine": engine if kind == "pred-depth" else "",
         "envs": n_envs,
         "vec": "subproc" if subprocess else "dummy",
         "steps_per_s": cfg.steps / seconds,
@@ -107,16 +113,27 @@ def main(argv: list[str] | None = None) -> int:
         )
         for kind in cfg.kinds.split(","):
             for n in (int(x) for x in cfg.envs.split(",")):
-                row = bench_cell(kind, n, cfg, ckpt, root)
-                print(json.dumps(row), file=sys.stderr, flush=True)
-                rows.append(row)
+                for engine in cfg.engines.split(",") if kind == "pred-depth" else ["torch"]:
+                    row = bench_cell(kind, n, cfg, ckpt, engine)
+                    print(json.dumps(row), file=sys.stderr, flush=True)
+                    rows.append(row)
+    from depth.hardware import cpu_description
+
     print(
         f"PPO training steps/s ({cfg.height}x{cfg.width} camera, n_steps 128 per update across "
-        f"envs, batch 64, 4 epochs, {cfg.steps} timed steps, {os.cpu_count()} CPU cores):\n"
+        f"envs, batch 64, 4 epochs, {cfg.steps} timed steps, {os.cpu_count()} CPU cores, "
+        f"{cpu_description()}):\n"
     )
-    print("| observation | envs | vec env | steps/s |\n|---|---|---|---|")
+    torch_speed = {r["envs"]: r["steps_per_s"] for r in rows if r["engine"] == "torch"}
+    print(
+        "| observation | engine | envs | vec env | steps/s | × torch |\n|---|---|---|---|---|---|"
+    )
     for r in rows:
-        print(f"| {r['kind']} | {r['envs']} | {r['vec']} | {r['steps_per_s']:.1f} |")
+        ratio = f"{r['steps_per_s'] / torch_speed[r['envs']]:.2f}" if r["engine"] else ""
+        print(
+            f"| {r['kind']} | {r['engine']} | {r['envs']} | {r['vec']} "
+            f"| {r['steps_per_s']:.1f} | {ratio} |"
+        )
     if cfg.demo:
         t = json.loads(Path(cfg.demo).read_text())
         print(f"\nDemo wall time by stage ({t['flavour']} run):\n")

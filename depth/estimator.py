@@ -12,6 +12,7 @@ checkpoint's ``depth_scale``.
 
 from __future__ import annotations
 
+import copy
 import os
 from dataclasses import dataclass
 from typing import Any
@@ -21,6 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from depth.checkpoint import CheckpointMeta, load_checkpoint
+from depth.engine import EngineError, OpenVINODisparity, resolve_engine
 from depth.geometry import disp_to_depth
 from depth.networks.depth_net import MIN_INPUT_SIZE, DepthNet
 from depth.rig import Rig, checkpoint_rig
@@ -123,6 +125,9 @@ class DepthEstimator:
         rig: the camera rig the network learnt on (:class:`depth.rig.Rig`), or None when
             unknown; ``from_checkpoint`` reads it from the file or the shipped models'
             manifest.
+        engine: ``"torch"`` (default), ``"openvino"`` (the ``fast`` extra, CPU only) or
+            ``"auto"`` (OpenVINO where it is installed); see :mod:`depth.engine`. On OpenVINO
+            the fast path's bf16 sets its precision and channels-last and compile do not apply.
     """
 
     def __init__(
@@ -134,6 +139,7 @@ class DepthEstimator:
         batch_size: int = 8,
         input_size: tuple[int, int] | None = None,
         rig: Rig | None = None,
+        engine: str = "torch",
     ) -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -152,7 +158,14 @@ class DepthEstimator:
         if self.fast.channels_last:
             self.net = self.net.to(memory_format=torch.channels_last)
         self._forward = self.net
-        if self.fast.compile:
+        self.engine = resolve_engine(engine, self.device)
+        self._engine: OpenVINODisparity | None = None
+        if self.engine == "openvino":
+            if self.device.type != "cpu":
+                raise EngineError(f"engine 'openvino' runs on the CPU, not on {self.device}")
+            precision = "bf16" if self.fast.bf16 else "f32"
+            self._engine = OpenVINODisparity(self.net, self._input_size, precision)
+        elif self.fast.compile:
             # Freezing folds the (fixed) weights into the graph and pre-packs them for oneDNN;
             # without it the compiled CPU graph was slower than eager in our measurements.
             self._forward = torch.compile(self.net, dynamic=False, options={"freezing": True})
@@ -167,15 +180,24 @@ class DepthEstimator:
         fast: FastPath | bool | None = None,
         batch_size: int = 8,
         input_size: tuple[int, int] | None = None,
+        engine: str = "torch",
     ) -> DepthEstimator:
         """Load a checkpoint (ours, a released BDEdepth file, or a shipped model by name).
         ``backbone``, when given (``"resnet18"`` / ``"hrnet18"``), must be the checkpoint's;
         ``input_size`` overrides the training size the network runs at. The camera rig it
         learnt on (:attr:`rig`) is the file's ``rig`` entry, else its manifest entry's."""
+        engine = resolve_engine(engine, device)  # a bad name is refused before the file is read
         ckpt = load_checkpoint(path, map_location="cpu")
         net = ckpt.build_depth_net(backbone)
         rig = checkpoint_rig(ckpt.path, ckpt.extra)
-        return cls(net, ckpt.meta, device, fast, batch_size, input_size, rig=rig)
+        return cls(net, ckpt.meta, device, fast, batch_size, input_size, rig=rig, engine=engine)
+
+    def rescaled(self, meta: CheckpointMeta) -> DepthEstimator:
+        """The same network and engine (nothing converted or checked again) with other
+        metadata, e.g. a calibrated ``depth_scale``."""
+        new = copy.copy(self)
+        new.meta = meta
+        return new
 
     @classmethod
     def from_pretrained(
@@ -238,6 +260,8 @@ class DepthEstimator:
 
     def _disparity(self, x: torch.Tensor) -> torch.Tensor:
         """``(n, 3, h, w)`` at network size -> float32 disparity ``(n, 1, h, w)`` in (0, 1)."""
+        if self._engine is not None:
+            return torch.from_numpy(self._engine(x.numpy()))
         if self.fast.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.fast.bf16):

@@ -51,3 +51,23 @@ def native_bf16(device: str | torch.device = "cpu") -> bool:
     if dev.type == "cpu":
         return _cpu_has_native_bf16()
     return False
+
+
+def cpu_description(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
+    """The CPU's model name and the instruction sets that decide its speed paths, for printing
+    beside a measured figure: e.g. ``"AMD EPYC (AVX-512, AVX512-BF16)"``."""
+    try:
+        text = Path(cpuinfo).read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        text = ""
+    name = next(
+        (line.partition(":")[2].strip() for line in text.splitlines()
+         if line.startswith("model name")),
+        "unknown CPU",
+    )  # fmt: skip
+    flags = cpu_flags(cpuinfo)
+    sets = [label for flag, label in (("amx_bf16", "AMX"), ("avx512f", "AVX-512"),
+            ("avx512_bf16", "AVX512-BF16")) if flag in flags]  # fmt: skip
+    if not sets:
+        sets = ["AVX2 only, no native bf16"] if "avx2" in flags else []
+    return f"{name} ({', '.join(sets)})" if sets else name

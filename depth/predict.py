@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from depth.engine import ENGINE_CHOICES
 from simdepth.errors import UserError
 from simdepth.io import read_rgb
 
@@ -38,7 +39,9 @@ class PredictOptions:
     backbone: str | None = field(default=None, metadata={"choices": ("resnet18", "hrnet18")})
     """require this backbone"""
     fast: bool = False
-    """channels-last + bf16 autocast (see docs/benchmarks.md)"""
+    """channels-last + bf16 autocast (see docs/benchmarks.md); on OpenVINO its bf16 precision"""
+    engine: str = field(default="auto", metadata={"choices": ENGINE_CHOICES})
+    """inference engine: auto (OpenVINO where the fast extra is installed, else torch), torch or openvino"""
     batch_size: int = 8
     """frames per forward pass"""
     npy: bool = True
@@ -181,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
         backbone=args.backbone,
         fast=args.fast,
         batch_size=args.batch_size,
+        engine=args.engine,
     )
 
     written: set[Path] = set()

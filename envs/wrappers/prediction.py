@@ -68,7 +68,9 @@ class DepthPrediction:
             exact depth (``info["depth_error"]``).
         check_aspect: refuse a camera whose aspect ratio differs from the network's by more
             than ``ASPECT_TOLERANCE`` (the resize would distort the geometry it learnt).
-        device: where a checkpoint given by path runs.
+        device: where a checkpoint given by path runs (on the CPU through OpenVINO where the
+            ``fast`` extra is installed, ``engine="auto"``; for another engine pass a
+            :class:`~depth.estimator.DepthEstimator`).
         threads: torch CPU threads of the forward pass (None: the process's setting). A
             batched wrapper over subprocess environments can give the network every core
             while the workers, which only render, wait for the next action.
@@ -91,7 +93,7 @@ class DepthPrediction:
         rescale_focal: bool = False,
     ) -> None:
         if not isinstance(estimator, DepthEstimator):
-            estimator = DepthEstimator.from_checkpoint(estimator, device=device)
+            estimator = DepthEstimator.from_checkpoint(estimator, device=device, engine="auto")
         if scale not in SCALES:
             raise ValueError(f"unknown scale {scale!r}; choose one of {', '.join(SCALES)}")
         if mode not in ("replace", "add"):
