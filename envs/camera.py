@@ -83,10 +83,11 @@ def set_clip_planes(model: mujoco.MjModel, near: float = NEAR_M, far: float = FA
 
 @dataclass(frozen=True)
 class Frame:
-    """One rendered view. ``rgb`` uint8 (H, W, 3); ``depth`` float32 (H, W) metres, 0 = none."""
+    """One rendered view. ``rgb`` uint8 (H, W, 3); ``depth`` float32 (H, W) metres, 0 = none
+    (None when the render was asked for RGB alone)."""
 
     rgb: np.ndarray
-    depth: np.ndarray
+    depth: np.ndarray | None
 
 
 class CameraRenderer:
@@ -144,12 +145,14 @@ class CameraRenderer:
         """``K`` of ``camera`` at this renderer's image size."""
         return camera_intrinsics(self.model, camera, self.height, self.width)
 
-    def render(self, data: mujoco.MjData, camera: int | str) -> Frame:
-        """Render ``camera`` for the state in ``data`` (kinematics must be up to date)."""
+    def render(self, data: mujoco.MjData, camera: int | str, depth: bool = True) -> Frame:
+        """Render ``camera`` for the state in ``data`` (kinematics must be up to date);
+        ``depth=False`` skips the depth pass (about half of a frame's time)."""
         self._update_scene(data, camera)
         mujoco.mjr_render(self._rect, self._scene, self._ctx)
         mujoco.mjr_readPixels(self._rgb, None, self._rect, self._ctx)
-        return Frame(rgb=np.flipud(self._rgb).copy(), depth=self._depth_pass())
+        rgb = np.flipud(self._rgb).copy()
+        return Frame(rgb=rgb, depth=self._depth_pass() if depth else None)
 
     def render_depth(self, data: mujoco.MjData, camera: int | str) -> np.ndarray:
         """The depth of :meth:`render` alone (the same pass, the same values), without the

@@ -442,7 +442,9 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     def _get_obs(self) -> dict[str, np.ndarray]:
         assert self.world is not None and self._renderer is not None
         if "rgb" in self.obs_keys:
-            frame = self._renderer.render(self.world.data, "robot/cam2")
+            # the depth pass only where the depth is observed or reported
+            need_depth = "depth" in self.obs_keys or self.info_depth_true
+            frame = self._renderer.render(self.world.data, "robot/cam2", depth=need_depth)
             rgb, self._frame_depth = frame.rgb, frame.depth
         else:  # the lit pass is half of a step's time
             self._frame_depth = self._renderer.render_depth(self.world.data, "robot/cam2")
@@ -455,7 +457,7 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
             elif key == "pointgoal":
                 obs[key] = self._pointgoal()
             else:
-                obs[key] = self._renderer.render(self.world.data, "robot/cam3").rgb
+                obs[key] = self._renderer.render(self.world.data, "robot/cam3", depth=False).rgb
         return obs
 
     def _pointgoal(self) -> np.ndarray:

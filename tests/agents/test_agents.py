@@ -88,6 +88,13 @@ def test_train_agent_writes_a_complete_run(runs, kind):
     assert model.observation_space[image_key].shape == expected
     assert set(model.observation_space.spaces) == {image_key, "pointgoal"}
     assert obs.obs == kind
+    if kind == "pred-depth":  # PPO ran on the depth engine: OpenVINO where the extra is in
+        from agents.depth_source import load_depth_source
+        from depth.engine import openvino_available
+
+        assert obs.depth_engine == "auto"
+        engine = load_depth_source(obs).estimator.engine
+        assert engine == ("openvino" if openvino_available() else "torch")
 
 
 def test_save_load_round_trip_gives_the_same_actions(runs, depth_ckpt):
