@@ -64,8 +64,6 @@ FULL = Budget(8, 40, 5.0, 10, 200, 1024, 3)
 QUICK = Budget(3, 10, 0.3, 2, 40, 128, 1)
 SIZE = (64, 192)  # camera and network alike; small, so that minutes of CPU training do something
 SHIPPED = "indoor"  # the shipped model the demo navigates on beside its own
-NOISY_PLANNER = dict(depth_filter=5, depth_error=0.1)
-"""The mapping planner's settings for depth that is not exact (predicted, or none)."""
 
 
 def _shipped_model(engine: str):
@@ -378,13 +376,13 @@ def run_demo(cfg: DemoConfig) -> Path:
         ("no-depth", "no depth (every pixel dropped)",
          ObsConfig(obs="noisy-depth", noise_missing=1.0, **nav)),
     ]  # fmt: skip
-    from agents.planner import PlannerConfig
+    from agents.planner import NOT_EXACT, PlannerConfig
 
     for policy, name in (("planner", "mapping planner"), ("gap", "gap-following baseline")):
         for key, title, ocfg in nav_rows:
             t0 = _stage(f"navigate: {name} on {title}")
             # The planner's error allowance for depth that is not exact (docs/agents.md).
-            planner = PlannerConfig() if key == "true-depth" else PlannerConfig(**NOISY_PLANNER)
+            planner = PlannerConfig() if key == "true-depth" else PlannerConfig(**NOT_EXACT)
             tag = key if policy == "gap" else f"{policy}_{key}"
             video_here = key == "pred-depth" and policy == "gap"
             ecfg = EvalConfig(

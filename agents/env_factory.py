@@ -66,14 +66,28 @@ def _stereo(env: gym.Env, cfg: ObsConfig, mode: str = "replace") -> gym.Env:
         raise UserError(str(err)) from None
 
 
+def _predicted(env: gym.Env, source: DepthSource) -> gym.Env:
+    """``env`` with its depth predicted from its ``rgb`` by ``source``'s model."""
+    from envs.wrappers import PredictedDepth
+
+    try:
+        return PredictedDepth(env, source.estimator, scale=source.scale)
+    except ValueError as err:
+        env.close()
+        raise UserError(str(err)) from None
+
+
 def _waypoint(env: gym.Env, cfg: ObsConfig) -> gym.Env:
     """``env`` with the planner's waypoint (and shield) where ``cfg`` asks for them: on the
     depth the agent is handed, so after any noise or depth-prediction wrapper."""
     if not cfg.waypoint:
         return env
+    from agents.planner import NOT_EXACT, PlannerConfig
     from agents.waypoint import PlannerWaypoint
 
-    return PlannerWaypoint(env, shield=cfg.shield, shield_steer=cfg.shield_steer)
+    # predicted and stereo depth: the planner's error allowance, as the baselines drive on them
+    config = PlannerConfig(scan=False, **(NOT_EXACT if cfg.predicted or cfg.stereo else {}))
+    return PlannerWaypoint(env, config, shield=cfg.shield, shield_steer=cfg.shield_steer)
 
 
 class _EnvFactory:
@@ -99,6 +113,12 @@ class _EnvFactory:
         env = gym.make(cfg.env_id, **env_kwargs(cfg, keys, **extra))
         if cfg.obs == "noisy-depth":
             env = _noise(env, cfg, self.seed)
+        elif cfg.predicted and cfg.waypoint:
+            # The planner maps the predicted depth, so it is predicted here, in each
+            # environment (its own process with subprocess environments), not batched.
+            env = _predicted(env, load_depth_source(cfg))
+            if cfg.stereo:
+                env = _stereo(env, cfg)
         elif cfg.stereo:
             env = _stereo(env, cfg, mode="add" if cfg.obs == "fused-depth" else "replace")
         env = _waypoint(env, cfg)
@@ -113,16 +133,10 @@ def make_train_env(cfg: ObsConfig, n_envs: int, seed: int, subprocess: bool) -> 
     rank``; predicted depth runs once per step for all of them in this process."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    if cfg.waypoint and cfg.predicted:
-        raise UserError(
-            "--waypoint trains on true-depth or noisy-depth, or on stereo-depth: in training "
-            "the depth network runs batched over all environments, after the planner would "
-            f"need its depth; evaluate a waypoint agent on {cfg.obs} with eval-agent instead"
-        )
     fns = [_EnvFactory(cfg, seed + rank) for rank in range(n_envs)]
     venv: VecEnv = SubprocVecEnv(fns, start_method="spawn") if subprocess else DummyVecEnv(fns)
     venv.seed(seed)
-    if cfg.predicted:
+    if cfg.predicted and not cfg.waypoint:  # with the waypoint, each env predicts its own
         from agents.vec_depth import VecFuseStereo, VecPredictedDepth
 
         source = load_depth_source(cfg)
@@ -162,14 +176,7 @@ def make_eval_env(
     if cfg.obs == "noisy-depth":
         env = _noise(env, cfg, None)
     elif cfg.predicted:
-        from envs.wrappers import PredictedDepth
-
-        source = source or load_depth_source(cfg)
-        try:
-            env = PredictedDepth(env, source.estimator, scale=source.scale)
-        except ValueError as err:
-            env.close()
-            raise UserError(str(err)) from None
+        env = _predicted(env, source or load_depth_source(cfg))
     if cfg.stereo:  # fused-depth: over the prediction, kept where SGBM has no match
         env = _stereo(env, cfg)
     return _waypoint(env, cfg)

@@ -90,7 +90,7 @@ class ObsConfig:
     device: str = "cpu"
     """torch device of the depth network"""
     waypoint: bool = False
-    """the policy also sees the mapping planner's next waypoint (distance, bearing) on the occupancy map it builds from the delivered depth (agents.waypoint; not with --obs pred-depth in training)"""
+    """the policy also sees the mapping planner's next waypoint (distance, bearing) on the occupancy map it builds from the delivered depth (agents.waypoint; with a predicted depth each environment runs the network on its own frame, for the planner to map)"""
     shield: bool = False
     """with --waypoint: a forward command the planner's step check refuses (nearer than the robot's radius and 5 cm to a mapped obstacle point, and nearer than it is) is steered round it (--shield-steer), and any backward one (blind: the camera looks ahead) is driven as a turn on the spot"""
     shield_steer: bool = True

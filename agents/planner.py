@@ -138,6 +138,11 @@ def column_median(depth: np.ndarray, mask: np.ndarray, k: int) -> np.ndarray:
     return np.where(mask, med, depth).astype(depth.dtype)
 
 
+NOT_EXACT = {"depth_filter": 5, "depth_error": 0.1}
+"""The planner's settings for depth that is not exact (predicted, stereo, or none): a 5-pixel
+median filter and a 10 % relative error allowance (docs/agents.md)."""
+
+
 @dataclass
 class PlannerConfig:
     """Knobs of the mapping planner."""

@@ -8,7 +8,10 @@ episodes as the baselines (unseen scenes, collisions end an episode). Conditions
 
 - ``exact``: the simulator's exact depth (``--obs true-depth``);
 - ``no depth``: every depth pixel dropped (``--obs noisy-depth --noise-missing 1``): the
-  same agent, the same map and planner, with nothing to see.
+  same agent, the same map and planner, with nothing to see;
+- ``predicted``: the shipped model of the environment's world (``--obs pred-depth
+  --depth-checkpoint indoor`` or ``street``), through the depth engine (OpenVINO where the
+  ``fast`` extra is installed); with ``--waypoint`` the planner maps the predicted depth.
 
 Writes ``OUT/ppo_pointnav.md`` / ``.json`` (the evaluation per run, and mean and spread over
 the seeds) and ``OUT/ppo_pointnav.png`` (success and SPL of the training episodes against
@@ -40,6 +43,7 @@ CONDITIONS = {
     "exact": ["--obs", "true-depth"],
     "no depth": ["--obs", "noisy-depth", "--noise-std", "0", "--noise-std-per-m", "0",
                  "--noise-edge-dropout", "0", "--noise-missing", "1"],
+    "predicted": ["--obs", "pred-depth"],  # + the world's shipped model (condition_args)
 }  # fmt: skip
 METRICS = ("success_rate", "collision_free_success", "spl", "collisions")
 
@@ -53,6 +57,15 @@ def run(cmd: list[str]) -> None:
     subprocess.run(cmd, check=True)
 
 
+def condition_args(condition: str, env_id: str) -> list[str]:
+    """train-agent's options of ``condition`` in ``env_id`` (``predicted``: the shipped model
+    of its world)."""
+    extra = []
+    if condition == "predicted":
+        extra = ["--depth-checkpoint", "street" if "Street" in env_id else "indoor"]
+    return [*CONDITIONS[condition], *extra]
+
+
 def train(folder: Path, condition: str, seed: int, args) -> None:
     """Train one agent into ``folder``: skipped when it has finished ``args.steps``, resumed
     from its last.zip otherwise (a finished run trains on to a larger ``--steps``)."""
@@ -60,7 +73,7 @@ def train(folder: Path, condition: str, seed: int, args) -> None:
     if (folder / "model.zip").is_file() and done.is_file():
         if json.loads(done.read_text(encoding="utf-8"))["steps"] >= args.steps:
             return
-    cmd = [*SIMDEPTH, "train-agent", *CONDITIONS[condition], "--env-id", args.env_id,
+    cmd = [*SIMDEPTH, "train-agent", *condition_args(condition, args.env_id), "--env-id", args.env_id,
            "--steps", str(args.steps), "--envs", str(args.envs), "--vec", "dummy",
            "--max-episode-steps", str(args.max_episode_steps), "--terminate-on-collision",
            "--eval-every", str(args.eval_every), "--eval-episodes", "10",

@@ -102,12 +102,35 @@ def test_ppo_trains_and_evaluates_on_the_waypoint(tmp_path):
     assert result["summary"]["episodes"] == 1
 
 
-def test_waypoint_training_on_predicted_depth_is_refused():
-    cfg = ObsConfig(obs="pred-depth", depth_checkpoint="street", waypoint=True, **ROOM)
-    with pytest.raises(UserError, match="true-depth or noisy-depth"):
-        make_train_env(cfg, 1, 0, subprocess=False)
+def test_waypoint_training_on_predicted_depth_maps_the_prediction():
+    from envs.wrappers import PredictedDepth
+
+    cfg = ObsConfig(obs="pred-depth", depth_checkpoint="indoor", waypoint=True, **ROOM)
+    venv = make_train_env(cfg, 1, 0, subprocess=False)
+    obs = venv.reset()
+    assert set(obs) == {"depth", "pointgoal", "waypoint"}
+    env = venv.envs[0]
+    wrapper = env.get_wrapper_attr("planner")  # the waypoint's planner...
+    assert wrapper.config.depth_filter == 5 and wrapper.config.depth_error == 0.1
+    chain, e = [], env
+    while hasattr(e, "env"):
+        chain.append(type(e).__name__)
+        e = e.env
+    # ... maps what the depth network predicts: it wraps the prediction, in the environment
+    assert chain.index("PlannerWaypoint") < chain.index("PredictedDepth")
+    pred = next(w for w in _wrappers(env) if isinstance(w, PredictedDepth))
+    rgb = pred.env.unwrapped._get_obs()["rgb"]
+    want = pred.prediction.apply({"rgb": rgb[None]}, None)[0]["depth"][0]
+    assert np.array_equal(obs["depth"][0], want)
+    venv.close()
     with pytest.raises(UserError, match="not rgb"):
         ObsConfig(obs="rgb", waypoint=True)
+
+
+def _wrappers(env):
+    while hasattr(env, "env"):
+        yield env
+        env = env.env
 
 
 def test_the_policy_reads_depth_pooled_to_its_nearest_readings():
