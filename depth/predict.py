@@ -158,6 +158,20 @@ def _write(out_stem: Path, depth: np.ndarray, args: argparse.Namespace, written:
         atomic_write_png(f"{out_stem}_depth.png", colorize_depth(depth, vmax=args.vmax), 3)
 
 
+def _check_names(jobs: list[tuple[Path, Path]]) -> None:
+    """Refuse, before anything is written, two inputs whose outputs would share a name."""
+    seen: dict[tuple[Path, bool], Path] = {}
+    for src, rel in jobs:
+        key = (rel / src.stem, src.suffix.lower() in IMAGE_SUFFIXES)
+        if key in seen:
+            raise UserError(
+                f"{seen[key]} and {src} would both write {key[0]}_depth.* under --out: give "
+                "them different names, or pass their folders (each folder's files go to a "
+                "subfolder of its own name)"
+            )
+        seen[key] = src
+
+
 def _check_device(name: str) -> None:
     import torch
 
@@ -177,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
     if not (args.npy or args.png):
         raise UserError("nothing to write: both --no-npy and --no-png given")
     jobs = _resolve(list(args.paths))
+    _check_names(jobs)
     _check_device(args.device)
     est = DepthEstimator.from_checkpoint(
         args.checkpoint,

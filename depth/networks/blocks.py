@@ -21,9 +21,10 @@ def disparity_head(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
     is 2^-8: the grid decoder's released initialisation (std 0.02) leaves its logits within
     about 1e-5 of 0 at step 0, so the disparity would be exactly 0.5 everywhere and the
     photometric loss would see no depth structure at all. In float32 the head is the same
-    computation as without autocast."""
+    computation as without autocast. float32 is a floor: a float64 network stays float64."""
+    dtype = torch.float64 if x.dtype == torch.float64 else torch.float32
     with torch.autocast(x.device.type, enabled=False):
-        return torch.sigmoid(conv(F.pad(x.float(), (1, 1, 1, 1), mode="reflect")))
+        return torch.sigmoid(conv(F.pad(x.to(dtype), (1, 1, 1, 1), mode="reflect")))
 
 
 class _PReLUFunction(torch.autograd.Function):

@@ -267,3 +267,16 @@ def test_prelu_gradcheck():
     x = torch.randn(3, 4, 5, 6, dtype=torch.float64, requires_grad=True)
     w = torch.tensor([0.2], dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(_PReLUFunction.apply, (x, w))
+
+
+@pytest.mark.parametrize("backbone", ["resnet18", "hrnet18"])
+def test_a_float64_network_runs_in_float64_and_matches_float32(backbone):
+    import copy
+
+    torch.manual_seed(0)
+    net = build_depth_net(backbone).eval()
+    x = torch.rand(1, 3, 64, 96)
+    want = net(x)[0]
+    got = copy.deepcopy(net).double()(x.double())[0]
+    assert got.dtype == torch.float64  # the disparity head no longer lowers it to float32
+    torch.testing.assert_close(got.float(), want, rtol=0, atol=1e-4)

@@ -113,3 +113,21 @@ def test_predict_errors(inputs, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert _run(["--checkpoint", ckpt, tmp_path / "empty"]) == 2
     assert "holds no images or videos" in capsys.readouterr().err
+
+
+def test_predict_refuses_a_name_clash_before_writing_anything(inputs, tmp_path, capsys):
+    root, ckpt = inputs
+    rng = np.random.default_rng(1)
+    for seq in ("a", "b"):  # frames of two sequences, as a new user would pass them
+        (tmp_path / seq).mkdir()
+        cv2.imwrite(str(tmp_path / seq / "0000.png"), rng.integers(0, 256, (40, 64, 3), np.uint8))
+    out = tmp_path / "D"
+    args = ["--checkpoint", ckpt, "--out", out, tmp_path / "a" / "0000.png"]
+    assert _run([*args, tmp_path / "b" / "0000.png"]) == 2
+    assert "would both write" in capsys.readouterr().err
+    assert not out.exists() or not any(out.rglob("*_depth.*"))  # nothing was written
+    assert _run(["--checkpoint", ckpt, "--out", out, tmp_path / "a", tmp_path / "b"]) == 0
+    assert {p.relative_to(out).as_posix() for p in out.rglob("*_depth.npy")} == {
+        "a/0000_depth.npy", "b/0000_depth.npy"
+    }
+    capsys.readouterr()
