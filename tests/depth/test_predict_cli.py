@@ -128,6 +128,7 @@ def test_predict_refuses_a_name_clash_before_writing_anything(inputs, tmp_path, 
     assert not out.exists() or not any(out.rglob("*_depth.*"))  # nothing was written
     assert _run(["--checkpoint", ckpt, "--out", out, tmp_path / "a", tmp_path / "b"]) == 0
     assert {p.relative_to(out).as_posix() for p in out.rglob("*_depth.npy")} == {
-        "a/0000_depth.npy", "b/0000_depth.npy"
+        "a/0000_depth.npy",
+        "b/0000_depth.npy",
     }
     capsys.readouterr()
