@@ -37,6 +37,10 @@ class EvalAgentOptions:
     """which saved agent"""
     shield_steer: bool | None = None
     """with a --shield run: steer refused forward commands round the obstacle, or not (--no-shield-steer); default: as the run trained (runs from before the option turned on the spot)"""
+    obs: str | None = None
+    """score it on another depth observation than it trained on (zero-shot), e.g. pred-depth for an agent trained on true-depth; default: as trained"""
+    depth_checkpoint: str | None = None
+    """with --obs pred-depth or fused-depth: the depth model (a file or a shipped model's name)"""
 
 
 class SB3Policy:
@@ -79,11 +83,16 @@ def load_agent(run: str | Path, which: str = "final"):
 
 
 def evaluate_agent(
-    run: str | Path, cfg: EvalConfig, which: str = "final", shield_steer: bool | None = None
+    run: str | Path,
+    cfg: EvalConfig,
+    which: str = "final",
+    shield_steer: bool | None = None,
+    on: dict | None = None,
 ) -> dict:
     """Score the agent of ``run`` on ``cfg``'s episodes; writes the results to ``cfg.out``
     (default ``RUN/eval_seed{seed}``). ``shield_steer`` overrides the run's (None: as
-    trained)."""
+    trained); ``on`` changes its observation (``{"obs": "pred-depth", "depth_checkpoint":
+    "indoor"}``: zero-shot on another depth of the same image shape)."""
     import torch
 
     from agents.evaluation import run_episodes, write_results
@@ -92,6 +101,8 @@ def evaluate_agent(
     model, obs = load_agent(run, which)
     if shield_steer is not None:
         obs = replace(obs, shield_steer=shield_steer)
+    if on:
+        obs = zero_shot(obs, on)
     out = Path(cfg.out) if cfg.out else Path(run) / f"eval_seed{cfg.seed}"
     try:  # before the episodes: their results must have somewhere to go
         check_writable(out)
@@ -117,6 +128,18 @@ def evaluate_agent(
     return result
 
 
+def zero_shot(trained: ObsConfig, on: dict) -> ObsConfig:
+    """``trained`` with the observation ``on`` asks for, refused where the policy could not
+    read it (an image of another kind)."""
+    obs = replace(trained, **{k: v for k, v in on.items() if v is not None})
+    if obs.image_key != trained.image_key:
+        raise UserError(
+            f"the agent trained on {trained.obs} (its image: {trained.image_key}); --obs "
+            f"{obs.obs} gives a {obs.image_key} image it cannot read: choose a depth kind"
+        )
+    return obs
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from simdepth.options import add_dataclass_arguments
 
@@ -130,7 +153,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = dataclass_from_args(EvalConfig, args)
     if cfg.episodes < 1:
         raise UserError("--episodes must be at least 1")
-    result = evaluate_agent(args.agent, cfg, args.which, args.shield_steer)
+    on = {"obs": args.obs, "depth_checkpoint": args.depth_checkpoint}
+    if args.depth_checkpoint and not args.obs:
+        raise UserError("--depth-checkpoint goes with --obs pred-depth or fused-depth")
+    result = evaluate_agent(args.agent, cfg, args.which, args.shield_steer, on)
     print(json.dumps(result["summary"]))
     print(f"results written to {Path(result['out']) / 'results.md'}", file=sys.stderr)
     return 0

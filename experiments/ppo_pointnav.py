@@ -86,15 +86,18 @@ def train(folder: Path, condition: str, seed: int, args) -> None:
     run(cmd)
 
 
-def evaluate(folder: Path, steps: int, args) -> dict:
+def evaluate(folder: Path, steps: int, args, on_predicted: bool = False) -> dict:
     """The summary of the agent trained for ``steps`` on the fixed evaluation episodes (kept
-    in ``folder/eval{episodes}_step{steps}``)."""
-    out = folder / f"eval{args.episodes}_step{steps}"
+    in ``folder/eval{episodes}_step{steps}``); ``on_predicted``: driven zero-shot on the
+    predicted depth of the world's shipped model instead of the depth it trained on."""
+    out = folder / f"eval{args.episodes}_step{steps}{'_on_predicted' if on_predicted else ''}"
     done = out / "results.json"
     if not done.is_file():
         cmd = [*SIMDEPTH, "eval-agent", "--agent", str(folder), "--episodes", str(args.episodes),
                "--seed", str(args.seed), "--eval-scene-seeds", args.scene_seeds,
                "--video-episodes", "0", "--out", str(out)]  # fmt: skip
+        if on_predicted:
+            cmd += condition_args("predicted", args.env_id)
         if not args.progress:
             cmd.append("--no-progress")
         run(cmd)
@@ -171,6 +174,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/ppo_pointnav"), help="output folder")
     p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
+    p.add_argument("--zero-shot", action="store_true",
+                   help="also drive each agent not trained on predicted depth on it")  # fmt: skip
     p.add_argument("--report", action="store_true",
                    help="train nothing: the tables and curves of the runs already trained")  # fmt: skip
     args = p.parse_args(argv)
@@ -195,6 +200,9 @@ def main(argv=None) -> int:
             runs.append({"condition": cond, "seed": seed, "run": str(folder),
                          "steps": summary["steps"], "minutes": summary["seconds"] / 60,
                          "eval": evaluate(folder, summary["steps"], args), "curves": curves(folder)})  # fmt: skip
+            if args.zero_shot and cond != "predicted":
+                runs.append({**runs[-1], "condition": f"{cond} → predicted (zero-shot)",
+                             "eval": evaluate(folder, summary["steps"], args, on_predicted=True)})  # fmt: skip
     if not runs:
         raise SystemExit(f"no trained runs in {args.out}")
     from depth.figures import write_png

@@ -10,6 +10,7 @@ import os
 import re
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -26,6 +27,7 @@ from agents.observations import OBS_KINDS, PRED_KINDS, ObsConfig
 from agents.train_agent import AgentConfig, train_agent
 from depth.checkpoint import save_checkpoint
 from depth.networks import build_depth_net
+from simdepth.errors import UserError
 
 ROOT = Path(__file__).resolve().parents[2]
 #: One PPO run per kind but the stereo ones, whose training environments tests/envs/test_stereo.py
@@ -158,6 +160,24 @@ def test_eval_agent_matches_a_hand_run(runs, tmp_path):
     assert ok and frame.shape[0] == 3 * H  # RGB | seen depth | true depth, stacked
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == result["video"]["frames"]
     cap.release()
+
+
+def test_eval_agent_zero_shot_on_predicted_depth(runs, depth_ckpt, tmp_path):
+    """An agent trained on exact depth driven on predicted depth: the episodes it meets are
+    the trained run's, the depth it sees is the network's."""
+    cfg = EvalConfig(episodes=1, seed=7, eval_scene_seeds="100", out=str(tmp_path),
+                     video_episodes=0, progress=False)  # fmt: skip
+    on = {"obs": "pred-depth", "depth_checkpoint": str(depth_ckpt)}
+    result = evaluate_agent(runs["true-depth"], cfg, on=on)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved["about"]["obs"]["obs"] == "pred-depth"
+    assert result["summary"]["episodes"] == 1
+    exact = evaluate_agent(runs["true-depth"], replace(cfg, out=str(tmp_path / "exact")))
+    assert exact["episodes"][0]["seed"] == result["episodes"][0]["seed"]
+    with pytest.raises(UserError, match="cannot read"):
+        evaluate_agent(runs["true-depth"], cfg, on={"obs": "rgb"})
+    with pytest.raises(UserError, match="needs --depth-checkpoint"):
+        evaluate_agent(runs["true-depth"], cfg, on={"obs": "pred-depth"})
 
 
 def test_evaluation_renders_rgb_only_where_something_reads_it():
