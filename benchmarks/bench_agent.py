@@ -47,6 +47,8 @@ class BenchConfig:
     """depth engines of the pred-depth cells, comma-separated"""
     demo: str = ""
     """a demo's timings.json to add to the report"""
+    json: str = ""
+    """also write the table here (JSON)"""
 
 
 def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, engine: str = "torch") -> dict:
@@ -134,6 +136,12 @@ def main(argv: list[str] | None = None) -> int:
             f"| {r['kind']} | {r['engine']} | {r['envs']} | {r['vec']} "
             f"| {r['steps_per_s']:.1f} | {ratio} |"
         )
+    if cfg.json:
+        from simdepth.io import atomic_write_json
+
+        command = "python benchmarks/bench_agent.py " + " ".join(argv or sys.argv[1:])
+        atomic_write_json(cfg.json, {"what": "PPO training steps/s", "command": command.strip(),
+                                     "cpu": cpu_description(), "rows": rows})  # fmt: skip
     if cfg.demo:
         t = json.loads(Path(cfg.demo).read_text())
         print(f"\nDemo wall time by stage ({t['flavour']} run):\n")

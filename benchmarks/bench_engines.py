@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1, help="CPU threads of every engine")
     p.add_argument("--frames", type=int, default=32, help="frames scored for the depth difference")
     p.add_argument("--rounds", type=int, default=7, help="timing rounds (median reported)")
+    p.add_argument("--json", type=Path, default=None, help="also write the table here (JSON)")
     args = p.parse_args(argv)
     import torch
 
@@ -162,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         "| engine | batch 1 ms | × torch | batch 8 ms/image | × torch | depth diff median | p99 |"
     )
     print("|---|---|---|---|---|---|---|")
+    rows = []
     for name in fns:
         b1, b8 = med[(name, 1)], med[(name, 8)]
         m, p99 = diff[name]
@@ -169,6 +171,17 @@ def main(argv: list[str] | None = None) -> int:
             f"| {name} | {b1:.1f} | {base[1] / b1:.2f} | {b8 / 8:.1f} | {base[8] / b8:.2f} "
             f"| {m:.1e} | {p99:.1e} |"
         )
+        rows.append({"engine": name, "batch1_ms": b1, "batch1_x": base[1] / b1,
+                     "batch8_ms_per_image": b8 / 8, "batch8_x": base[8] / b8,
+                     "depth_diff_median": m, "depth_diff_p99": p99})  # fmt: skip
+    if args.json:
+        from simdepth.io import atomic_write_json
+
+        command = "python benchmarks/bench_engines.py " + " ".join(argv or sys.argv[1:])
+        atomic_write_json(args.json, {
+            "what": f"DepthNet {args.model!r} alone at {w}x{h}, {args.threads} thread(s)",
+            "command": command.strip(), "cpu": cpu_description(), "rows": rows,
+        })  # fmt: skip
     return 0
 
 
