@@ -37,6 +37,7 @@ from torch import nn
 from depth.checkpoint import CheckpointMeta, load_checkpoint
 from depth.estimator import DepthEstimator, FastPath
 from depth.networks import build_depth_net, depth_net_from_config
+from depth.networks.spread import spread_weights_
 
 SIZES = ((192, 640), (96, 320))  # (H, W): KITTI training size and a quarter of it
 BATCHES = (1, 8)
@@ -68,35 +69,6 @@ def _peak_growth_mib(fn) -> float:
     before = _status_kib("VmRSS")
     fn()
     return (_status_kib("VmHWM") - before) / 1024.0
-
-
-@torch.no_grad()
-def spread_weights_(net: nn.Module, seed: int = 0) -> nn.Module:
-    """He-normal convolutions, random BN statistics, and disparity heads scaled to a
-    pre-sigmoid spread of ~1.5, so that a random net's depth varies like a trained one's."""
-    g = torch.Generator().manual_seed(seed)
-    for m in net.modules():
-        if isinstance(m, nn.Conv2d):
-            fan_in = m.in_channels * m.kernel_size[0] * m.kernel_size[1]
-            m.weight.copy_(torch.randn(m.weight.shape, generator=g) * (2.0 / fan_in) ** 0.5)
-            if m.bias is not None:
-                m.bias.zero_()
-        elif isinstance(m, nn.BatchNorm2d):
-            m.running_mean.copy_(0.1 * torch.randn(m.running_mean.shape, generator=g))
-            m.running_var.copy_(0.5 + torch.rand(m.running_var.shape, generator=g))
-    heads = [m for m in net.modules() if isinstance(m, nn.Conv2d) and m.out_channels == 1]
-    seen: dict[nn.Module, torch.Tensor] = {}
-    hooks = [
-        h.register_forward_hook(lambda mod, _i, out: seen.__setitem__(mod, out)) for h in heads
-    ]
-    net.eval()(torch.rand(1, 3, 96, 320, generator=g))
-    for h in hooks:
-        h.remove()
-    for head in heads:
-        std, mean = float(seen[head].std()), float(seen[head].mean())
-        head.weight.mul_(1.5 / std)
-        head.bias.fill_(-mean * 1.5 / std)
-    return net
 
 
 @dataclass
@@ -236,7 +208,9 @@ def main() -> None:
         nets = {f"{trained.config.backbone} ({args.checkpoint.name})": trained}
     else:
         torch.manual_seed(0)
-        nets = {b: spread_weights_(build_depth_net(b)) for b in args.backbones}
+        nets = {
+            b: spread_weights_(build_depth_net(b), probe_size=(96, 320)) for b in args.backbones
+        }
     for name, net in nets.items():
         for hw in SIZES:
             for batch in BATCHES:

@@ -8,7 +8,8 @@ import contextlib
 from collections.abc import Iterator
 
 import torch
-from torch import nn
+
+from depth.networks.spread import spread_weights_  # noqa: F401  (used by the tests)
 
 Shapes = dict[str, tuple[int, ...]]
 
@@ -152,39 +153,6 @@ def random_state(shapes: Shapes, seed: int = 0) -> dict[str, torch.Tensor]:
         else:
             out[k] = 0.1 * torch.randn(shape, generator=g)
     return out
-
-
-@torch.no_grad()
-def spread_weights_(net: nn.Module, seed: int = 0) -> nn.Module:
-    """Re-initialise convolutions so that a random DepthNet's disparity spans much of (0, 1)
-    (the default decoder init gives ~0.5 everywhere, which hides numerical differences)."""
-    g = torch.Generator().manual_seed(seed)
-    for m in net.modules():
-        if isinstance(m, nn.Conv2d):
-            fan_in = m.in_channels * m.kernel_size[0] * m.kernel_size[1]
-            m.weight.copy_(torch.randn(m.weight.shape, generator=g) * (2.0 / fan_in) ** 0.5)
-            if m.bias is not None:
-                m.bias.zero_()
-        elif isinstance(m, nn.BatchNorm2d):
-            m.running_mean.copy_(0.1 * torch.randn(m.running_mean.shape, generator=g))
-            m.running_var.copy_(0.5 + torch.rand(m.running_var.shape, generator=g))
-    # Calibrate each disparity head so its pre-sigmoid output has standard deviation ~1.5.
-    heads = [m for m in net.modules() if isinstance(m, nn.Conv2d) and m.out_channels == 1]
-    seen: dict[nn.Module, torch.Tensor] = {}
-    hooks = [
-        h.register_forward_hook(lambda mod, _i, out: seen.__setitem__(mod, out)) for h in heads
-    ]
-    was_training = net.training
-    net.eval()
-    net(torch.rand(1, 3, 64, 96, generator=g))
-    for h in hooks:
-        h.remove()
-    for head in heads:
-        out = seen[head]
-        head.weight.mul_(1.5 / float(out.std()))
-        head.bias.copy_(-float(out.mean()) * 1.5 / float(out.std()))
-    net.train(was_training)
-    return net
 
 
 @contextlib.contextmanager
