@@ -30,8 +30,8 @@ if TYPE_CHECKING:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecEnv
 
+    from agents.agent_config import AgentConfig
     from agents.observations import ObsConfig
-    from agents.train_agent import AgentConfig
 
 PROGRESS_KEYS = ("num_timesteps", "_n_updates", "_episode_num")
 """The plain JSON numbers of a saved agent that resume carries over."""

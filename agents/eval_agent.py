@@ -63,7 +63,7 @@ def load_agent(run: str | Path, which: str = "final"):
     describes, with the tensors of its agent file (nothing in the file is unpickled:
     :mod:`agents.agent_io`)."""
     from agents.agent_io import load_into, new_model, policy_spaces_env
-    from agents.train_agent import AgentConfig
+    from agents.agent_config import AgentConfig
 
     run = Path(run)
     config = run / "config.json"

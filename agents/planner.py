@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from agents.baseline import GapFollower, GapFollowerConfig
+from agents.gap_follower import GapFollower, GapFollowerConfig
 
 #: The step check measures clearance to obstacle points on a grid this many times finer than
 #: the map (a map cell stands for a surface anywhere in it; a fine cell to a quarter of that).

@@ -286,7 +286,7 @@ def load_checkpoint(
     Never runs code from the file (``weights_only=True``); ``map_location`` is always passed,
     so CUDA-saved files load on a CPU-only machine. ``path`` may also be the name of a
     shipped model (``depth.pretrained``), whose file is checked first."""
-    from depth.pretrained import resolve
+    from depth.registry import resolve
 
     p = resolve(path)
     raw = read_weights_file(p, map_location)

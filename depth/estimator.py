@@ -203,9 +203,9 @@ class DepthEstimator:
     def from_pretrained(
         cls, name: str, device: str | torch.device = "cpu", **kwargs
     ) -> DepthEstimator:
-        """A depth model shipped with simdepth, by name (``depth.pretrained.known_models()``
+        """A depth model shipped with simdepth, by name (``depth.registry.known_models()``
         lists them); the keyword arguments are ``from_checkpoint``'s."""
-        from depth.pretrained import model_path
+        from depth.registry import model_path
 
         return cls.from_checkpoint(model_path(name), device, **kwargs)
 

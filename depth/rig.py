@@ -523,7 +523,7 @@ def checkpoint_rig(path: Path, extra: Mapping[str, Any]) -> Rig | None:
             return Rig.from_dict(raw)
         except RigError:
             raw = None  # a malformed entry in the file: the manifest's, if any, stands instead
-    from depth.pretrained import MANIFEST
+    from depth.registry import MANIFEST
 
     manifest = Path(path).parent / MANIFEST
     if not manifest.is_file():

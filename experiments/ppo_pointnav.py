@@ -157,7 +157,13 @@ def tables(runs: list[dict]) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env-id", default="SimDepth/PointNav-Indoor-v0", help="environment id")
-    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), choices=list(CONDITIONS))
+    p.add_argument(
+        "--conditions",
+        nargs="+",
+        default=["exact", "no depth"],
+        choices=list(CONDITIONS),
+        help="exact and no depth by default; predicted: the shipped model of the world",
+    )
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     p.add_argument("--steps", type=int, default=None,
                    help="environment steps per agent (default 100000; 128 with --quick)")  # fmt: skip

@@ -29,7 +29,7 @@ def model_dir(tmp_path, monkeypatch):
     save_checkpoint(run, net, height=64, width=96, use_stereo=True, max_depth=80.0,
                     extra={"step": 7, "val": {"abs_rel": 0.5}})  # fmt: skip
     d = tmp_path / "models"
-    monkeypatch.setattr(P, "MODEL_DIR", d)
+    monkeypatch.setenv("SIMDEPTH_MODEL_DIR", str(d))
     P.export_model(run, "tiny", description="a test model")
     return d
 

@@ -1,6 +1,6 @@
 """The layers of the code base: ``simdepth`` (base) <- ``depth`` <- ``envs`` <- ``agents`` <-
 ``experiments``, ``benchmarks``. A module imports only from its own layer and those below it,
-at module level or inside a function."""
+at module level or inside a function; and no import cycle within a package."""
 
 import ast
 import subprocess
@@ -61,3 +61,83 @@ def test_the_base_package_loads_without_torch():
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True
     )
     assert out.stdout.strip() == "False", out.stderr
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph(root: Path = ROOT, packages=LAYERS) -> dict[str, set[str]]:
+    """Which project modules each project module imports, at module level, inside functions
+    or under ``TYPE_CHECKING`` alike; ``from pkg import name`` counts as importing the
+    submodule ``pkg.name`` where there is one, else ``pkg`` itself."""
+    files = {_module_name(p, root): p for pkg in packages for p in (root / pkg).rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for mod, path in files.items():
+        here = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
+        edges = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                edges |= {a.name for a in node.names if a.name in files}
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    prefix = here[: len(here) - node.level + 1]
+                    base = ".".join(prefix + ([node.module] if node.module else []))
+                for a in node.names:
+                    sub = f"{base}.{a.name}"
+                    edges |= {sub} if sub in files else ({base} if base in files else set())
+        graph[mod] = edges - {mod}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_no_import_cycles_within_the_packages():
+    cycles = import_cycles(import_graph())
+    assert not cycles, "import cycles (function-level imports included):\n" + "\n".join(
+        " <-> ".join(c) for c in cycles
+    )
+
+
+def test_the_cycle_check_sees_a_function_level_cycle(tmp_path):
+    pkg = tmp_path / "agents"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from agents.b import g\n\ndef f():\n    return g()\n")
+    (pkg / "b.py").write_text("def g():\n    from agents import a  # hidden in a function\n")
+    (pkg / "c.py").write_text("from . import a\n")
+    graph = import_graph(tmp_path, ["agents"])
+    assert graph["agents.c"] == {"agents.a"}  # relative imports resolve
+    assert import_cycles(graph) == [["agents.a", "agents.b"]]
