@@ -62,8 +62,8 @@ def load_agent(run: str | Path, which: str = "final"):
     """``(model, obs_config)`` of a ``train-agent`` run folder: the network its config.json
     describes, with the tensors of its agent file (nothing in the file is unpickled:
     :mod:`agents.agent_io`)."""
-    from agents.agent_io import load_into, new_model, policy_spaces_env
     from agents.agent_config import AgentConfig
+    from agents.agent_io import load_into, new_model, policy_spaces_env
 
     run = Path(run)
     config = run / "config.json"
