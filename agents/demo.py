@@ -125,48 +125,74 @@ def training_took(trained: dict) -> str:
     return f"{took}, reused from {trained['reused']}" if trained.get("reused") else took
 
 
+@dataclass
+class DemoRun:
+    """What the demo's stages share: its config and budget, the report's lines, and the
+    timings and results the stages add."""
+
+    cfg: DemoConfig
+    budget: Budget
+    out: Path
+    lines: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    results: dict[str, dict] = field(default_factory=dict)
+    depth_results: dict[str, dict] = field(default_factory=dict)
+
+    @property
+    def flavour(self) -> str:
+        return "quick" if self.cfg.quick else "full"
+
+    @property
+    def minutes(self) -> float:
+        return self.budget.depth_minutes if self.cfg.quick else self.cfg.depth_minutes
+
+    def rel(self, path: Path) -> str:
+        return _rel(path, self.out)
+
+
 def run_demo(cfg: DemoConfig) -> Path:
-    import torch
+    """Every stage of the demo in turn; returns the report's path."""
+    run = DemoRun(cfg, QUICK if cfg.quick else FULL, Path(cfg.out))
+    run.out.mkdir(parents=True, exist_ok=True)
+    _introduce(run)
+    gcfg, data, ds = _generate_data(run)
+    ckpt = _train_depth(run, data)
+    protocol, cols = _evaluate_depth(run, ckpt, data, ds)
+    shipped = _evaluate_shipped(run, gcfg, protocol, cols)
+    rows, nav, episodes = _navigate(run, ckpt, shipped)
+    ppo_note = _ppo(run, ckpt, nav, episodes, rows) if cfg.ppo else []
+    return _write_report(run, rows, ppo_note)
 
-    from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
-    from agents.observations import ObsConfig
-    from depth.estimator import DepthEstimator
-    from depth.eval_depth import checkpoint_info
-    from depth.eval_report import write_report
-    from depth.evaluation import evaluate, sim_samples
-    from depth.protocols import get_protocol
-    from depth.readers.sim import SimDataset
-    from depth.train import TrainConfig, train
-    from envs.generate import GenerateConfig, generate
-    from envs.show import contact_sheet
-    from simdepth.io import atomic_write_json, atomic_write_png, atomic_write_text, markdown_table
 
-    b = QUICK if cfg.quick else FULL
-    results_extra: dict[str, dict] = {}
-    minutes = b.depth_minutes if cfg.quick else cfg.depth_minutes
-    flavour = "quick" if cfg.quick else "full"
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = {}
-    lines = [
+def _introduce(run: DemoRun) -> None:
+    quick = run.cfg.quick
+    run.lines += [
         "# simdepth demo report",
         "",
-        f"{'Quick' if cfg.quick else 'Full'} run (`simdepth demo{' --quick' if cfg.quick else ''}`"
-        f", seed {cfg.seed}): an indoor dataset rendered with exact depth, BDEdepth trained "
-        f"on it for {minutes:g} min on this CPU, scored against the exact depth, then the "
+        f"{'Quick' if quick else 'Full'} run (`simdepth demo{' --quick' if quick else ''}`"
+        f", seed {run.cfg.seed}): an indoor dataset rendered with exact depth, BDEdepth trained "
+        f"on it for {run.minutes:g} min on this CPU, scored against the exact depth, then the "
         "navigation environment driven on the predicted depth.",
         "",
     ]
-    if cfg.quick:
-        lines += [
+    if quick:
+        run.lines += [
             "> `--quick` uses tiny budgets to show every stage working; its numbers mean "
             "little. Run `simdepth demo` for the full version.",
             "",
         ]
 
-    # -- 1. data
+
+def _generate_data(run: DemoRun):
+    """Stage 1: the indoor dataset (reused from an earlier demo run with the same config)."""
+    from depth.readers.sim import SimDataset
+    from envs.generate import GenerateConfig, generate
+    from envs.show import contact_sheet
+    from simdepth.io import atomic_write_png
+
     t0 = _stage("generate indoor dataset")
-    data = out / "data" / f"indoor_{flavour}"
+    b, cfg = run.budget, run.cfg
+    data = run.out / "data" / f"indoor_{run.flavour}"
     gcfg = GenerateConfig(
         scene="indoor",
         sequences=b.sequences,
@@ -183,24 +209,25 @@ def run_demo(cfg: DemoConfig) -> Path:
     except ValueError:  # rendered with another config: start afresh
         generate(gcfg, data, workers=cfg.workers, overwrite=True)
     ds = SimDataset(data)
-    sheet = contact_sheet(ds, frames=3)
-    atomic_write_png(out / "contact_sheet.png", sheet, compression=6)
-    timings["generate"] = time.perf_counter() - t0
-    lines += [
+    atomic_write_png(run.out / "contact_sheet.png", contact_sheet(ds, frames=3), compression=6)
+    run.timings["generate"] = time.perf_counter() - t0
+    run.lines += [
         "## Dataset",
         "",
         f"{gcfg.sequences} stereo sequences x {gcfg.frames} frames at {gcfg.width}x"
-        f"{gcfg.height} (`{_rel(data, out)}`; splits: {len(ds.split('train'))} train, "
+        f"{gcfg.height} (`{run.rel(data)}`; splits: {len(ds.split('train'))} train, "
         f"{len(ds.split('val'))} val, {len(ds.split('test'))} test images). RGB | exact depth:",
         "",
         "![contact sheet](contact_sheet.png)",
         "",
     ]
+    return gcfg, data, ds
 
-    # -- 2. depth training
-    t0 = _stage(f"train BDEdepth (MS) for {minutes:g} min")
-    run_dir = out / f"depth_{flavour}"
-    tcfg = TrainConfig(
+
+def _train_config(run: DemoRun, data: Path, run_dir: Path):
+    from depth.train import TrainConfig
+
+    return TrainConfig(
         data=str(data),
         out=str(run_dir),
         mode="MS",
@@ -208,13 +235,13 @@ def run_demo(cfg: DemoConfig) -> Path:
         height=SIZE[0],
         width=SIZE[1],
         max_steps=100_000,
-        time_budget_min=minutes,
+        time_budget_min=run.minutes,
         batch_size=4,
         precision="auto",  # bf16 where the CPU has it natively, else float32
         workers=0,
-        val_images=8 if cfg.quick else 20,
+        val_images=8 if run.cfg.quick else 20,
         checkpoint_every=100,
-        seed=cfg.seed,
+        seed=run.cfg.seed,
         # Indoor range (the released NYUv2 setting caps at 10 m). A min depth of 0.5 m, not
         # 0.1, puts the untrained network's output (sigmoid 0.5 -> about 1 m instead of
         # 0.2 m) near the rooms' depths, so that minutes of training start from the right
@@ -225,22 +252,31 @@ def run_demo(cfg: DemoConfig) -> Path:
         # ten times slower (docs/benchmarks.md, depth inference).
         threads=1,
     )
+
+
+def _train_depth(run: DemoRun, data: Path) -> Path:
+    """Stage 2: BDEdepth MS on the dataset for the budget (reused when already trained)."""
+    from depth.train import train
+
+    minutes = run.minutes
+    t0 = _stage(f"train BDEdepth (MS) for {minutes:g} min")
+    run_dir = run.out / f"depth_{run.flavour}"
+    tcfg = _train_config(run, data, run_dir)
     trained = reused_training(run_dir)
     if trained is not None:
         print(f"reusing the trained model in {run_dir}", file=sys.stderr)
     else:
         shutil.rmtree(run_dir, ignore_errors=True)
         trained = train(tcfg)
-    ckpt = run_dir / "best.pth"
-    timings["train depth"] = time.perf_counter() - t0
+    run.timings["train depth"] = time.perf_counter() - t0
     val = trained["val"] or {}
-    took = training_took(trained)
-    lines += [
+    run.lines += [
         "## Depth training",
         "",
         f"BDEdepth (ResNet18, grid decoder, full-scale branch, RC + SP + self-distillation), "
         f"MS mode (video + stereo pairs: metric scale), {SIZE[1]}x{SIZE[0]}, batch 4, "
-        f"{tcfg.precision} on the CPU, depth range {tcfg.min_depth:g}-{tcfg.max_depth:g} m, {trained['step']} steps {took} "
+        f"{tcfg.precision} on the CPU, depth range {tcfg.min_depth:g}-{tcfg.max_depth:g} m, "
+        f"{trained['step']} steps {training_took(trained)} "
         f"(`simdepth train-depth --data {data} --mode MS --height {SIZE[0]} --width {SIZE[1]} "
         f"--time-budget-min {minutes:g} ...`). Last validation on the val split: abs_rel "
         f"{val.get('abs_rel', float('nan')):.3f}, δ<1.25 {val.get('delta1', float('nan')):.3f}. "
@@ -249,16 +285,18 @@ def run_demo(cfg: DemoConfig) -> Path:
         "navigation rows below show what depth this poor costs a robot.",
         "",
     ]
+    return run_dir / "best.pth"
 
-    # -- 3. depth evaluation against the exact depth
-    t0 = _stage("evaluate depth against the exact depth")
-    est = DepthEstimator.from_checkpoint(ckpt, engine=cfg.engine)
-    protocol = get_protocol("sim", "indoor")
-    config = protocol.metric_config("MS")
+
+def _scored(est, ds, data: Path, protocol, config, folder: Path, ckpt) -> dict:
+    """``est`` against the exact depth of ``ds``'s test split, its report in ``folder``."""
+    from depth.eval_depth import checkpoint_info
+    from depth.eval_report import write_report
+    from depth.evaluation import evaluate, sim_samples
+
     entries = ds.split("test")
-    samples = sim_samples(ds, entries)
     evaluation = evaluate(
-        samples,
+        sim_samples(ds, entries),
         lambda image: est.predict(image)[0],
         protocol,
         config,
@@ -266,100 +304,109 @@ def run_demo(cfg: DemoConfig) -> Path:
         n_examples=3,
         total=len(entries),
     )
-    eval_dir = out / "eval_depth"
-    report = write_report(
-        eval_dir,
-        evaluation,
-        {
-            "checkpoint": checkpoint_info(ckpt, est),
-            "eval": {"data": str(data), "split": "test", "input_size": list(est.input_size)},
-        },
-    )
+    about = {
+        "checkpoint": checkpoint_info(ckpt, est),
+        "eval": {"data": str(data), "split": "test", "input_size": list(est.input_size)},
+    }
+    return write_report(folder, evaluation, about)
+
+
+def _evaluate_depth(run: DemoRun, ckpt: Path, data: Path, ds):
+    """Stage 3: the demo's model against the exact depth of the test split."""
+    from depth.estimator import DepthEstimator
+    from depth.protocols import get_protocol
+    from simdepth.io import markdown_table
+
+    t0 = _stage("evaluate depth against the exact depth")
+    est = DepthEstimator.from_checkpoint(ckpt, engine=run.cfg.engine)
+    protocol = get_protocol("sim", "indoor")
+    eval_dir = run.out / "eval_depth"
+    report = _scored(est, ds, data, protocol, protocol.metric_config("MS"), eval_dir, ckpt)
     m = report["metrics"]
-    timings["eval depth"] = time.perf_counter() - t0
+    run.depth_results["depth"] = m
+    run.timings["eval depth"] = time.perf_counter() - t0
     cols = list(report["protocol"]["columns"])
-    lines += [
+    where = run.rel(eval_dir)
+    run.lines += [
         "## Depth against the exact depth",
         "",
         f"{report['n_images']} test images (unseen scenes), metric scale (no median scaling), "
         f"protocol `{protocol.name}` (`simdepth eval-depth --checkpoint {ckpt} --data {data} "
-        f"--protocol sim --out {eval_dir}`; full report: "
-        f"[{_rel(eval_dir, out)}/report.md]({_rel(eval_dir, out)}/report.md)).",
+        f"--protocol sim --out {eval_dir}`; full report: [{where}/report.md]({where}/report.md)).",
         "",
         *markdown_table(cols, [[f"{m[c]:.3f}" for c in cols]]),
         "",
         "RGB | true depth | predicted depth | error:",
         "",
-        f"![examples]({_rel(eval_dir, out)}/examples.png)",
+        f"![examples]({where}/examples.png)",
         "",
-        f"![abs_rel against distance]({_rel(eval_dir, out)}/abs_rel_vs_distance.png)",
+        f"![abs_rel against distance]({where}/abs_rel_vs_distance.png)",
         "",
     ]
+    return protocol, cols
 
-    # -- 3b. the shipped indoor model on unseen frames at its input size
-    shipped = _shipped_model(cfg.engine)
-    if shipped is not None:
-        from depth.pretrained import model_path
 
-        t0 = _stage(f"evaluate the shipped model {SHIPPED!r}")
-        h, w = shipped.input_size
-        sdata = out / "data" / f"indoor_{flavour}_{w}x{h}"
-        scfg = replace(gcfg, sequences=2, val_sequences=0, test_sequences=1, height=h, width=w,
-                       frames=min(gcfg.frames, 24), seed=cfg.seed + 500)  # fmt: skip
-        try:
-            generate(scfg, sdata, workers=cfg.workers, resume=(sdata / "manifest.json").exists())
-        except ValueError:
-            generate(scfg, sdata, workers=cfg.workers, overwrite=True)
-        sds = SimDataset(sdata)
-        sentries = sds.split("test")
-        sevaluation = evaluate(
-            sim_samples(sds, sentries),
-            lambda image: shipped.predict(image)[0],
-            protocol,
-            protocol.metric_config("MS" if shipped.scale == "metric" else "M"),
-            input_size=shipped.input_size,
-            n_examples=3,
-            total=len(sentries),
-        )  # fmt: skip
-        sdir = out / "eval_shipped"
-        sreport = write_report(
-            sdir,
-            sevaluation,
-            {"checkpoint": checkpoint_info(model_path(SHIPPED), shipped),
-             "eval": {"data": str(sdata), "split": "test", "input_size": list(shipped.input_size)}},
-        )  # fmt: skip
-        sm = sreport["metrics"]
-        timings["eval shipped model"] = time.perf_counter() - t0
-        lines += [
-            f"## The shipped model `{SHIPPED}` against the exact depth",
-            "",
-            f"The indoor model that comes with simdepth (docs/models.md; "
-            f"`DepthEstimator.from_pretrained('{SHIPPED}')`), on {sreport['n_images']} frames of "
-            f"an unseen indoor world rendered at its input size, {w}x{h} (`{_rel(sdata, out)}`), "
-            f"{'metric scale' if shipped.scale == 'metric' else 'median scaling'} "
-            f"(full report: [{_rel(sdir, out)}/report.md]({_rel(sdir, out)}/report.md)).",
-            "",
-            *markdown_table(cols, [[f"{sm[c]:.3f}" for c in cols]]),
-            "",
-            "RGB | true depth | the shipped model's depth | error:",
-            "",
-            f"![shipped model examples]({_rel(sdir, out)}/examples.png)",
-            "",
-        ]
-        results_extra["shipped depth"] = sm
+def _evaluate_shipped(run: DemoRun, gcfg, protocol, cols):
+    """Stage 3b: the shipped indoor model on an unseen world at its input size; its
+    estimator, or None where none is shipped."""
+    from depth.pretrained import model_path
+    from depth.readers.sim import SimDataset
+    from envs.generate import generate
+    from simdepth.io import markdown_table
 
-    # -- 4. navigation: the baseline on true and on predicted depth
+    shipped = _shipped_model(run.cfg.engine)
+    if shipped is None:
+        return None
+    t0 = _stage(f"evaluate the shipped model {SHIPPED!r}")
+    cfg = run.cfg
+    h, w = shipped.input_size
+    sdata = run.out / "data" / f"indoor_{run.flavour}_{w}x{h}"
+    scfg = replace(gcfg, sequences=2, val_sequences=0, test_sequences=1, height=h, width=w,
+                   frames=min(gcfg.frames, 24), seed=cfg.seed + 500)  # fmt: skip
+    try:
+        generate(scfg, sdata, workers=cfg.workers, resume=(sdata / "manifest.json").exists())
+    except ValueError:
+        generate(scfg, sdata, workers=cfg.workers, overwrite=True)
+    config = protocol.metric_config("MS" if shipped.scale == "metric" else "M")
+    sdir = run.out / "eval_shipped"
+    sreport = _scored(shipped, SimDataset(sdata), sdata, protocol, config, sdir,
+                      model_path(SHIPPED))  # fmt: skip
+    sm = sreport["metrics"]
+    run.timings["eval shipped model"] = time.perf_counter() - t0
+    run.lines += [
+        f"## The shipped model `{SHIPPED}` against the exact depth",
+        "",
+        f"The indoor model that comes with simdepth (docs/models.md; "
+        f"`DepthEstimator.from_pretrained('{SHIPPED}')`), on {sreport['n_images']} frames of "
+        f"an unseen indoor world rendered at its input size, {w}x{h} (`{run.rel(sdata)}`), "
+        f"{'metric scale' if shipped.scale == 'metric' else 'median scaling'} "
+        f"(full report: [{run.rel(sdir)}/report.md]({run.rel(sdir)}/report.md)).",
+        "",
+        *markdown_table(cols, [[f"{sm[c]:.3f}" for c in cols]]),
+        "",
+        "RGB | true depth | the shipped model's depth | error:",
+        "",
+        f"![shipped model examples]({run.rel(sdir)}/examples.png)",
+        "",
+    ]
+    run.depth_results["shipped depth"] = sm
+    return shipped
+
+
+def _navigate(run: DemoRun, ckpt: Path, shipped):
+    """Stage 4: the mapping planner and the gap follower on true, shipped-predicted, the
+    demo's own predicted and no depth, the same episodes."""
+    import torch
+
+    from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
+    from agents.observations import ObsConfig
+    from agents.planner import NOT_EXACT, PlannerConfig
+
     torch.set_num_threads(1)  # rendering and torch threads fight otherwise
-    nav = dict(
-        env_id="SimDepth/PointNav-Indoor-v0",
-        height=SIZE[0],
-        width=SIZE[1],
-        max_episode_steps=b.max_episode_steps,
-        depth_engine=cfg.engine,
-    )
-    episodes = dict(episodes=b.episodes, seed=1000 + cfg.seed, eval_scene_seeds="100-107")
-    rows = []
-    results: dict[str, dict] = {}
+    b = run.budget
+    nav = dict(env_id="SimDepth/PointNav-Indoor-v0", height=SIZE[0], width=SIZE[1],
+               max_episode_steps=b.max_episode_steps, depth_engine=run.cfg.engine)  # fmt: skip
+    episodes = dict(episodes=b.episodes, seed=1000 + run.cfg.seed, eval_scene_seeds="100-107")
     # (folder and results key, table row, observation); the shipped model's row runs the
     # camera at the model's input size, the others at the demo's.
     nav_rows = [("true-depth", "true depth", ObsConfig(obs="true-depth", **nav))]
@@ -371,13 +418,12 @@ def run_demo(cfg: DemoConfig) -> Path:
             ObsConfig(obs="pred-depth", depth_checkpoint=SHIPPED, **size),
         ))  # fmt: skip
     nav_rows += [
-        ("pred-depth", f"the demo's {minutes:g}-minute model",
+        ("pred-depth", f"the demo's {run.minutes:g}-minute model",
          ObsConfig(obs="pred-depth", depth_checkpoint=str(ckpt), **nav)),
         ("no-depth", "no depth (every pixel dropped)",
          ObsConfig(obs="noisy-depth", noise_missing=1.0, **nav)),
     ]  # fmt: skip
-    from agents.planner import NOT_EXACT, PlannerConfig
-
+    rows = []
     for policy, name in (("planner", "mapping planner"), ("gap", "gap-following baseline")):
         for key, title, ocfg in nav_rows:
             t0 = _stage(f"navigate: {name} on {title}")
@@ -386,63 +432,77 @@ def run_demo(cfg: DemoConfig) -> Path:
             tag = key if policy == "gap" else f"{policy}_{key}"
             video_here = key == "pred-depth" and policy == "gap"
             ecfg = EvalConfig(
-                out=str(out / f"nav_baseline_{tag}"), video_episodes=2 if video_here else 0,
+                out=str(run.out / f"nav_baseline_{tag}"), video_episodes=2 if video_here else 0,
                 **episodes,
             )  # fmt: skip
             res = evaluate_baseline(ocfg, ecfg, GapFollowerConfig(), policy=policy, planner=planner)
-            results[f"baseline {tag}"] = res["summary"]
+            run.results[f"baseline {tag}"] = res["summary"]
             rows.append(_nav_row(f"{name}, {title}", res["summary"]))
-            timings[f"baseline {tag}"] = time.perf_counter() - t0
+            run.timings[f"baseline {tag}"] = time.perf_counter() - t0
+    return rows, nav, episodes
+
+
+def _ppo(run: DemoRun, ckpt: Path, nav: dict, episodes: dict, rows: list) -> list[str]:
+    """Stage 5: a short PPO run on predicted depth, scored on the first episodes; the
+    report's note on it."""
+    from agents.agent_config import AgentConfig
+    from agents.baseline import EvalConfig
+    from agents.eval_agent import evaluate_agent
+    from agents.observations import ObsConfig
+    from agents.train_agent import train_agent
+
+    b = run.budget
+    t0 = _stage(f"PPO on predicted depth, {b.ppo_steps} steps")
+    agent_dir = run.out / f"ppo_pred-depth_{run.flavour}"
+    shutil.rmtree(agent_dir, ignore_errors=True)
+    ocfg = ObsConfig(obs="pred-depth", depth_checkpoint=str(ckpt), **nav)
+    acfg = AgentConfig(
+        out=str(agent_dir),
+        steps=b.ppo_steps,
+        envs=2,
+        # --quick: 128 steps do not pay for starting two environment processes
+        vec="dummy" if run.cfg.quick else "auto",
+        seed=run.cfg.seed,
+        n_steps=64,
+        batch_size=64,
+        eval_every=0,
+        checkpoint_every=1024,
+    )
+    summary = train_agent(ocfg, acfg)
+    run.timings["ppo train"] = time.perf_counter() - t0
+    t0 = _stage("PPO: evaluate on the fixed episodes")
+    ppo_episodes = {**episodes, "episodes": b.ppo_episodes}
+    res = evaluate_agent(
+        agent_dir, EvalConfig(out=str(agent_dir / "eval"), video_episodes=0, **ppo_episodes)
+    )
+    run.results["ppo pred-depth"] = res["summary"]
+    rows.append(_nav_row(f"PPO, pred-depth, {summary['steps']} steps", res["summary"]))
+    run.timings["ppo eval"] = time.perf_counter() - t0
+    return [
+        f"PPO trained for {summary['steps']} steps ({summary['seconds']:.0f} s, "
+        f"{summary['steps_per_s']:.1f} steps/s, 2 envs): far too little to learn to "
+        "navigate; it is here to show the training path working end to end "
+        f"(`simdepth train-agent --obs pred-depth --depth-checkpoint {ckpt} --steps "
+        f"{b.ppo_steps} --envs 2`). Its first {b.ppo_episodes} episodes are the baseline's first.",
+        "",
+    ]
+
+
+def _write_report(run: DemoRun, rows: list, ppo_note: list[str]) -> Path:
+    """Stage 6: the navigation table, a video frame, the timings; report.md and the JSONs."""
+    import cv2
+
+    from simdepth.io import atomic_write_json, atomic_write_png, atomic_write_text, markdown_table
+
+    b, seed, out = run.budget, 1000 + run.cfg.seed, run.out
     video = out / "nav_baseline_pred-depth" / "episodes.mp4"
-
-    # -- 5. a short PPO run on predicted depth, the same episodes
-    ppo_note = []
-    if cfg.ppo:
-        from agents.eval_agent import evaluate_agent
-        from agents.train_agent import AgentConfig, train_agent
-
-        t0 = _stage(f"PPO on predicted depth, {b.ppo_steps} steps")
-        agent_dir = out / f"ppo_pred-depth_{flavour}"
-        shutil.rmtree(agent_dir, ignore_errors=True)
-        ocfg = ObsConfig(obs="pred-depth", depth_checkpoint=str(ckpt), **nav)
-        acfg = AgentConfig(
-            out=str(agent_dir),
-            steps=b.ppo_steps,
-            envs=2,
-            # --quick: 128 steps do not pay for starting two environment processes
-            vec="dummy" if cfg.quick else "auto",
-            seed=cfg.seed,
-            n_steps=64,
-            batch_size=64,
-            eval_every=0,
-            checkpoint_every=1024,
-        )
-        summary = train_agent(ocfg, acfg)
-        timings["ppo train"] = time.perf_counter() - t0
-        t0 = _stage("PPO: evaluate on the fixed episodes")
-        ppo_episodes = {**episodes, "episodes": b.ppo_episodes}
-        res = evaluate_agent(
-            agent_dir, EvalConfig(out=str(agent_dir / "eval"), video_episodes=0, **ppo_episodes)
-        )
-        results["ppo pred-depth"] = res["summary"]
-        rows.append(_nav_row(f"PPO, pred-depth, {summary['steps']} steps", res["summary"]))
-        timings["ppo eval"] = time.perf_counter() - t0
-        ppo_note = [
-            f"PPO trained for {summary['steps']} steps ({summary['seconds']:.0f} s, "
-            f"{summary['steps_per_s']:.1f} steps/s, 2 envs): far too little to learn to "
-            "navigate; it is here to show the training path working end to end "
-            f"(`simdepth train-agent --obs pred-depth --depth-checkpoint {ckpt} --steps "
-            f"{b.ppo_steps} --envs 2`). Its first {b.ppo_episodes} episodes are the baseline's first.",
-            "",
-        ]
-
-    lines += [
+    run.lines += [
         "## Navigation on predicted depth",
         "",
         f"PointNav indoors (unseen scenes 100-107, {SIZE[1]}x{SIZE[0]} camera, "
-        f"{b.max_episode_steps}-step limit), episodes `reset(seed={1000 + cfg.seed} + i)`, the "
+        f"{b.max_episode_steps}-step limit), episodes `reset(seed={seed} + i)`, the "
         "same for every row (`simdepth baseline --policy planner|gap --obs "
-        f"true-depth|pred-depth --episodes {b.episodes} --seed {1000 + cfg.seed} "
+        f"true-depth|pred-depth --episodes {b.episodes} --seed {seed} "
         f"--max-episode-steps {b.max_episode_steps}`, the planner with `--depth-filter 5 "
         f"--depth-error 0.1` on depth that is not exact; the shipped model: `--obs pred-depth "
         f"--depth-model {SHIPPED}`; no depth: `--obs noisy-depth --noise-missing 1`).",
@@ -450,30 +510,28 @@ def run_demo(cfg: DemoConfig) -> Path:
         *markdown_table(NAV_HEADER, rows),
         "",
         *ppo_note,
-        f"Video ([{_rel(video, out)}]({_rel(video, out)})): the gap follower on predicted depth, "
+        f"Video ([{run.rel(video)}]({run.rel(video)})): the gap follower on predicted depth, "
         "RGB | predicted depth | true depth beside the top-down map (path driven red, "
         "shortest path blue, goal green). First frame:",
         "",
     ]
-    import cv2
-
     cap = cv2.VideoCapture(str(video))
     ok, frame = cap.read()
     cap.release()
     if ok:
         atomic_write_png(out / "video_frame.png", cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
-        lines += ["![video frame](video_frame.png)", ""]
-
-    total = sum(timings.values())
-    stages = [[k, f"{v:.1f}"] for k, v in timings.items()] + [["total", f"{total:.1f}"]]
-    lines += ["## Wall time by stage", "", *markdown_table(["stage", "seconds"], stages), ""]
+        run.lines += ["![video frame](video_frame.png)", ""]
+    total = sum(run.timings.values())
+    stages = [[k, f"{v:.1f}"] for k, v in run.timings.items()] + [["total", f"{total:.1f}"]]
+    run.lines += ["## Wall time by stage", "", *markdown_table(["stage", "seconds"], stages), ""]
     atomic_write_json(
         out / "timings.json",
-        {"flavour": flavour, "stages": timings, "total": total, "config": asdict(cfg)},
-    )
-    atomic_write_json(out / "results.json", {"depth": m, **results_extra, "navigation": results})
+        {"flavour": run.flavour, "stages": run.timings, "total": total,
+         "config": asdict(run.cfg)},
+    )  # fmt: skip
+    atomic_write_json(out / "results.json", {**run.depth_results, "navigation": run.results})
     path = out / "report.md"
-    atomic_write_text(path, "\n".join(lines) + "\n")
+    atomic_write_text(path, "\n".join(run.lines) + "\n")
     return path
 
 
