@@ -242,7 +242,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=Path("runs/depth_vs_task"), help="output folder")
     p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
+    p.add_argument("--figure-from", nargs="+", type=Path, default=None, metavar="JSON",
+                   help="run nothing: redraw kept result files into OUT/depth_vs_task.png")  # fmt: skip
     args = p.parse_args(argv)
+    if args.figure_from:
+        figure_from_results(args.figure_from, args.out / "depth_vs_task.png")
+        return 0
     from agents.baseline import POLICIES
 
     unknown = [x for x in args.policies if x not in POLICIES]
@@ -287,6 +292,43 @@ def main(argv=None) -> int:
     write_png(args.out / "depth_vs_task.png", figure(rows, title))
     write_result(args.out, "depth_vs_task", text, {"args": vars_json(args), "rows": rows})
     return 0
+
+
+def family_of(condition: str) -> str:
+    """The series a kept result row's condition belongs to (rows written before the family
+    was recorded)."""
+    for prefix, family in (("exact", "exact"), ("noise", "noise"), ("scale", "scale"),
+                           ("model", "models"), ("stereo", "stereo"), ("fused", "stereo"),
+                           ("no depth", "no depth")):  # fmt: skip
+        if condition.startswith(prefix):
+            return family
+    return condition
+
+
+def figure_from_results(paths: list[Path], out: Path) -> None:
+    """Redraw the figure of each kept result file (``experiments/results/nav_map_*.json``,
+    ``nav_fused.json``'s rows of the same world) beside one another into ``out``."""
+    import numpy as np
+
+    from depth.figures import write_png
+
+    panels = []
+    fused = Path(paths[0]).parent / "nav_fused.json"
+    for path in paths:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+        world = "street" if "street" in Path(path).name else "indoor"
+        rows = [r for r in data["rows"] if r["policy"] == "planner"]
+        if fused.is_file():
+            rows += [{**r, "policy": "planner"} for r in json.loads(fused.read_text())["rows"]
+                     if r["world"] == world]  # fmt: skip
+        for r in rows:
+            r["family"] = r.get("family") or family_of(r["condition"])
+            if r["depth_abs_rel"] is None:
+                r["depth_abs_rel"] = float("nan")
+        order = ["exact", "noise", "scale", "stereo", "models", "no depth"]  # one colour each
+        rows.sort(key=lambda r: order.index(r["family"]) if r["family"] in order else 99)
+        panels.append(figure(rows, f"{world}, {rows[0]['episodes']} episodes"))
+    write_png(out, np.concatenate(panels, axis=0))
 
 
 def replace_args(args: argparse.Namespace, **changes) -> argparse.Namespace:
