@@ -256,3 +256,16 @@ def test_loss_diagnostics_against_the_true_poses(indoor_robot_data, tmp_path, ca
     pose = d["posenet"]
     assert pose["pe_true_pose"] < 0.5 * pose["pe_identity"], pose
     assert "PoseNet: |t|" in capsys.readouterr().out
+
+
+def test_the_depth_vs_task_figure_is_redrawn_from_the_kept_results(tmp_path):
+    import cv2
+
+    from experiments import depth_vs_task, status
+
+    kept = [status.RESULTS / f"nav_map_{w}.json" for w in ("street", "indoor")]
+    assert depth_vs_task.main(["--figure-from", *map(str, kept), "--out", str(tmp_path)]) == 0
+    img = cv2.imread(str(tmp_path / "depth_vs_task.png"))
+    assert img is not None and img.shape[0] > img.shape[1] / 2  # two worlds, stacked
+    assert depth_vs_task.family_of("scale x0.9") == "scale"
+    assert depth_vs_task.family_of("fused indoor") == "stereo"
