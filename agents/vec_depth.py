@@ -13,7 +13,12 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from depth.estimator import DepthEstimator
 from envs.depth_encoding import DepthEncoding
-from envs.wrappers.prediction import DepthPrediction, DepthScale, max_depth_or_env
+from envs.wrappers.prediction import (
+    DepthPrediction,
+    DepthScale,
+    max_depth_or_env,
+    vector_camera_rig,
+)
 from envs.wrappers.truth import need_truth
 
 
@@ -39,6 +44,8 @@ class VecPredictedDepth(VecEnvWrapper):
             estimator, venv.observation_space, scale, mode, encoding, max_depth, depth_error,
             check_aspect, threads=threads,
         )  # fmt: skip
+        # The model's rig against the environments' cameras: warned once, with both rigs.
+        self.prediction.check_camera(vector_camera_rig(venv), "environment camera", 2)
         super().__init__(venv, observation_space=self.prediction.observation_space)
 
     def _truth(self, infos: Sequence[dict], where: str) -> np.ndarray | None:

@@ -288,6 +288,23 @@ def test_the_vector_wrapper_warns_too(street):
     own.close()
 
 
+def test_the_stable_baselines3_vector_wrapper_warns_too(street):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.vec_depth import VecPredictedDepth
+
+    for env_id, warns in (
+        ("SimDepth/PointNav-Indoor-v0", True),
+        ("SimDepth/PointNav-Street-v0", False),
+    ):
+        venv = DummyVecEnv([lambda env_id=env_id: gym.make(env_id, obs_keys=("rgb",))])
+        with warnings.catch_warnings(record=True) as record:
+            warnings.simplefilter("always")
+            VecPredictedDepth(venv, street)
+        assert bool(_rig_warnings(record)) == warns, env_id
+        venv.close()
+
+
 def test_focal_length_rescaling_corrects_the_depth_where_only_the_focal_length_differs(street):
     """A street world from the robot's rig with only the field of view changed (40 -> 30
     deg): the model puts everything 1.36 times too close, and ``rescale_focal`` undoes it.
