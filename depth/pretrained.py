@@ -184,6 +184,15 @@ def add_arguments(p) -> None:
     add_dataclass_arguments(p, ExportModelOptions)
 
 
+def _rig_line(entry: dict) -> str:
+    """The camera rig a manifest entry records, on one line (or why none is recorded)."""
+    if "rig" not in entry:
+        return f"not recorded ({entry.get('rig_unknown', 'unknown')})"
+    from depth.rig import Rig
+
+    return Rig.from_dict(entry["rig"]).describe()
+
+
 def run(args) -> int:
     from simdepth.errors import UserError
 
@@ -197,6 +206,7 @@ def run(args) -> int:
                 f"{name:10s} {e['bytes'] / 2**20:6.1f} MB  {e['scale']:8s} "
                 f"{e['input_size'][0]}x{e['input_size'][1]}  {e.get('description', '')}"
             )
+            print(" " * 12 + "rig: " + _rig_line(e))
         return 0
     if not args.checkpoint or not args.name:
         raise UserError("give --checkpoint and --name (or --list)")
@@ -207,10 +217,8 @@ def run(args) -> int:
     print(f"wrote {out} ({out.stat().st_size / 2**20:.1f} MB); load it as {args.name!r}")
     entry = known_models(model_dir).get(args.name, {})
     if "rig" in entry:
-        from depth.rig import Rig
-
-        rig = Rig.from_dict(entry["rig"])
-        print(f"camera rig it learnt on: {rig.describe()} (from {rig.source})")
+        source = entry["rig"].get("source", "")
+        print(f"camera rig it learnt on: {_rig_line(entry)} (from {source})")
     else:
         print(
             f"no camera rig recorded: {entry.get('rig_unknown', 'unknown')}; the model will not "

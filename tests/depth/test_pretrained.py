@@ -166,7 +166,8 @@ def test_the_command_line_takes_model_names(model_dir, tmp_path, capsys):
     assert main(["predict", str(img), "--model", "nope", "--out", str(out)]) == 2
     assert "unknown depth model 'nope'" in capsys.readouterr().err
     assert main(["export-model", "--list"]) == 0
-    assert "tiny" in capsys.readouterr().out
+    listed = capsys.readouterr().out
+    assert "tiny" in listed and "rig: not recorded (the checkpoint's training config" in listed
     assert json.loads((model_dir / P.MANIFEST).read_text())["models"]["tiny"]["file"] == "tiny.pth"
 
 
