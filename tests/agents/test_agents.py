@@ -299,31 +299,53 @@ def test_train_agent_resume_refuses_other_folders_and_changed_options(tmp_path, 
     check_agent_folder(run, portable(rel), cfg, resume=True)
 
 
-def test_sigterm_saves_the_agent_and_the_run_resumes(tmp_path, monkeypatch):
+SIGTERM_RUN = """
+import json, os, signal, sys
+from agents import train_agent as ta
+from agents.agent_config import AgentConfig
+from agents.agent_io import read_agent_file
+from agents.observations import ObsConfig
+from simdepth.errors import Interrupted
+
+real, calls = ta.SaveLast._on_step, {"n": 0}
+
+def on_step(self):
+    calls["n"] += 1
+    if calls["n"] == 70:  # in the second rollout, between checkpoints
+        os.kill(os.getpid(), signal.SIGTERM)
+    return real(self)
+
+out, env, ppo = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3])
+obs = ObsConfig(obs="true-depth", **env)
+cfg = AgentConfig(out=out, steps=192, eval_every=0, progress=False, checkpoint_every=10_000, **ppo)
+ta.SaveLast._on_step = on_step
+try:
+    ta.train_agent(obs, cfg)
+    print("not stopped")
+except Interrupted as err:
+    saved = read_agent_file(os.path.join(out, "last.zip"))[0]["num_timesteps"]
+    print(json.dumps({"signum": err.signum, "message": str(err), "saved": saved,
+                      "lock": os.path.exists(os.path.join(out, ".lock"))}))
+ta.SaveLast._on_step = real
+print(json.dumps({"resumed": ta.train_agent(obs, cfg, resume=True)["steps"]}))
+"""
+
+
+def test_sigterm_saves_the_agent_and_the_run_resumes(tmp_path):
+    """In a process of its own: the signal is the whole process's, and a test worker that
+    other tests shared (native libraries loaded, threads started) is not what a user runs."""
     import signal
 
-    from agents import train_agent as ta
-    from agents.agent_io import read_agent_file
-    from simdepth.errors import Interrupted
-
-    real, calls = ta.SaveLast._on_step, {"n": 0}
-
-    def on_step(self):
-        calls["n"] += 1
-        if calls["n"] == 70:  # in the second rollout, between checkpoints
-            os.kill(os.getpid(), signal.SIGTERM)
-        return real(self)
-
-    monkeypatch.setattr(ta.SaveLast, "_on_step", on_step)
-    cfg = AgentConfig(out=str(tmp_path / "run"), steps=192, eval_every=0, progress=False,
-                      checkpoint_every=10_000, **TINY_PPO)  # fmt: skip
-    with pytest.raises(Interrupted, match="stopped by SIGTERM") as stopped:
-        train_agent(_obs("true-depth"), cfg)
-    assert stopped.value.signum == signal.SIGTERM
-    saved = read_agent_file(tmp_path / "run" / "last.zip")[0]["num_timesteps"]
-    assert 128 < saved < 192 and not (tmp_path / "run" / ".lock").exists()
-    monkeypatch.undo()
-    assert train_agent(_obs("true-depth"), cfg, resume=True)["steps"] >= 192
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-c", SIGTERM_RUN, str(out), json.dumps(TINY_ENV), json.dumps(TINY_PPO)],
+        capture_output=True, text=True, cwd=ROOT, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    stopped, resumed = (json.loads(line) for line in proc.stdout.strip().splitlines()[-2:])
+    assert stopped["signum"] == signal.SIGTERM and "stopped by SIGTERM" in stopped["message"]
+    assert 128 < stopped["saved"] < 192 and not stopped["lock"]
+    assert resumed["resumed"] >= 192
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
