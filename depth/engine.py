@@ -15,6 +15,8 @@ relative difference above :data:`TOLERANCES` refuses it with the figures
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import hashlib
 import importlib.util
 import json
@@ -100,6 +102,40 @@ def weights_digest(net: nn.Module) -> str:
         h.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
         h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
     return h.hexdigest()
+
+
+class _SignalStack(ctypes.Structure):
+    _fields_ = [
+        ("ss_sp", ctypes.c_void_p),
+        ("ss_flags", ctypes.c_int),
+        ("ss_size", ctypes.c_size_t),
+    ]
+
+
+@contextlib.contextmanager
+def kept_signal_stack():
+    """Restore the calling thread's alternate signal stack (``sigaltstack``) after the block.
+
+    Compiling a model on OpenVINO's CPU plugin registers an alternate signal stack of its own
+    on the calling thread, and a buffer freed later while still registered makes the next
+    signal handled on that stack (Python's handlers ask for it) crash the process: measured
+    as a segmentation fault in ``kill()`` when a SIGTERM reached a process that had compiled
+    and released engines. Where ``sigaltstack`` is not available this does nothing."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        old = _SignalStack()
+        ok = libc.sigaltstack(None, ctypes.byref(old)) == 0
+    except (OSError, AttributeError):
+        ok = False
+    try:
+        yield
+    finally:
+        if ok:
+            now = _SignalStack()
+            libc.sigaltstack(None, ctypes.byref(now))
+            if (now.ss_sp, now.ss_size) != (old.ss_sp, old.ss_size):
+                restore = _SignalStack(old.ss_sp, old.ss_flags & 2, old.ss_size)  # SS_DISABLE
+                libc.sigaltstack(ctypes.byref(restore), None)
 
 
 class _Disparity(nn.Module):
@@ -232,13 +268,15 @@ class OpenVINODisparity:
                 "INFERENCE_PRECISION_HINT": self.precision,
                 "PERFORMANCE_HINT": "LATENCY",
             }
-            compiled = self._ov.Core().compile_model(self._model, "CPU", config)
-            self._compiled[threads] = compiled.create_infer_request()
+            with kept_signal_stack():
+                compiled = self._ov.Core().compile_model(self._model, "CPU", config)
+                self._compiled[threads] = compiled.create_infer_request()
         return self._compiled[threads]
 
     def __call__(self, images: np.ndarray) -> np.ndarray:
         request = self._compiled_for(torch.get_num_threads())
-        request.infer({0: np.ascontiguousarray(images, dtype=np.float32)}, share_inputs=True)
+        with kept_signal_stack():
+            request.infer({0: np.ascontiguousarray(images, dtype=np.float32)}, share_inputs=True)
         return np.array(request.get_output_tensor(0).data, dtype=np.float32, copy=True)
 
     def _check(self, net: nn.Module) -> EngineCheck:

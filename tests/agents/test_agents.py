@@ -332,8 +332,7 @@ print(json.dumps({"resumed": ta.train_agent(obs, cfg, resume=True)["steps"]}))
 
 
 def test_sigterm_saves_the_agent_and_the_run_resumes(tmp_path):
-    """In a process of its own: the signal is the whole process's, and a test worker that
-    other tests shared (native libraries loaded, threads started) is not what a user runs."""
+    """In a process of its own, as a user's run is: the signal is the whole process's."""
     import signal
 
     out = tmp_path / "run"

@@ -149,3 +149,24 @@ def test_an_openvino_estimator_copies_and_pickles(cache):
     want = est.predict(frames)
     assert np.array_equal(copy.deepcopy(est).predict(frames), want)  # wrappers deep-copy it
     assert np.array_equal(pickle.loads(pickle.dumps(est)).predict(frames), want)
+
+
+@needs_openvino
+def test_building_an_engine_leaves_the_threads_signal_stack_as_it_was(cache):
+    """OpenVINO's compile registers an alternate signal stack of its own; one left behind
+    and freed made a later SIGTERM crash the process (depth.engine.kept_signal_stack)."""
+    import ctypes
+
+    from depth.engine import _SignalStack
+
+    def current():
+        s = _SignalStack()
+        assert ctypes.CDLL(None).sigaltstack(None, ctypes.byref(s)) == 0
+        return s.ss_sp, s.ss_size
+
+    before = current()
+    torch.manual_seed(0)
+    net = build_depth_net("resnet18", decoder="unet", full_scale=False).eval()
+    engine = OpenVINODisparity(net, (64, 96))
+    engine(np.random.default_rng(0).random((1, 3, 64, 96), dtype=np.float32))
+    assert current() == before
