@@ -122,6 +122,7 @@ def curves(folder: Path) -> dict[str, list[tuple[int, float]]]:
 def figure(runs: list[dict], title: str) -> np.ndarray:
     from depth.figures import scatter_plot
 
+    runs = [r for r in runs if "zero-shot" not in r["condition"]]  # their curves are trained ones
     x_max = max([1] + [s for r in runs for s, _ in r["curves"]["success_rate"]])
     panels = []
     for key, label in (("success_rate", "success"), ("spl", "SPL")):
