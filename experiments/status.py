@@ -122,6 +122,18 @@ def navigation_section() -> list[str]:
     return lines + [""]
 
 
+def navigation_50_section() -> list[str]:
+    nav = _load("nav50_street.json")
+    if nav is None:
+        return []
+    rows = [[r["condition"], str(r["episodes"]), _f(r["success_rate"]), _f(r["spl"], 3),
+             _f(r["collisions"]), _f(r["depth_abs_rel"], 3)] for r in nav["rows"]]  # fmt: skip
+    lines = ["### The street on 50 episodes", "", _sentence(nav["what"]), ""]
+    lines += _table(["depth", "episodes", "success", "SPL", "collisions / ep.", "AbsRel"], rows)
+    lines += [""] + [f"- {r['condition']}: `{r['command']}`" for r in nav["rows"]]
+    return lines + [""]
+
+
 def ppo_section() -> list[str]:
     found = sorted(RESULTS.glob("ppo_*.json"))
     if not found:
@@ -170,7 +182,9 @@ def render() -> str:
         "beside this one explain the methods. Do not edit by hand.",
         "",
     ]
-    for section in (models_section, navigation_section, ppo_section, speed_section):
+    sections = (models_section, navigation_section, navigation_50_section, ppo_section,
+                speed_section)  # fmt: skip
+    for section in sections:
         lines += section()
     return "\n".join(lines).rstrip() + "\n"
 
