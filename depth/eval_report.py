@@ -64,18 +64,37 @@ def _fmt(x: Any, digits: int = 3) -> str:
 def report_markdown(report: dict[str, Any]) -> str:
     """``report.md`` of a ``metrics.json`` dict."""
     ck, proto, ev = report["checkpoint"], report["protocol"], report["eval"]
-    columns = proto["columns"]
-    scaling = report["scaling"]
+    lines = [
+        f"# Depth evaluation: `{ck.get('name', 'predictions')}` under `{proto['name']}`",
+        "",
+        *markdown_table(["", "evaluated"], _setting_rows(report)),
+        "",
+        *_metric_lines(report),
+        *_distance_lines(report),
+        *_boundary_lines(report),
+        *_figure_lines(report),
+        "",
+        f"Evaluated in {ev['seconds']:.1f} s. All numbers, per image too, are in `metrics.json`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _scale_text(scaling: dict[str, Any]) -> str:
     if scaling["mode"] == "median":
-        scale_text = (
+        return (
             f"median scaling per image (ratio median {_fmt(scaling['ratio_median'])}, "
             f"relative spread {_fmt(scaling['ratio_rel_std'])})"
         )
-    else:
-        scale_text = (
-            f"known scale x{scaling['scale_factor']:g} (no median scaling; median gt/pred "
-            f"ratio {_fmt(scaling['ratio_median'])})"
-        )
+    return (
+        f"known scale x{scaling['scale_factor']:g} (no median scaling; median gt/pred "
+        f"ratio {_fmt(scaling['ratio_median'])})"
+    )
+
+
+def _setting_rows(report: dict[str, Any]) -> list[list[str]]:
+    """The "what was evaluated" table: checkpoint, network, input size, protocol, data, ..."""
+    ck, proto, ev = report["checkpoint"], report["protocol"], report["eval"]
     caps = report["caps"]
     max_depth = "none" if caps["max_depth"] is None else f"{caps['max_depth']:g} m"
     clamp = f"[{_fmt(caps['clamp_min'], 3)}, {_fmt(caps['clamp_max'], 1)}] m"
@@ -102,17 +121,17 @@ def report_markdown(report: dict[str, Any]) -> str:
     if "data" in ev:
         split = f", split `{ev['split']}`" if ev.get("split") else ""
         setting.append(["data", f"`{ev['data']}`{split}"])
-    setting += [
+    return setting + [
         ["images", images],
-        ["scaling", scale_text],
+        ["scaling", _scale_text(report["scaling"])],
         ["true depth scored", f"{_fmt(caps['min_depth'])} m < gt < {max_depth}"],
         ["prediction clamped to", clamp],
     ]
+
+
+def _metric_lines(report: dict[str, Any]) -> list[str]:
+    columns = report["protocol"]["columns"]
     lines = [
-        f"# Depth evaluation: `{ck.get('name', 'predictions')}` under `{proto['name']}`",
-        "",
-        *markdown_table(["", "evaluated"], setting),
-        "",
         "## Metrics",
         "",
         "Mean over images (the paper's numbers), in the paper's column order; the second row",
@@ -134,60 +153,64 @@ def report_markdown(report: dict[str, Any]) -> str:
             "on log true depth over every scored pixel (1: the true depth range at any scale;",
             "below 1 the range is compressed, near things too far and far things too near).",
         ]
-    if report.get("bins"):
-        lines += [
-            "",
-            "## Errors by distance",
-            "",
-            "Pixel-pooled over the dataset, by true depth; the scaling is each whole image's.",
-            "",
-            *markdown_table(
-                ["true depth [m]", "pixels", "images", *(COLUMN_TITLES[c] for c in BIN_COLUMNS)],
-                [
-                    [
-                        f"{b['lo']:g}–{b['hi']:g}",
-                        str(b["n_pixels"]),
-                        str(b["n_images"]),
-                        *(_fmt(b[c]) for c in BIN_COLUMNS),
-                    ]
-                    for b in report["bins"]
-                ],
-            ),
-        ]
-    if report.get("boundary"):
-        b = report["boundary"]
-        lines += [
-            "",
-            "## Depth boundaries (iBims-1)",
-            "",
-            f"Canny edges of the true and predicted depth ({b['edge_space']} space), distances",
-            f"truncated at {b['max_dist_px']:g} px; lower is better.",
-            "",
-            *markdown_table(
-                ["accuracy dbe_acc [px]", "completeness dbe_comp [px]", "images with edges"],
-                [[_fmt(b["dbe_acc"], 2), _fmt(b["dbe_comp"], 2), str(b["n_images"])]],
-            ),
-        ]
-    figures = report.get("figures", {})
-    if figures:
-        lines += ["", "## Figures", ""]
-        if "examples" in figures:
-            lines += [
-                f"![RGB, true depth, predicted depth, error]({figures['examples']})",
-                "",
-                "RGB | true depth | predicted depth (scaled as scored) | abs rel error "
-                f"(0 to {ev['error_max']:g}; grey: no ground truth). True and predicted depth "
-                "of a row share one colour scale.",
-                "",
-            ]
-        if "abs_rel_vs_distance" in figures:
-            lines += [f"![abs_rel against distance]({figures['abs_rel_vs_distance']})", ""]
-    lines += [
+    return lines
+
+
+def _distance_lines(report: dict[str, Any]) -> list[str]:
+    if not report.get("bins"):
+        return []
+    rows = [
+        [f"{b['lo']:g}–{b['hi']:g}", str(b["n_pixels"]), str(b["n_images"]),
+         *(_fmt(b[c]) for c in BIN_COLUMNS)]
+        for b in report["bins"]
+    ]  # fmt: skip
+    return [
         "",
-        f"Evaluated in {ev['seconds']:.1f} s. All numbers, per image too, are in `metrics.json`.",
+        "## Errors by distance",
         "",
+        "Pixel-pooled over the dataset, by true depth; the scaling is each whole image's.",
+        "",
+        *markdown_table(
+            ["true depth [m]", "pixels", "images", *(COLUMN_TITLES[c] for c in BIN_COLUMNS)], rows
+        ),
     ]
-    return "\n".join(lines)
+
+
+def _boundary_lines(report: dict[str, Any]) -> list[str]:
+    if not report.get("boundary"):
+        return []
+    b = report["boundary"]
+    return [
+        "",
+        "## Depth boundaries (iBims-1)",
+        "",
+        f"Canny edges of the true and predicted depth ({b['edge_space']} space), distances",
+        f"truncated at {b['max_dist_px']:g} px; lower is better.",
+        "",
+        *markdown_table(
+            ["accuracy dbe_acc [px]", "completeness dbe_comp [px]", "images with edges"],
+            [[_fmt(b["dbe_acc"], 2), _fmt(b["dbe_comp"], 2), str(b["n_images"])]],
+        ),
+    ]
+
+
+def _figure_lines(report: dict[str, Any]) -> list[str]:
+    figures = report.get("figures", {})
+    if not figures:
+        return []
+    lines = ["", "## Figures", ""]
+    if "examples" in figures:
+        lines += [
+            f"![RGB, true depth, predicted depth, error]({figures['examples']})",
+            "",
+            "RGB | true depth | predicted depth (scaled as scored) | abs rel error "
+            f"(0 to {report['eval']['error_max']:g}; grey: no ground truth). True and predicted "
+            "depth of a row share one colour scale.",
+            "",
+        ]
+    if "abs_rel_vs_distance" in figures:
+        lines += [f"![abs_rel against distance]({figures['abs_rel_vs_distance']})", ""]
+    return lines
 
 
 def write_report(
