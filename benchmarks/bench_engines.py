@@ -68,7 +68,8 @@ def engines(est, calib: np.ndarray) -> dict[str, Callable[[np.ndarray], np.ndarr
 
     net = est.net.eval()
     disp = _Disparity(net)
-    cl_net = _Disparity(net.to(memory_format=torch.channels_last))
+    # a copy: .to(memory_format=...) converts a module in place, and torch float32 must stay
+    cl_net = _Disparity(copy.deepcopy(net).to(memory_format=torch.channels_last))
 
     def torch_f32(x):
         with torch.inference_mode():

@@ -19,7 +19,6 @@ import contextlib
 import ctypes
 import hashlib
 import importlib.util
-import json
 import os
 import tempfile
 import warnings
@@ -32,6 +31,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from simdepth.errors import SimdepthError
+from simdepth.io import atomic_write_json
 
 ENGINES = ("torch", "openvino")
 """Engines a :class:`~depth.estimator.DepthEstimator` runs on."""
@@ -258,7 +258,7 @@ class OpenVINODisparity:
             os.replace(part.with_suffix(".bin"), xml.with_suffix(".bin"))
             os.replace(part, xml)
         meta = {"input_size": [h, w], "openvino": ov.__version__, "net": type(net).__name__}
-        xml.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
+        atomic_write_json(xml.with_suffix(".json"), meta)
         return xml
 
     def _compiled_for(self, threads: int):
@@ -275,14 +275,15 @@ class OpenVINODisparity:
 
     def __call__(self, images: np.ndarray) -> np.ndarray:
         request = self._compiled_for(torch.get_num_threads())
-        with kept_signal_stack():
-            request.infer({0: np.ascontiguousarray(images, dtype=np.float32)}, share_inputs=True)
+        request.infer({0: np.ascontiguousarray(images, dtype=np.float32)}, share_inputs=True)
         return np.array(request.get_output_tensor(0).data, dtype=np.float32, copy=True)
 
     def _check(self, net: nn.Module) -> EngineCheck:
         x = check_images(self.input_size)
+        was_training = net.training
         with torch.no_grad():
             reference = _Disparity(net.eval())(torch.from_numpy(x).float()).float().numpy()
+        net.train(was_training)
         result = compare_disparity(self(x), reference, TOLERANCES[self.precision])
         if not result.median_rel <= result.tolerance:
             raise EngineMismatchError(

@@ -36,6 +36,36 @@ FORWARD_STEP_M = 0.25
 TURN_STEP_RAD = math.radians(10.0)
 
 
+def _check_arguments(
+    scene, obs_keys, depth_encoding, render_mode, render_modes, scene_seeds, episodes_per_scene,
+    height, width, max_forward, max_turn, control_dt, start_clearance,
+) -> None:  # fmt: skip
+    """:class:`PointNavEnv`'s arguments refused with a message naming the problem."""
+    if scene not in ("indoor", "street"):
+        raise ValueError(f"unknown scene {scene!r}; choose 'indoor' or 'street'")
+    unknown = [k for k in obs_keys if k not in OBS_KEYS]
+    if unknown or not obs_keys:
+        raise ValueError(
+            f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}"
+            if unknown
+            else "obs_keys is empty"
+        )
+    if depth_encoding not in ("uint8", "float"):
+        raise ValueError(f"unknown depth encoding {depth_encoding!r}; choose 'uint8' or 'float'")
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode {render_mode!r} not supported; use 'rgb_array' or None")
+    if not scene_seeds:
+        raise ValueError("scene_seeds is empty")
+    if episodes_per_scene < 1:
+        raise ValueError(f"episodes_per_scene must be >= 1, got {episodes_per_scene}")
+    if height < 8 or width < 8:
+        raise ValueError(f"camera size must be at least 8x8, got {height}x{width}")
+    if max_forward <= 0 or max_turn <= 0 or control_dt <= 0:
+        raise ValueError("max_forward, max_turn and control_dt must be positive")
+    if start_clearance < 0:
+        raise ValueError(f"start_clearance must be >= 0, got {start_clearance}")
+
+
 class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     """Point-goal navigation with a differential-drive robot in a procedural scene.
 
@@ -189,29 +219,11 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         start_clearance: float = 0.0,
         render_mode: str | None = None,
     ) -> None:
-        if scene not in ("indoor", "street"):
-            raise ValueError(f"unknown scene {scene!r}; choose 'indoor' or 'street'")
-        unknown = [k for k in obs_keys if k not in OBS_KEYS]
-        if unknown or not obs_keys:
-            raise ValueError(
-                f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}"
-                if unknown
-                else "obs_keys is empty"
-            )
-        if depth_encoding not in ("uint8", "float"):
-            raise ValueError(
-                f"unknown depth encoding {depth_encoding!r}; choose 'uint8' or 'float'"
-            )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r} not supported; use 'rgb_array' or None")
-        if not scene_seeds:
-            raise ValueError("scene_seeds is empty")
-        if episodes_per_scene < 1:
-            raise ValueError(f"episodes_per_scene must be >= 1, got {episodes_per_scene}")
-        if height < 8 or width < 8:
-            raise ValueError(f"camera size must be at least 8x8, got {height}x{width}")
-        if max_forward <= 0 or max_turn <= 0 or control_dt <= 0:
-            raise ValueError("max_forward, max_turn and control_dt must be positive")
+        _check_arguments(
+            scene, obs_keys, depth_encoding, render_mode, self.metadata["render_modes"],
+            scene_seeds, episodes_per_scene, height, width, max_forward, max_turn, control_dt,
+            start_clearance,
+        )  # fmt: skip
         self.scene_name = scene
         self.height, self.width = int(height), int(width)
         self.obs_keys = tuple(dict.fromkeys(obs_keys))
@@ -245,20 +257,24 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
         self.blocked_straight_line = (
             scene == "street" if blocked_straight_line is None else bool(blocked_straight_line)
         )
-        if start_clearance < 0:
-            raise ValueError(f"start_clearance must be >= 0, got {start_clearance}")
         self.start_clearance = float(start_clearance)
         self._collision_ended = False
         self.render_mode = render_mode
 
-        if discrete_actions:
-            self.action_space = spaces.Discrete(4)
+        self.action_space, self.observation_space = self._spaces()
+        self._no_episode_yet()
+
+    def _spaces(self) -> tuple[spaces.Space, spaces.Dict]:
+        """The action space and the observation space of the chosen keys."""
+        if self.discrete_actions:
+            action: spaces.Space = spaces.Discrete(4)
         else:
-            self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+            action = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        h, w = self.height, self.width
         obs = {
-            "rgb": spaces.Box(0, 255, (self.height, self.width, 3), np.uint8),
-            "stereo_rgb": spaces.Box(0, 255, (self.height, self.width, 3), np.uint8),
-            "depth": depth_space(self.height, self.width, depth_encoding, self.max_depth),
+            "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "stereo_rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "depth": depth_space(h, w, self.depth_encoding, self.max_depth),
             "pointgoal": spaces.Box(
                 np.array([0.0, -math.pi], np.float32),
                 np.array([POINTGOAL_MAX_M, math.pi], np.float32),
@@ -266,8 +282,10 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
                 np.float32,
             ),
         }
-        self.observation_space = spaces.Dict({k: obs[k] for k in self.obs_keys})
+        return action, spaces.Dict({k: obs[k] for k in self.obs_keys})
 
+    def _no_episode_yet(self) -> None:
+        """The state before the first reset: no world, renderer or episode."""
         self.world: NavWorld | None = None
         self._ready = False  # an episode was reset and can be stepped
         self._planned_path: np.ndarray | None = None

@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+from simdepth.io import markdown_table
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results"
 PAGE = ROOT / "docs" / "status.md"
@@ -25,11 +27,6 @@ WORLDS = ("street", "indoor")
 def _load(name: str) -> dict | None:
     path = RESULTS / name
     return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
-
-
-def _table(head: list[str], rows: list[list[str]]) -> list[str]:
-    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    return lines + ["| " + " | ".join(r) + " |" for r in rows]
 
 
 def _sentence(text: str) -> str:
@@ -57,7 +54,7 @@ def models_section() -> list[str]:
                      *(_f(v) for v in near)])  # fmt: skip
     lines = ["## Depth models", "", _sentence(models["what"]) + " Robot frames: the fixed "
              "evaluation episodes recorded from the robot's rig (`--protocol robot`).", ""]  # fmt: skip
-    lines += _table(["model", "method", "AbsRel, unseen worlds", "AbsRel, robot frames",
+    lines += markdown_table(["model", "method", "AbsRel, unseen worlds", "AbsRel, robot frames",
                      "0–0.5 m", "0.5–1 m", "1–2 m"], rows)  # fmt: skip
     lines += [""] + [f"- `{m['name']}`, unseen worlds: `{m['command']}`" for m in models["models"]]
     for m in models["models"]:
@@ -108,7 +105,7 @@ def navigation_section() -> list[str]:
     nav = _load("nav_map_street.json") or {}
     what = nav.get("what", "").replace(", street,", ",")
     lines = ["## Navigation: the mapping planner", "", _sentence(what), ""]
-    lines += _table(["depth", "street success", "SPL", "AbsRel", "indoor success", "SPL",
+    lines += markdown_table(["depth", "street success", "SPL", "AbsRel", "indoor success", "SPL",
                      "AbsRel"], rows)  # fmt: skip
     lines += [""]
     for w in WORLDS:
@@ -129,7 +126,9 @@ def navigation_50_section() -> list[str]:
     rows = [[r["condition"], str(r["episodes"]), _f(r["success_rate"]), _f(r["spl"], 3),
              _f(r["collisions"]), _f(r["depth_abs_rel"], 3)] for r in nav["rows"]]  # fmt: skip
     lines = ["### The street on 50 episodes", "", _sentence(nav["what"]), ""]
-    lines += _table(["depth", "episodes", "success", "SPL", "collisions / ep.", "AbsRel"], rows)
+    lines += markdown_table(
+        ["depth", "episodes", "success", "SPL", "collisions / ep.", "AbsRel"], rows
+    )
     lines += [""] + [f"- {r['condition']}: `{r['command']}`" for r in nav["rows"]]
     return lines + [""]
 
@@ -142,7 +141,7 @@ def ppo_section() -> list[str]:
     for path in found:
         ppo = json.loads(path.read_text(encoding="utf-8"))
         lines += [ppo["what"], ""]
-        lines += _table(["condition", "seed", "steps", "success", "SPL", "collisions / ep."],
+        lines += markdown_table(["condition", "seed", "steps", "success", "SPL", "collisions / ep."],
                         [[r["condition"], str(r["seed"]), str(r["steps"]),
                           _f(r["eval"]["success_rate"]), _f(r["eval"]["spl"], 3),
                           _f(r["eval"]["collisions"])] for r in ppo["runs"]])  # fmt: skip
@@ -158,7 +157,7 @@ def speed_section() -> list[str]:
     if engines:
         lines += [f"{engines['what']}, {engines['cpu']}; speed-up over torch float32 and the "
                   "depth's median relative difference from it:", ""]  # fmt: skip
-        lines += _table(["engine", "batch 1 ms", "× torch", "batch 8 ms / image", "× torch",
+        lines += markdown_table(["engine", "batch 1 ms", "× torch", "batch 8 ms / image", "× torch",
                          "depth diff"],
                         [[r["engine"], _f(r["batch1_ms"], 1), _f(r["batch1_x"]),
                           _f(r["batch8_ms_per_image"], 1), _f(r["batch8_x"]),
@@ -166,7 +165,7 @@ def speed_section() -> list[str]:
         lines += ["", f"- `{engines['command']}`", ""]
     if agent:
         lines += [f"{agent['what']}, {agent['cpu']}:", ""]
-        lines += _table(["observation", "engine", "envs", "steps/s"],
+        lines += markdown_table(["observation", "engine", "envs", "steps/s"],
                         [[r["kind"], r["engine"] or "–", str(r["envs"]),
                           _f(r["steps_per_s"], 1)] for r in agent["rows"]])  # fmt: skip
         lines += ["", f"- `{agent['command']}`", ""]
