@@ -15,7 +15,7 @@ class                    raised by                            also a
 ``PretrainedModelError`` ``depth.pretrained``                 ``ValueError``
 ``ImageInputError``      ``depth.estimator``                  ``ValueError``
 ``MatFileError``         ``depth.readers.matfile``            ``ValueError``
-``TrainingCollapsed``    ``depth.train``                      ``RuntimeError``
+``TrainingCollapsed``    ``depth.training.health``            ``RuntimeError``
 ``FolderLocked``         ``simdepth.io.RunLock``              ``RuntimeError``
 ``GLBackendError``       ``envs.gl``                          ``RuntimeError``
 ``DepthTruthMissing``    ``envs.wrappers``                    ``RuntimeError``

@@ -454,8 +454,8 @@ def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
     """A disparity saturated at 0 (depth = max depth) or at 1 (depth = min depth, as a run
     with the distillation's student side detached did by step 30) has no gradient: training
     stops after COLLAPSE_STEPS such steps with a message naming the end and the remedies."""
-    from depth import train as train_mod
     from depth.train import TrainingCollapsed, saturated_end, train
+    from depth.training import health
 
     for value, end in ((0.0, "max-depth"), (1.0, "min-depth")):
         almost = torch.full((2, 1, 4, 4), value)
@@ -468,7 +468,7 @@ def test_collapsed_disparity_stops_the_run(tiny, tmp_path, monkeypatch, capsys):
             terms["disp"] = torch.ones_like(terms["disp"])
 
     calls = _patch_terms(monkeypatch, collapse)
-    monkeypatch.setattr(train_mod, "COLLAPSE_STEPS", 3)
+    monkeypatch.setattr(health, "COLLAPSE_STEPS", 3)
     cfg = _tiny_config(tiny, tmp_path, max_steps=10, val_split="")
     with pytest.raises(TrainingCollapsed, match=r"--min-depth\) since step 2"):
         train(cfg)
