@@ -6,27 +6,20 @@ scenes. Registered as ``SimDepth/PointNav-Indoor-v0`` and ``SimDepth/PointNav-St
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from envs.camera import CameraRenderer
-from envs.depth_encoding import (
-    NAV_MAX_DEPTH,
-    DepthEncoding,
-    depth_space,
-    encode_depth,
-)
+from envs.config_tools import config_with
+from envs.depth_encoding import DepthEncoding, depth_space, encode_depth
 from envs.episodes import EpisodeSampler, map_base, top_down_map
 from envs.nav_world import MAX_BODY_SPEED, GoalField, NavWorld, Pose2D, body_velocity, wrap_angle
 from envs.occupancy import shortest_path
+from envs.pointnav_config import DEFAULT_KEYS, OBS_KEYS, RENDER_MODES, PointNavConfig  # noqa: F401
 
-OBS_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal", "stereo_rgb")
-"""Every observation key the environment offers."""
-DEFAULT_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal")
 POINTGOAL_MAX_M = 1000.0
 """Upper bound of the goal distance in ``pointgoal`` (beyond any scene's extent), metres."""
 
@@ -34,36 +27,6 @@ POINTGOAL_MAX_M = 1000.0
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = range(4)
 FORWARD_STEP_M = 0.25
 TURN_STEP_RAD = math.radians(10.0)
-
-
-def _check_arguments(
-    scene, obs_keys, depth_encoding, render_mode, render_modes, scene_seeds, episodes_per_scene,
-    height, width, max_forward, max_turn, control_dt, start_clearance,
-) -> None:  # fmt: skip
-    """:class:`PointNavEnv`'s arguments refused with a message naming the problem."""
-    if scene not in ("indoor", "street"):
-        raise ValueError(f"unknown scene {scene!r}; choose 'indoor' or 'street'")
-    unknown = [k for k in obs_keys if k not in OBS_KEYS]
-    if unknown or not obs_keys:
-        raise ValueError(
-            f"unknown observation keys {unknown}; choose from {', '.join(OBS_KEYS)}"
-            if unknown
-            else "obs_keys is empty"
-        )
-    if depth_encoding not in ("uint8", "float"):
-        raise ValueError(f"unknown depth encoding {depth_encoding!r}; choose 'uint8' or 'float'")
-    if render_mode is not None and render_mode not in render_modes:
-        raise ValueError(f"render_mode {render_mode!r} not supported; use 'rgb_array' or None")
-    if not scene_seeds:
-        raise ValueError("scene_seeds is empty")
-    if episodes_per_scene < 1:
-        raise ValueError(f"episodes_per_scene must be >= 1, got {episodes_per_scene}")
-    if height < 8 or width < 8:
-        raise ValueError(f"camera size must be at least 8x8, got {height}x{width}")
-    if max_forward <= 0 or max_turn <= 0 or control_dt <= 0:
-        raise ValueError("max_forward, max_turn and control_dt must be positive")
-    if start_clearance < 0:
-        raise ValueError(f"start_clearance must be >= 0, got {start_clearance}")
 
 
 class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
@@ -154,112 +117,43 @@ class PointNavEnv(gym.Env[dict[str, np.ndarray], np.ndarray | np.int64]):
     | ``depth_true`` | with ``info_depth_true=True``: exact depth, float32 ``(H, W)`` m, 0 = none |
 
     ## Arguments
-    | argument | default | meaning |
-    |---|---|---|
-    | ``scene`` | ``"indoor"`` | ``"indoor"`` or ``"street"`` |
-    | ``height``, ``width`` | 96, 320 | camera image size (the datasets' 10:3 aspect) |
-    | ``obs_keys`` | ``("rgb", "depth", "pointgoal")`` | any of ``rgb``, ``depth``, ``pointgoal``, ``stereo_rgb`` |
-    | ``depth_encoding`` | ``"uint8"`` | ``"uint8"`` or ``"float"`` (metres) |
-    | ``max_depth`` | 10 indoor, 20 street (``NAV_MAX_DEPTH``) | depth of uint8 level 255, m |
-    | ``discrete_actions`` | False | Habitat's four actions instead of ``Box(2)`` |
-    | ``max_forward``, ``max_turn`` | 1.0 m/s, pi/2 rad/s | continuous action scale |
-    | ``control_dt`` | 0.25 | seconds per continuous action |
-    | ``success_distance`` | 0.3 | m |
-    | ``progress_weight``, ``time_penalty``, ``collision_penalty``, ``success_bonus`` | 1.0, 0.01, 0.1, 2.5 | reward weights |
-    | ``min_goal_distance``, ``max_goal_distance`` | 1.5, 10 (indoor) / 20 (street) | shortest-path start-goal range, m |
-    | ``scene_seeds`` | ``range(8)`` | scene seeds to draw from |
-    | ``episodes_per_scene`` | 4 | resets between scene changes (building one takes ~0.2 s) |
-    | ``rooms`` | None | indoor room grid ``(nx, ny)``; None: drawn per scene |
-    | ``street_length``, ``street_obstacles`` | 30, 8 | street segment (m) and props in its lanes |
-    | ``grid_resolution`` | 0.1 | occupancy-grid cell (starts, goals, shortest paths), m |
-    | ``collision_resolution`` | 0.02 | cell of the clearance field collisions are tested on: the robot's disc against the scene's geometry, to a few centimetres; 0: on the occupancy grid's free space, up to 0.15 m more room than the geometry (the behaviour before 2026-12-17) |
-    | ``texture_size`` | 128 | scene texture side, pixels |
-    | ``info_depth_true`` | False | add the exact depth to ``info`` |
-    | ``terminate_on_collision`` | False | a collision ends the episode, unsuccessful (Habitat's evaluations); evaluation turns it on |
-    | ``start_clearance`` | 0 | drawn starts at least this far (m) from any obstacle: the camera cannot see a low obstacle close to it (docs/environment.md) |
-    | ``blocked_straight_line`` | None: street on, indoor off | drawn episodes only where the straight segment from start to goal meets an obstacle, so that driving straight at the goal collides (indoors walls already do); a given start and goal are kept as they are |
-    | ``render_mode`` | None | ``"rgb_array"``: a top-down map with the robot, its path, the shortest path and the goal |
+    ``PointNavEnv(config=PointNavConfig(...))``, or the fields of
+    :class:`~envs.pointnav_config.PointNavConfig` as keywords (``PointNavEnv(scene="street",
+    height=96)``, ``gym.make(env_id, discrete_actions=True)``); with both, the keywords replace
+    the config's fields. The config (each field with its default and meaning) is
+    :attr:`config`; a bad argument is a ``ValueError`` naming it.
 
     ## Version History
     * v0: first version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
 
-    def __init__(
-        self,
-        scene: Literal["indoor", "street"] = "indoor",
-        height: int = 96,
-        width: int = 320,
-        obs_keys: Sequence[str] = DEFAULT_KEYS,
-        depth_encoding: DepthEncoding = "uint8",
-        max_depth: float | None = None,
-        discrete_actions: bool = False,
-        max_forward: float = 1.0,
-        max_turn: float = math.pi / 2,
-        control_dt: float = 0.25,
-        success_distance: float = 0.3,
-        progress_weight: float = 1.0,
-        time_penalty: float = 0.01,
-        collision_penalty: float = 0.1,
-        success_bonus: float = 2.5,
-        min_goal_distance: float = 1.5,
-        max_goal_distance: float | None = None,
-        scene_seeds: Sequence[int] = tuple(range(8)),
-        episodes_per_scene: int = 4,
-        rooms: tuple[int, int] | None = None,
-        street_length: float = 30.0,
-        street_obstacles: int = 8,
-        grid_resolution: float = 0.1,
-        collision_resolution: float = 0.02,
-        texture_size: int = 128,
-        info_depth_true: bool = False,
-        terminate_on_collision: bool = False,
-        blocked_straight_line: bool | None = None,
-        start_clearance: float = 0.0,
-        render_mode: str | None = None,
-    ) -> None:
-        _check_arguments(
-            scene, obs_keys, depth_encoding, render_mode, self.metadata["render_modes"],
-            scene_seeds, episodes_per_scene, height, width, max_forward, max_turn, control_dt,
-            start_clearance,
-        )  # fmt: skip
-        self.scene_name = scene
-        self.height, self.width = int(height), int(width)
-        self.obs_keys = tuple(dict.fromkeys(obs_keys))
-        self.depth_encoding: DepthEncoding = depth_encoding
-        self.max_depth = float(NAV_MAX_DEPTH[scene] if max_depth is None else max_depth)
-        self.discrete_actions = discrete_actions
-        self.max_forward = float(min(max_forward, MAX_BODY_SPEED))
-        self.max_turn, self.control_dt = float(max_turn), float(control_dt)
-        self.success_distance = float(success_distance)
-        self.progress_weight, self.time_penalty = float(progress_weight), float(time_penalty)
-        self.collision_penalty, self.success_bonus = float(collision_penalty), float(success_bonus)
-        self.min_goal_distance = float(min_goal_distance)
-        default_max = 10.0 if scene == "indoor" else 20.0
-        self.max_goal_distance = float(
-            default_max if max_goal_distance is None else max_goal_distance
-        )
-        if not 0 <= self.min_goal_distance < self.max_goal_distance:
-            raise ValueError("need 0 <= min_goal_distance < max_goal_distance")
-        self.scene_seeds = tuple(int(s) for s in scene_seeds)
-        self.episodes_per_scene = int(episodes_per_scene)
-        self._world_kwargs = dict(
-            texture_size=texture_size,
-            grid_resolution=grid_resolution,
-            collision_resolution=collision_resolution,
-            street_length=street_length,
-            street_obstacles=street_obstacles,
-            rooms=rooms,
-        )
-        self.info_depth_true = info_depth_true
-        self.terminate_on_collision = bool(terminate_on_collision)
-        self.blocked_straight_line = (
-            scene == "street" if blocked_straight_line is None else bool(blocked_straight_line)
-        )
-        self.start_clearance = float(start_clearance)
+    def __init__(self, config: PointNavConfig | None = None, **fields: Any) -> None:
+        cfg = self.config = config_with(PointNavConfig, config, fields)
+        self.scene_name = cfg.scene
+        self.height, self.width = int(cfg.height), int(cfg.width)
+        self.obs_keys: tuple[str, ...] = tuple(cfg.obs_keys)
+        self.depth_encoding: DepthEncoding = cfg.depth_encoding
+        self.max_depth = cfg.depth_cap()
+        self.discrete_actions = cfg.discrete_actions
+        self.max_forward = float(min(cfg.max_forward, MAX_BODY_SPEED))
+        self.max_turn, self.control_dt = float(cfg.max_turn), float(cfg.control_dt)
+        self.success_distance = float(cfg.success_distance)
+        self.progress_weight = float(cfg.progress_weight)
+        self.time_penalty = float(cfg.time_penalty)
+        self.collision_penalty = float(cfg.collision_penalty)
+        self.success_bonus = float(cfg.success_bonus)
+        self.min_goal_distance, self.max_goal_distance = cfg.goal_distances()
+        self.scene_seeds: tuple[int, ...] = tuple(cfg.scene_seeds)
+        self.episodes_per_scene = int(cfg.episodes_per_scene)
+        self._world_kwargs = cfg.world_kwargs()
+        self.info_depth_true = cfg.info_depth_true
+        self.terminate_on_collision = bool(cfg.terminate_on_collision)
+        self.blocked_straight_line = cfg.blocks_straight_line()
+        self.start_clearance = float(cfg.start_clearance)
         self._collision_ended = False
-        self.render_mode = render_mode
+        self.render_mode = cfg.render_mode
 
         self.action_space, self.observation_space = self._spaces()
         self._no_episode_yet()
