@@ -6,43 +6,34 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from depth.estimator import DepthEstimator
-from envs.depth_encoding import DepthEncoding
-from envs.wrappers.prediction import (
-    DepthPrediction,
-    DepthScale,
-    max_depth_or_env,
-    vector_camera_rig,
-)
+from envs.wrappers.configs import PredictedDepthConfig
+from envs.wrappers.prediction import DepthPrediction, vector_camera_rig
 from envs.wrappers.truth import need_truth
 
 
 class VecPredictedDepth(VecEnvWrapper):
     """:class:`PredictedDepth` for a stable-baselines3 ``VecEnv`` (``DummyVecEnv``,
     ``SubprocVecEnv``): one forward pass per step, terminal observations of finished
-    episodes (``info["terminal_observation"]``) included."""
+    episodes (``info["terminal_observation"]``) included. Arguments as
+    :class:`~envs.wrappers.prediction.DepthPrediction` (a
+    :class:`~envs.wrappers.configs.PredictedDepthConfig`, or its fields as keywords)."""
 
     def __init__(
         self,
         venv: VecEnv,
         estimator: DepthEstimator | str | os.PathLike[str],
-        scale: DepthScale = "metric",
-        mode: Literal["replace", "add"] = "replace",
-        encoding: DepthEncoding | None = None,
-        max_depth: float | None = None,
-        depth_error: bool = False,
-        check_aspect: bool = True,
-        threads: int | None = None,
+        config: PredictedDepthConfig | None = None,
+        **fields: Any,
     ) -> None:
-        max_depth = max_depth_or_env(max_depth, lambda: venv.get_attr("max_depth")[0])
         self.prediction = DepthPrediction(
-            estimator, venv.observation_space, scale, mode, encoding, max_depth, depth_error,
-            check_aspect, threads=threads,
+            estimator, venv.observation_space, config,
+            lambda: venv.get_attr("max_depth")[0], **fields,
         )  # fmt: skip
         # The model's rig against the environments' cameras: warned once, with both rigs.
         self.prediction.check_camera(vector_camera_rig(venv), "environment camera", 2)

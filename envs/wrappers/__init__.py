@@ -12,8 +12,11 @@ The predicted-depth wrappers, and ``agents.vec_depth.VecPredictedDepth`` for a
 stable-baselines3 ``VecEnv``, share :class:`DepthPrediction`, so they give the same
 observations (to the float tolerance of batched convolutions, at most one uint8 level).
 
-Scales of the prediction: :mod:`envs.wrappers.prediction`. Exported lazily, so that
-``from envs.wrappers import DepthNoise`` (or ``StereoDepth``) does not import torch.
+Each takes its settings as one frozen config (:mod:`envs.wrappers.configs`:
+:class:`DepthNoiseConfig`, :class:`PredictedDepthConfig`, :class:`StereoDepthConfig`), or the
+config's fields as keywords. Scales of the prediction: :mod:`envs.wrappers.prediction`.
+Exported lazily, so that ``from envs.wrappers import DepthNoise`` (or ``StereoDepth``, or a
+config) does not import torch.
 """
 
 from typing import Any
@@ -23,7 +26,8 @@ _LAZY = {
     "DepthScale": "prediction", "DepthTruthMissing": "truth",
     "PredictedDepth": "prediction", "PredictedDepthVector": "prediction",
     "DepthNoise": "noise", "depth_noise": "noise", "RecordDepthVideo": "video",
-    "StereoDepth": "stereo",
+    "StereoDepth": "stereo", "DepthNoiseConfig": "configs", "PredictedDepthConfig": "configs",
+    "StereoDepthConfig": "configs",
 }  # fmt: skip
 __all__ = sorted(_LAZY)
 

@@ -3,29 +3,28 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs.config_tools import config_with
 from envs.depth_encoding import DepthEncoding, decode_depth
+from envs.wrappers.configs import DepthNoiseConfig
 
 
 def depth_noise(
     depth: np.ndarray,
     rng: np.random.Generator,
-    std: float = 0.0,
-    std_per_m: float = 0.0,
-    missing: float = 0.0,
-    edge_dropout: float = 0.0,
-    edge_threshold: float = 0.1,
-    quantization: float = 0.0,
-    scale: float = 1.0,
-    blur: float = 0.0,
+    config: DepthNoiseConfig | None = None,
+    **fields: Any,
 ) -> np.ndarray:
     """A noisy copy of ``depth`` ``(H, W)`` metres (0 = no reading), as a depth sensor sees it
-    (or, with ``blur`` and ``scale``, as a depth network's errors look).
+    (or, with ``blur`` and ``scale``, as a depth network's errors look). The noise is
+    ``config`` (:class:`~envs.wrappers.configs.DepthNoiseConfig`) or its fields as keywords
+    (``depth_noise(d, rng, std=0.02)``).
 
     In this order: a Gaussian blur of ``blur`` pixels standard deviation over the readings
     (depth smeared across object edges, as predicted depth is); a global ``scale`` error (the
@@ -36,42 +35,36 @@ def depth_noise(
     structured-light sensors lose their readings); rounding to multiples of ``quantization``
     metres. Dropped pixels read 0 (no reading). Noise never makes a reading negative (clipped
     at 0.001 m)."""
+    c = config_with(DepthNoiseConfig, config, fields)
     d = np.asarray(depth, dtype=np.float64)
     if d.ndim != 2:
         raise ValueError(f"expected a depth map (H, W), got shape {d.shape}")
-    for name, value in (("std", std), ("std_per_m", std_per_m), ("quantization", quantization),
-                        ("blur", blur)):  # fmt: skip
-        if value < 0:
-            raise ValueError(f"{name} must be >= 0, got {value}")
-    if not scale > 0:
-        raise ValueError(f"scale must be > 0, got {scale}")
-    for name, value in (("missing", missing), ("edge_dropout", edge_dropout)):
-        if not 0 <= value <= 1:
-            raise ValueError(f"{name} must be a probability in [0, 1], got {value}")
     has = d > 0
-    if blur > 0:  # normalised over the readings, so that "no reading" pulls nothing towards 0
-        k = 2 * int(math.ceil(3 * blur)) + 1
-        num = cv2.GaussianBlur(np.where(has, d, 0.0), (k, k), blur, borderType=cv2.BORDER_REFLECT)
-        den = cv2.GaussianBlur(has.astype(np.float64), (k, k), blur, borderType=cv2.BORDER_REFLECT)
+    if c.blur > 0:  # normalised over the readings, so that "no reading" pulls nothing towards 0
+        k = 2 * int(math.ceil(3 * c.blur)) + 1
+        num = cv2.GaussianBlur(np.where(has, d, 0.0), (k, k), c.blur, borderType=cv2.BORDER_REFLECT)
+        den = cv2.GaussianBlur(
+            has.astype(np.float64), (k, k), c.blur, borderType=cv2.BORDER_REFLECT
+        )
         d = np.where(has, num / np.maximum(den, 1e-12), 0.0)
-    if scale != 1.0:
-        d = d * scale
+    if c.scale != 1.0:
+        d = d * c.scale
     out = d.copy()
-    if std > 0 or std_per_m > 0:
-        sigma = std + std_per_m * d
+    if c.std > 0 or c.std_per_m > 0:
+        sigma = c.std + c.std_per_m * d
         out = np.where(has, np.maximum(d + sigma * rng.standard_normal(d.shape), 1e-3), 0.0)
     drop = np.zeros(d.shape, bool)
-    if missing > 0:
-        drop |= rng.random(d.shape) < missing
-    if edge_dropout > 0:
+    if c.missing > 0:
+        drop |= rng.random(d.shape) < c.missing
+    if c.edge_dropout > 0:
         safe = np.where(has, d, np.inf)
         lo = cv2.erode(safe, np.ones((3, 3), np.uint8))
         hi = cv2.dilate(np.where(has, d, 0.0), np.ones((3, 3), np.uint8))
-        edges = has & ((hi - lo) > edge_threshold * d)
-        drop |= edges & (rng.random(d.shape) < edge_dropout)
+        edges = has & ((hi - lo) > c.edge_threshold * d)
+        drop |= edges & (rng.random(d.shape) < c.edge_dropout)
     out[drop] = 0.0
-    if quantization > 0:
-        out = np.where(out > 0, np.maximum(np.round(out / quantization), 1) * quantization, 0.0)
+    if c.quantization > 0:
+        out = np.where(out > 0, np.maximum(np.round(out / c.quantization), 1) * c.quantization, 0.0)
     return out.astype(np.float32)
 
 
@@ -86,39 +79,22 @@ class DepthNoise(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        std: float = 0.0,
-        std_per_m: float = 0.0,
-        missing: float = 0.0,
-        edge_dropout: float = 0.0,
-        edge_threshold: float = 0.1,
-        quantization: float = 0.0,
-        scale: float = 1.0,
-        blur: float = 0.0,
+        config: DepthNoiseConfig | None = None,
         key: str = "depth",
         seed: int | None = None,
+        **fields: Any,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(
-            self, std=std, std_per_m=std_per_m, missing=missing, edge_dropout=edge_dropout,
-            edge_threshold=edge_threshold, quantization=quantization, scale=scale, blur=blur,
-            key=key, seed=seed,
-        )  # fmt: skip
+        """``config`` (:class:`~envs.wrappers.configs.DepthNoiseConfig`) or its fields as
+        keywords (``DepthNoise(env, std=0.05, missing=0.1)``); ``key``: the observation to
+        noise; ``seed``: of the noise until a seeded reset."""
+        self.config = config_with(DepthNoiseConfig, config, fields)
+        gym.utils.RecordConstructorArgs.__init__(self, config=self.config, key=key, seed=seed)
         gym.ObservationWrapper.__init__(self, env)
         if (
             not isinstance(env.observation_space, spaces.Dict)
             or key not in env.observation_space.spaces
         ):
             raise ValueError(f"DepthNoise needs a Dict observation with a {key!r} key")
-        self.params = dict(
-            std=std,
-            std_per_m=std_per_m,
-            missing=missing,
-            edge_dropout=edge_dropout,
-            edge_threshold=edge_threshold,
-            quantization=quantization,
-            scale=scale,
-            blur=blur,
-        )
-        depth_noise(np.ones((2, 2)), np.random.default_rng(0), **self.params)  # validate
         self.key = key
         space = env.observation_space[key]
         self.encoding: DepthEncoding = "uint8" if space.dtype == np.uint8 else "float"
@@ -135,7 +111,7 @@ class DepthNoise(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     def observation(self, observation: dict) -> dict:
         enc = observation[self.key]
         metres = decode_depth(enc, self.encoding, self.max_depth)
-        noisy = depth_noise(metres, self._rng, **self.params)
+        noisy = depth_noise(metres, self._rng, self.config)
         out = dict(observation)
         if self.encoding == "uint8":
             levels = np.clip(np.round(noisy * (255.0 / self.max_depth)), 1, 255).astype(np.uint8)

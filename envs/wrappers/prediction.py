@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, Literal
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -39,15 +40,44 @@ from gymnasium.vector.utils import batch_space
 from depth.estimator import DepthEstimator
 from depth.metrics import MIN_DEPTH, compute_metrics, median_ratio, valid_mask
 from depth.rig import Rig, RigComparison, warn_if_mismatch
+from envs.config_tools import config_with
 from envs.depth_encoding import DepthEncoding, depth_space, encode_depth
 from envs.rig import scene_rig
+from envs.wrappers.base import ObsInfoWrapper
+from envs.wrappers.configs import SCALES, DepthScale, PredictedDepthConfig  # noqa: F401
 from envs.wrappers.truth import need_truth
 
-DepthScale = Literal["metric", "median-true", "none"]
-SCALES: tuple[str, ...] = ("metric", "median-true", "none")
 ASPECT_TOLERANCE = 0.02
 """Largest relative difference between the camera's and the network's aspect ratios that
 :class:`DepthPrediction` accepts without ``check_aspect=False``."""
+
+
+def _rgb_size(observation_space: spaces.Space) -> tuple[int, int]:
+    """``(H, W)`` of the ``rgb`` observation a network reads, refused with the fix unless a
+    ``Dict`` space holds a uint8 ``(H, W, 3)`` ``rgb``."""
+    if not isinstance(observation_space, spaces.Dict) or "rgb" not in observation_space.spaces:
+        raise ValueError(
+            "predicted depth needs a Dict observation with an 'rgb' key; make the "
+            "environment with 'rgb' in obs_keys"
+        )
+    rgb = observation_space["rgb"]
+    if not (
+        isinstance(rgb, spaces.Box)
+        and rgb.dtype == np.uint8
+        and len(rgb.shape) == 3
+        and rgb.shape[2] == 3
+    ):
+        raise ValueError(f"'rgb' must be a uint8 (H, W, 3) Box, got {rgb}")
+    return rgb.shape[0], rgb.shape[1]
+
+
+def _max_depth_or_env(given: float | None, lookup: Callable[[], float] | None) -> float | None:
+    if given is not None or lookup is None:
+        return given
+    try:
+        return float(lookup())
+    except AttributeError:
+        return None
 
 
 class DepthPrediction:
@@ -55,70 +85,44 @@ class DepthPrediction:
     observation: the part every predicted-depth wrapper shares.
 
     Args:
-        estimator: a :class:`~depth.estimator.DepthEstimator` or a checkpoint path.
+        estimator: a :class:`~depth.estimator.DepthEstimator` or a checkpoint path (loaded on
+            the config's ``device`` with its ``fast`` and ``engine``; on the CPU, OpenVINO
+            where the ``fast`` extra is installed, ``engine="auto"``).
         observation_space: the environment's (single) ``Dict`` observation space; it must
             hold ``rgb`` ``(H, W, 3)`` uint8.
-        scale: ``"metric"``, ``"median-true"`` (privileged) or ``"none"``, see the module doc.
-        mode: ``"replace"`` puts the prediction under ``depth``; ``"add"`` under ``depth_pred``,
-            keeping the true ``depth``.
-        encoding: ``"uint8"`` or ``"float"``; None follows the environment's ``depth`` space
-            (uint8 when it has none).
-        max_depth: depth of uint8 level 255 and upper cap of the median scaling and errors, m.
-        depth_error: report ``abs_rel`` and ``rmse`` of the delivered prediction against the
-            exact depth (``info["depth_error"]``).
-        check_aspect: refuse a camera whose aspect ratio differs from the network's by more
-            than ``ASPECT_TOLERANCE`` (the resize would distort the geometry it learnt).
-        device: where a checkpoint given by path runs (on the CPU through OpenVINO where the
-            ``fast`` extra is installed, ``engine="auto"``; for another engine pass a
-            :class:`~depth.estimator.DepthEstimator`).
-        threads: torch CPU threads of the forward pass (None: the process's setting). A
-            batched wrapper over subprocess environments can give the network every core
-            while the workers, which only render, wait for the next action.
-        rescale_focal: where the camera's rig differs from the model's in the focal length
-            alone, multiply the depth by ``f_camera / f_model`` (:meth:`check_camera`).
+        config: a :class:`~envs.wrappers.configs.PredictedDepthConfig`: the scale (see the
+            module doc), where the depth goes (``mode``), its ``encoding`` and ``max_depth``,
+            ``depth_error``, ``check_aspect`` (refuse a camera whose aspect ratio differs from
+            the network's by more than ``ASPECT_TOLERANCE``: the resize would distort the
+            geometry it learnt), ``threads`` (a batched wrapper over subprocess environments
+            can give the network every core while the workers, which only render, wait),
+            ``rescale_focal`` (:meth:`check_camera`).
+        env_max_depth: where the config has no ``max_depth``, a callable that reads the
+            environment's (an ``AttributeError``: it has none).
+        **fields: the config's fields as keywords, replacing those of ``config``.
     """
 
     def __init__(
         self,
         estimator: DepthEstimator | str | os.PathLike[str],
         observation_space: spaces.Space,
-        scale: DepthScale = "metric",
-        mode: Literal["replace", "add"] = "replace",
-        encoding: DepthEncoding | None = None,
-        max_depth: float | None = None,
-        depth_error: bool = False,
-        check_aspect: bool = True,
-        device: str = "cpu",
-        threads: int | None = None,
-        rescale_focal: bool = False,
+        config: PredictedDepthConfig | None = None,
+        env_max_depth: Callable[[], float] | None = None,
+        **fields: Any,
     ) -> None:
+        cfg = self.config = config_with(PredictedDepthConfig, config, fields)
         if not isinstance(estimator, DepthEstimator):
-            estimator = DepthEstimator.from_checkpoint(estimator, device=device, engine="auto")
-        if scale not in SCALES:
-            raise ValueError(f"unknown scale {scale!r}; choose one of {', '.join(SCALES)}")
-        if mode not in ("replace", "add"):
-            raise ValueError(f"unknown mode {mode!r}; choose 'replace' or 'add'")
-        if not isinstance(observation_space, spaces.Dict) or "rgb" not in observation_space.spaces:
-            raise ValueError(
-                "predicted depth needs a Dict observation with an 'rgb' key; make the "
-                "environment with 'rgb' in obs_keys"
+            estimator = DepthEstimator.from_checkpoint(
+                estimator, device=cfg.device, fast=cfg.fast, engine=cfg.engine
             )
-        rgb = observation_space["rgb"]
-        if not (
-            isinstance(rgb, spaces.Box)
-            and rgb.dtype == np.uint8
-            and len(rgb.shape) == 3
-            and rgb.shape[2] == 3
-        ):
-            raise ValueError(f"'rgb' must be a uint8 (H, W, 3) Box, got {rgb}")
-        if scale == "metric" and estimator.scale != "metric":
+        h, w = _rgb_size(observation_space)
+        if cfg.scale == "metric" and estimator.scale != "metric":
             raise ValueError(
                 "scale='metric' needs a metric (stereo-trained) estimator; this checkpoint is "
                 f"{estimator.scale!r}: use scale='none' or the privileged 'median-true'"
             )
-        h, w = rgb.shape[:2]
         nh, nw = estimator.input_size
-        if check_aspect and abs((w / h) / (nw / nh) - 1.0) > ASPECT_TOLERANCE:
+        if cfg.check_aspect and abs((w / h) / (nw / nh) - 1.0) > ASPECT_TOLERANCE:
             raise ValueError(
                 f"the estimator runs at {nh}x{nw} (aspect {nw / nh:.2f}) but the camera gives "
                 f"{h}x{w} (aspect {w / h:.2f}); resizing would distort the image: make the "
@@ -126,22 +130,22 @@ class DepthPrediction:
                 "check_aspect=False"
             )
         depth = observation_space.spaces.get("depth")
+        encoding = cfg.encoding
         if encoding is None:
             encoding = "float" if depth is not None and depth.dtype == np.float32 else "uint8"
+        max_depth = _max_depth_or_env(cfg.max_depth, env_max_depth)
         if max_depth is None:
             raise ValueError("max_depth is needed (the environment does not say it)")
-        if threads is not None and threads < 1:
-            raise ValueError(f"threads must be >= 1 (or None), got {threads}")
         self.estimator = estimator
-        self.threads = threads
-        self.scale: DepthScale = scale
-        self.mode = mode
-        self.key = "depth" if mode == "replace" else "depth_pred"
+        self.threads = cfg.threads
+        self.scale: DepthScale = cfg.scale
+        self.mode = cfg.mode
+        self.key = cfg.key
         self.encoding: DepthEncoding = encoding
         self.max_depth = float(max_depth)
-        self.depth_error = depth_error
-        self.needs_truth = scale == "median-true" or depth_error
-        self.rescale_focal = bool(rescale_focal)
+        self.depth_error = cfg.depth_error
+        self.needs_truth = cfg.scale == "median-true" or cfg.depth_error
+        self.rescale_focal = bool(cfg.rescale_focal)
         self.depth_factor = 1.0
         """what the prediction is multiplied by: ``f_camera / f_model`` with
         ``rescale_focal`` where the focal length is the only rig difference, else 1"""
@@ -295,18 +299,10 @@ def vector_camera_rig(env: gym.vector.VectorEnv) -> Rig | None:
     return replace(rig, source=f"the sub-environments' {scene} robot rig")
 
 
-def max_depth_or_env(given: float | None, lookup) -> float | None:
-    if given is not None:
-        return given
-    try:
-        return float(lookup())
-    except AttributeError:
-        return None
-
-
-class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class PredictedDepth(ObsInfoWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Replace (or add beside) the ``depth`` observation with the BDEdepth prediction from the
-    ``rgb`` observation, one image per forward pass. Arguments as :class:`DepthPrediction`;
+    ``rgb`` observation, one image per forward pass. Arguments as :class:`DepthPrediction`
+    (a :class:`~envs.wrappers.configs.PredictedDepthConfig`, or its fields as keywords);
     ``max_depth`` defaults to the environment's.
 
     >>> env = PredictedDepth(gym.make("SimDepth/PointNav-Indoor-v0"), "model.pth")  # doctest: +SKIP
@@ -316,39 +312,32 @@ class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self,
         env: gym.Env,
         estimator: DepthEstimator | str | os.PathLike[str],
-        scale: DepthScale = "metric",
-        mode: Literal["replace", "add"] = "replace",
-        encoding: DepthEncoding | None = None,
-        max_depth: float | None = None,
-        depth_error: bool = False,
-        check_aspect: bool = True,
-        threads: int | None = None,
-        rescale_focal: bool = False,
+        config: PredictedDepthConfig | None = None,
+        **fields: Any,
     ) -> None:
+        config = config_with(PredictedDepthConfig, config, fields)
         # What env.spec records to rebuild this wrapper (as Gymnasium's own wrappers do).
-        gym.utils.RecordConstructorArgs.__init__(
-            self, estimator=estimator, scale=scale, mode=mode, encoding=encoding,
-            max_depth=max_depth, depth_error=depth_error, check_aspect=check_aspect,
-            threads=threads, rescale_focal=rescale_focal,
-        )  # fmt: skip
+        gym.utils.RecordConstructorArgs.__init__(self, estimator=estimator, config=config)
         gym.Wrapper.__init__(self, env)
-        max_depth = max_depth_or_env(max_depth, lambda: env.get_wrapper_attr("max_depth"))
         self.prediction = DepthPrediction(
-            estimator, env.observation_space, scale, mode, encoding, max_depth, depth_error,
-            check_aspect, threads=threads, rescale_focal=rescale_focal,
-        )  # fmt: skip
+            estimator, env.observation_space, config, lambda: env.get_wrapper_attr("max_depth")
+        )
         self.observation_space = self.prediction.observation_space
         self._checked_world: Any = None
         self._check_rig()
 
-    def _check_rig(self) -> None:
+    def _check_rig(self, stacklevel: int = 3) -> None:
         """Compare the model's rig with the camera's, now and whenever another world is
-        loaded (each scene draws its own rig)."""
+        loaded (each scene draws its own rig); ``stacklevel`` as ``check_camera``'s, from the
+        caller of this method's caller."""
         world = getattr(self.env.unwrapped, "world", None)
         if world is not None and world is self._checked_world:
             return
         self._checked_world = world
-        self.prediction.check_camera(env_camera_rig(self.env), "environment camera", 3)
+        self.prediction.check_camera(env_camera_rig(self.env), "environment camera", stacklevel)
+
+    def _on_reset(self) -> None:
+        self._check_rig(stacklevel=4)
 
     def _apply(self, obs: dict, info: dict) -> tuple[dict, dict]:
         truth = info.get("depth_true")
@@ -357,18 +346,8 @@ class PredictedDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info = {**info, **self.prediction.info_entries(errors[0] if errors else None)}
         return {k: v[0] for k, v in out.items()}, info
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
-        self._check_rig()
-        return self._apply(obs, info)
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        obs, info = self._apply(obs, info)
-        return obs, reward, terminated, truncated, info
-
-
-class PredictedDepthVector(gym.vector.VectorWrapper):
+class PredictedDepthVector(ObsInfoWrapper, gym.vector.VectorWrapper):
     """:class:`PredictedDepth` for a Gymnasium ``VectorEnv`` (sync or async): one forward pass
     per step for all environments. ``info["depth_error"]`` holds arrays ``abs_rel``, ``rmse``.
 
@@ -381,20 +360,13 @@ class PredictedDepthVector(gym.vector.VectorWrapper):
         self,
         env: gym.vector.VectorEnv,
         estimator: DepthEstimator | str | os.PathLike[str],
-        scale: DepthScale = "metric",
-        mode: Literal["replace", "add"] = "replace",
-        encoding: DepthEncoding | None = None,
-        max_depth: float | None = None,
-        depth_error: bool = False,
-        check_aspect: bool = True,
-        threads: int | None = None,
-        rescale_focal: bool = False,
+        config: PredictedDepthConfig | None = None,
+        **fields: Any,
     ) -> None:
         super().__init__(env)
-        max_depth = max_depth_or_env(max_depth, lambda: env.get_attr("max_depth")[0])
         self.prediction = DepthPrediction(
-            estimator, env.single_observation_space, scale, mode, encoding, max_depth, depth_error,
-            check_aspect, threads=threads, rescale_focal=rescale_focal,
+            estimator, env.single_observation_space, config,
+            lambda: env.get_attr("max_depth")[0], **fields,
         )  # fmt: skip
         self.prediction.check_camera(vector_camera_rig(env), "environment camera", 2)
         self.single_observation_space = self.prediction.observation_space
@@ -409,12 +381,3 @@ class PredictedDepthVector(gym.vector.VectorWrapper):
                 infos, self.prediction.info_entries(errors[i] if errors else None), i
             )
         return out, infos
-
-    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
-        obs, infos = self.env.reset(seed=seed, options=options)
-        return self._apply(obs, infos)
-
-    def step(self, actions):
-        obs, rewards, terminations, truncations, infos = self.env.step(actions)
-        obs, infos = self._apply(obs, infos)
-        return obs, rewards, terminations, truncations, infos

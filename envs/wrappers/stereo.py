@@ -4,18 +4,19 @@ images, in place of (or beside) the ``depth`` observation."""
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from envs.camera import camera_intrinsics
+from envs.config_tools import config_with
 from envs.depth_encoding import DepthEncoding, decode_depth, depth_space, encode_depth
 from envs.stereo import StereoConfig, sgbm_depth
+from envs.wrappers.base import ObsInfoWrapper
+from envs.wrappers.configs import FILLS, StereoDepthConfig, StereoFill  # noqa: F401
 
-StereoFill = Literal["none", "incoming"]
-FILLS: tuple[str, ...] = ("none", "incoming")
 LEFT_CAMERA = "robot/cam2"
 """The navigation robot's left camera, whose image is ``rgb`` (``stereo_rgb`` is ``cam3``)."""
 
@@ -35,7 +36,7 @@ def encode_stereo(depth: np.ndarray, encoding: DepthEncoding, max_depth: float) 
     return levels[..., None]
 
 
-class StereoDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
+class StereoDepth(ObsInfoWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Depth from the robot's stereo pair by semi-global matching (OpenCV ``StereoSGBM``,
     settings :class:`envs.stereo.StereoConfig`) under ``depth``, in the environment's encoding.
 
@@ -47,18 +48,12 @@ class StereoDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Args:
         env: a ``Dict``-observation environment with ``rgb`` and ``stereo_rgb`` (the
             navigation env, ``envs.pointnav.PointNavEnv``, or one wrapping it).
-        config: the matcher's settings (default: :class:`~envs.stereo.StereoConfig`'s).
-        fill: what an unmatched pixel reads. ``"none"``: no reading (uint8 level 0, float
-            0); ``"incoming"``: the ``depth`` the wrapped environment delivers there (e.g. a
-            :class:`envs.wrappers.PredictedDepth`'s prediction: stereo where it matches, the
-            network elsewhere).
-        mode: ``"replace"`` puts the stereo depth under ``depth``; ``"add"`` under
-            ``depth_stereo``, keeping ``depth`` as it is.
-        encoding: ``"uint8"`` or ``"float"``; None follows the environment's ``depth`` space
-            (uint8 when it has none).
-        max_depth: depth of uint8 level 255, m (default: the environment's ``max_depth``).
-        fx, baseline: the left camera's focal length (pixels) and the baseline (m); None: the
-            current scene's.
+        config: a :class:`~envs.wrappers.configs.StereoDepthConfig` (what is matched and how
+            the depth is delivered: ``fill``, ``mode``, ``encoding``, ``max_depth``, ``fx``,
+            ``baseline``, the matcher's ``sgbm`` settings), or just the matcher's
+            :class:`~envs.stereo.StereoConfig`.
+        **fields: the config's fields as keywords (``StereoDepth(env, fill="incoming")``),
+            replacing those of ``config``.
 
     Every step's ``info["stereo_matched"]`` is the fraction of pixels that SGBM matched.
     """
@@ -66,18 +61,13 @@ class StereoDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        config: StereoConfig | None = None,
-        fill: StereoFill = "none",
-        mode: Literal["replace", "add"] = "replace",
-        encoding: DepthEncoding | None = None,
-        max_depth: float | None = None,
-        fx: float | None = None,
-        baseline: float | None = None,
+        config: StereoDepthConfig | StereoConfig | None = None,
+        **fields: Any,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(
-            self, config=config, fill=fill, mode=mode, encoding=encoding, max_depth=max_depth,
-            fx=fx, baseline=baseline,
-        )  # fmt: skip
+        if isinstance(config, StereoConfig):  # the matcher's settings alone
+            config, fields = None, {"sgbm": config, **fields}
+        cfg = self.config = config_with(StereoDepthConfig, config, fields)
+        gym.utils.RecordConstructorArgs.__init__(self, config=cfg)
         gym.Wrapper.__init__(self, env)
         space = env.observation_space
         missing = [k for k in ("rgb", "stereo_rgb") if not isinstance(space, spaces.Dict)
@@ -94,30 +84,21 @@ class StereoDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"'rgb' {space['rgb'].shape} and 'stereo_rgb' {space['stereo_rgb'].shape} "
                 "differ in shape"
             )
-        if fill not in FILLS:
-            raise ValueError(f"unknown fill {fill!r}; choose one of {', '.join(FILLS)}")
-        if mode not in ("replace", "add"):
-            raise ValueError(f"unknown mode {mode!r}; choose 'replace' or 'add'")
         depth = space.spaces.get("depth")
-        if fill == "incoming" and depth is None:
+        if cfg.fill == "incoming" and depth is None:
             raise ValueError("fill='incoming' keeps the incoming 'depth': the env has none")
+        encoding = cfg.encoding
         if encoding is None:
             encoding = "float" if depth is not None and depth.dtype == np.float32 else "uint8"
-        if encoding not in ("uint8", "float"):
-            raise ValueError(f"unknown depth encoding {encoding!r}; choose 'uint8' or 'float'")
-        for name, value in (("fx", fx), ("baseline", baseline), ("max_depth", max_depth)):
-            if value is not None and not value > 0:
-                raise ValueError(f"{name} must be positive, got {value}")
-        self.config = config or StereoConfig()
-        self.fill: StereoFill = fill
-        self.mode = mode
-        self.key = "depth" if mode == "replace" else "depth_stereo"
+        self.fill: StereoFill = cfg.fill
+        self.mode = cfg.mode
+        self.key = cfg.key
         self.encoding: DepthEncoding = encoding
-        self.max_depth = float(max_depth or env.get_wrapper_attr("max_depth"))
+        self.max_depth = float(cfg.max_depth or env.get_wrapper_attr("max_depth"))
         self._incoming: DepthEncoding = (
             "uint8" if depth is None or depth.dtype == np.uint8 else "float"
         )
-        self._fx, self._baseline = fx, baseline
+        self._fx, self._baseline = cfg.fx, cfg.baseline
         h, w = space["rgb"].shape[:2]
         self.observation_space = spaces.Dict(
             {**space.spaces, self.key: depth_space(h, w, encoding, self.max_depth)}
@@ -142,7 +123,7 @@ class StereoDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def stereo_metres(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The SGBM depth ``(H, W)`` float32 metres of an observation's pair (0: no match)."""
         fx, baseline = self.rig()
-        return sgbm_depth(obs["rgb"], obs["stereo_rgb"], fx, baseline, config=self.config)
+        return sgbm_depth(obs["rgb"], obs["stereo_rgb"], fx, baseline, config=self.config.sgbm)
 
     def _apply(self, obs: dict, info: dict) -> tuple[dict, dict[str, Any]]:
         metres = self.stereo_metres(obs)
@@ -159,12 +140,3 @@ class StereoDepth(gym.Wrapper, gym.utils.RecordConstructorArgs):
             enc = np.where(matched[..., None], enc, incoming).astype(enc.dtype)
         out[self.key] = enc
         return out, {**info, "stereo_matched": float(matched.mean())}
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
-        return self._apply(obs, info)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        obs, info = self._apply(obs, info)
-        return obs, reward, terminated, truncated, info
