@@ -40,16 +40,7 @@ class VecKeepKeys(VecEnvWrapper):
 def _noise(env: gym.Env, cfg: ObsConfig, seed: int | None) -> gym.Env:
     from envs.wrappers import DepthNoise
 
-    return DepthNoise(
-        env,
-        std=cfg.noise_std,
-        std_per_m=cfg.noise_std_per_m,
-        missing=cfg.noise_missing,
-        edge_dropout=cfg.noise_edge_dropout,
-        scale=cfg.noise_scale,
-        blur=cfg.noise_blur,
-        seed=seed,
-    )
+    return DepthNoise(env, cfg.noise_config(), seed=seed)
 
 
 def _stereo(env: gym.Env, cfg: ObsConfig, mode: str = "replace") -> gym.Env:

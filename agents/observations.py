@@ -21,8 +21,8 @@ the delivered ``depth`` and the exact depth (``info["depth_true"]``) for the vid
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -30,6 +30,9 @@ import numpy as np
 import envs  # noqa: F401  (registers the SimDepth ids)
 from depth.engine import ENGINE_CHOICES
 from simdepth.errors import UserError
+
+if TYPE_CHECKING:
+    from envs.wrappers.configs import DepthNoiseConfig
 
 OBS_KINDS: tuple[str, ...] = (
     "true-depth", "noisy-depth", "pred-depth", "stereo-depth", "fused-depth", "rgb",
@@ -39,6 +42,9 @@ STEREO_KINDS: tuple[str, ...] = ("stereo-depth", "fused-depth")
 PRED_KINDS: tuple[str, ...] = ("pred-depth", "fused-depth")
 """The kinds that run the depth network (``--depth-checkpoint``)."""
 PRED_SCALES: tuple[str, ...] = ("auto", "metric", "none", "median-true")
+NOISE_FIELD = "noise_field"
+"""Metadata key of the ``noise_*`` options: the :class:`~envs.wrappers.configs.DepthNoiseConfig`
+field each sets (:meth:`ObsConfig.noise_config`)."""
 
 
 @dataclass
@@ -61,17 +67,17 @@ class ObsConfig:
     """metres per network depth unit for a relative-scale checkpoint (a calibration, e.g. from its val split); 1 leaves it"""
     calibrate: str = ""
     """a generated dataset: set --depth-scale-factor from its val split (median of true / predicted depth over 40 images), for a relative-scale checkpoint"""
-    noise_std: float = 0.02
+    noise_std: float = field(default=0.02, metadata={NOISE_FIELD: "std"})
     """noisy-depth: constant part of the Gaussian noise, m"""
-    noise_std_per_m: float = 0.02
+    noise_std_per_m: float = field(default=0.02, metadata={NOISE_FIELD: "std_per_m"})
     """noisy-depth: distance-proportional part of the noise, m per m"""
-    noise_missing: float = 0.05
+    noise_missing: float = field(default=0.05, metadata={NOISE_FIELD: "missing"})
     """noisy-depth: probability of a dropped pixel"""
-    noise_edge_dropout: float = 0.5
+    noise_edge_dropout: float = field(default=0.5, metadata={NOISE_FIELD: "edge_dropout"})
     """noisy-depth: probability of a dropped pixel on a depth edge"""
-    noise_scale: float = 1.0
+    noise_scale: float = field(default=1.0, metadata={NOISE_FIELD: "scale"})
     """noisy-depth: a global scale error, readings times this (1: none)"""
-    noise_blur: float = 0.0
+    noise_blur: float = field(default=0.0, metadata={NOISE_FIELD: "blur"})
     """noisy-depth: Gaussian blur of the depth, pixels standard deviation (smears depth across object edges, as predicted depth does; 0: none)"""
     scene_seeds: str = "0-7"
     """scene seeds to draw from, e.g. 0-7 or 1,4,9"""
@@ -163,6 +169,17 @@ class ObsConfig:
     @property
     def policy_keys(self) -> tuple[str, ...]:
         return (self.image_key, "pointgoal", *(("waypoint",) if self.waypoint else ()))
+
+    def noise_config(self) -> DepthNoiseConfig:
+        """The ``noisy-depth`` sensor model: each ``noise_*`` option as the
+        :class:`envs.wrappers.configs.DepthNoiseConfig` field its metadata names (the fields
+        without an option keep their defaults)."""
+        from envs.wrappers.configs import DepthNoiseConfig
+
+        return DepthNoiseConfig(
+            **{f.metadata[NOISE_FIELD]: getattr(self, f.name) for f in fields(self)
+               if NOISE_FIELD in f.metadata}
+        )  # fmt: skip
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:

@@ -1,0 +1,28 @@
+"""``ObsConfig``'s noisy-depth options reach the noise wrapper as one
+:class:`~envs.wrappers.configs.DepthNoiseConfig`, each option to the field it names."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+import pytest
+
+from agents.observations import NOISE_FIELD, ObsConfig
+from envs.wrappers.configs import DepthNoiseConfig
+
+
+def test_the_noise_options_build_the_noise_config():
+    cfg = ObsConfig(obs="noisy-depth", noise_std=0.1, noise_missing=0.2, noise_blur=1.5)
+    assert cfg.noise_config() == DepthNoiseConfig(
+        std=0.1, std_per_m=0.02, missing=0.2, edge_dropout=0.5, scale=1.0, blur=1.5
+    )
+    noise_options = [f.name for f in fields(ObsConfig) if f.name.startswith("noise_")]
+    assert [f.name for f in fields(ObsConfig) if NOISE_FIELD in f.metadata] == noise_options
+    assert {f.name for f in fields(DepthNoiseConfig)} >= {
+        f.metadata[NOISE_FIELD] for f in fields(ObsConfig) if NOISE_FIELD in f.metadata
+    }
+
+
+def test_a_bad_noise_option_is_refused_by_the_noise_config():
+    with pytest.raises(ValueError, match=r"missing must be a probability in \[0, 1\], got 1.5"):
+        ObsConfig(obs="noisy-depth", noise_missing=1.5).noise_config()
