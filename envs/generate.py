@@ -131,29 +131,10 @@ def _clear_dataset(out: Path) -> None:
     manifest_path.unlink()
 
 
-def generate(
-    cfg: GenerateConfig,
-    out: str | Path,
-    workers: int = 1,
-    shard: str | None = None,
-    overwrite: bool = False,
-    resume: bool = False,
-    progress: bool = True,
-) -> dict:
-    """Render the dataset of ``cfg`` into ``out``; returns the manifest.
-
-    Raises ``ValueError`` for bad arguments, ``FileExistsError`` for a non-empty ``out``
-    without ``overwrite``/``resume``, and ``OSError`` when the disk is too small."""
-    from tqdm import tqdm
-
-    cfg.validate()
-    val, test = cfg.held_out()
-    shard_i, shard_n = parse_shard(shard)
-    if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
-    if overwrite and resume:
-        raise ValueError("use either --overwrite or --resume, not both")
-    out = Path(out)
+def _prepare_out(cfg: GenerateConfig, out: Path, overwrite: bool, resume: bool) -> None:
+    """Make ``out`` ready for the run: a non-empty folder is resumed (its manifest's config
+    must be ``cfg``), cleared (``overwrite``) or refused; then created, and a resumed one rid
+    of the temporary files of writes a kill interrupted."""
     manifest_path = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
         if resume:
@@ -184,23 +165,18 @@ def generate(
     if resume:  # temporary files of writes that a kill interrupted
         for tmp in out.rglob(".*.tmp"):
             tmp.unlink(missing_ok=True)
-    seqs = [k for k in range(cfg.sequences) if k % shard_n == shard_i]
-    need = estimate_bytes(cfg, len(seqs))
-    free = shutil.disk_usage(out).free
-    if free < need:
-        raise OSError(
-            f"not enough disk space in {out}: about {need / 1e9:.2f} GB needed, "
-            f"{free / 1e9:.2f} GB free; free some space or generate fewer/smaller frames"
-        )
 
-    # A GL context must work before any worker starts.
-    from envs.gl import gl_context_class
 
-    gl_context_class()
-    manifest = {
+def _new_manifest(
+    cfg: GenerateConfig, seqs: list[int], shard: tuple[int, int], held_out: tuple[int, int]
+) -> dict:
+    """The manifest of a run that renders sequences ``seqs`` (shard ``(i, N)``), none of them
+    complete yet; ``held_out``: the val and test sequence counts (``cfg.held_out()``)."""
+    val, test = held_out
+    return {
         "format": "simdepth-sequences",
         "config": asdict(cfg),
-        "shard": f"{shard_i}/{shard_n}",
+        "shard": f"{shard[0]}/{shard[1]}",
         "sequences": {
             name: {
                 "scene_seed": cfg.scene_seed(k),
@@ -215,29 +191,12 @@ def generate(
         "versions": _versions(),
         "complete": False,
     }
-    atomic_write_json(manifest_path, manifest)
-    chunks = _chunks(cfg, seqs, workers)
-    total = len(seqs) * cfg.frames
-    t0 = time.perf_counter()
-    rendered = 0
-    bar = tqdm(
-        total=total,
-        unit="frame",
-        desc=f"generate {cfg.scene}",
-        disable=not progress,
-        dynamic_ncols=True,
-    )
-    remaining = {k: sum(1 for c in chunks if c[0] == k) for k in seqs}
 
-    def done(result):
-        nonlocal rendered
-        k, n_rendered, _ = result
-        rendered += n_rendered
-        remaining[k] -= 1
-        if remaining[k] == 0:
-            manifest["sequences"][cfg.sequence_names()[k]]["complete"] = True
-            atomic_write_json(manifest_path, manifest)
 
+def _render(cfg: GenerateConfig, out: Path, chunks: list, workers: int, bar, done) -> None:
+    """Render ``chunks`` in this process (one worker) or in a pool of spawned ones, advancing
+    ``bar`` frame by frame and calling ``done`` with each chunk's result as it finishes. A
+    full disk is reported as such, with ``--resume`` as the way on."""
     try:
         if workers == 1:
             worker_init(asdict(cfg), str(out), None)
@@ -269,6 +228,71 @@ def generate(
     finally:
         bar.close()
         worker_state.clear()
+
+
+def generate(
+    cfg: GenerateConfig,
+    out: str | Path,
+    workers: int = 1,
+    shard: str | None = None,
+    overwrite: bool = False,
+    resume: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Render the dataset of ``cfg`` into ``out``; returns the manifest.
+
+    Raises ``ValueError`` for bad arguments, ``FileExistsError`` for a non-empty ``out``
+    without ``overwrite``/``resume``, and ``OSError`` when the disk is too small."""
+    from tqdm import tqdm
+
+    cfg.validate()
+    held_out = cfg.held_out()
+    shard_i, shard_n = parse_shard(shard)
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    if overwrite and resume:
+        raise ValueError("use either --overwrite or --resume, not both")
+    out = Path(out)
+    manifest_path = out / "manifest.json"
+    _prepare_out(cfg, out, overwrite, resume)
+    seqs = [k for k in range(cfg.sequences) if k % shard_n == shard_i]
+    need = estimate_bytes(cfg, len(seqs))
+    free = shutil.disk_usage(out).free
+    if free < need:
+        raise OSError(
+            f"not enough disk space in {out}: about {need / 1e9:.2f} GB needed, "
+            f"{free / 1e9:.2f} GB free; free some space or generate fewer/smaller frames"
+        )
+
+    # A GL context must work before any worker starts.
+    from envs.gl import gl_context_class
+
+    gl_context_class()
+    manifest = _new_manifest(cfg, seqs, (shard_i, shard_n), held_out)
+    atomic_write_json(manifest_path, manifest)
+    chunks = _chunks(cfg, seqs, workers)
+    total = len(seqs) * cfg.frames
+    t0 = time.perf_counter()
+    rendered = 0
+    bar = tqdm(
+        total=total,
+        unit="frame",
+        desc=f"generate {cfg.scene}",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+    remaining = {k: sum(1 for c in chunks if c[0] == k) for k in seqs}
+
+    def done(result):
+        nonlocal rendered
+        k, n_rendered, _ = result
+        rendered += n_rendered
+        remaining[k] -= 1
+        if remaining[k] == 0:
+            manifest["sequences"][cfg.sequence_names()[k]]["complete"] = True
+            atomic_write_json(manifest_path, manifest)
+
+    _render(cfg, out, chunks, workers, bar, done)
     write_splits(cfg, out)
     manifest["complete"] = all(s["complete"] for s in manifest["sequences"].values())
     manifest["seconds"] = round(time.perf_counter() - t0, 2)

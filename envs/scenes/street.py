@@ -73,11 +73,9 @@ def _car(
             )
 
 
-def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
-    """Populate ``b`` with a street of ``length`` metres. Returns the layout
-    (the centreline, for trajectories and navigation)."""
+def _road(b: SceneBuilder, line: Centreline, length: float) -> None:
+    """The road along ``line``: ground, asphalt, sidewalks and kerbs, lane markings."""
     rng = b.rng
-    line = Centreline(rng, -40.0, length + 40.0)
     asphalt = b.material("asphalt", repeat=(0.25, 0.25), color=(0.3, 0.3, 0.32))
     paving = b.material(
         str(rng.choice(["tiles", "noise"])), repeat=(0.5, 0.5), color=(0.62, 0.6, 0.57)
@@ -117,6 +115,10 @@ def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
             xe, ye, _ = line.at(s0 + SEGMENT / 2, side * (LANE_OFFSET * 2 + 0.1))
             b.box([xe, ye, 0.004], [SEGMENT / 2 + 0.05, 0.06, 0.004], h, paint)
 
+
+def _buildings(b: SceneBuilder, line: Centreline, length: float) -> None:
+    """A row of buildings, with windows facing the road, behind each sidewalk."""
+    rng = b.rng
     facade_kinds = ["bricks", "noise", "tiles", "bricks"]
     facade_colors = [
         (0.62, 0.3, 0.22),
@@ -153,7 +155,10 @@ def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
                     )
             s += width + rng.uniform(0.0, 5.0)
 
-    # Parked cars in the parking strips, with gaps.
+
+def _parked_cars(b: SceneBuilder, line: Centreline, length: float) -> None:
+    """Parked cars in the parking strips, with gaps."""
+    rng = b.rng
     glass = b.flat_material([0.08, 0.1, 0.12, 1.0], specular=0.7)
     tyre = b.flat_material([0.05, 0.05, 0.05, 1.0], specular=0.05)
     for side in (-1, 1):
@@ -165,7 +170,10 @@ def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
                 _car(b, x, y, h + (math.pi if rng.random() < 0.2 else 0.0), paint_mat, glass, tyre)
             s += rng.uniform(5.5, 12.0)
 
-    # Poles and trees on the sidewalks.
+
+def _poles_and_trees(b: SceneBuilder, line: Centreline, length: float) -> None:
+    """Poles and trees on the sidewalks."""
+    rng = b.rng
     pole = b.material("noise", repeat=(2, 2), color=(0.45, 0.45, 0.47))
     bark = b.material("wood", repeat=(1, 1), color=(0.35, 0.25, 0.18))
     leaves = [b.material("foliage", repeat=(0.5, 0.5)) for _ in range(2)]
@@ -183,4 +191,14 @@ def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
                 b.sphere([x, y, KERB_HEIGHT + th + r * 0.8], r, leaves[int(rng.integers(2))])
             s += rng.uniform(8.0, 25.0)
 
+
+def build_street(b: SceneBuilder, length: float, color_jitter: float) -> dict:
+    """Populate ``b`` with a street of ``length`` metres. Returns the layout
+    (the centreline, for trajectories and navigation)."""
+    rng = b.rng
+    line = Centreline(rng, -40.0, length + 40.0)
+    _road(b, line, length)
+    _buildings(b, line, length)
+    _parked_cars(b, line, length)
+    _poles_and_trees(b, line, length)
     return {"centreline": line, "road_half_width": ROAD_HALF_WIDTH, "lane_offset": LANE_OFFSET}
