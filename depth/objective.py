@@ -279,24 +279,7 @@ class BDEdepthObjective:
             )  # fmt: skip
             terms["ss_rc"] = ss_rc
             if cfg.distill:
-                per_scale = []
-                for s, d_rc in disps_rc.items():
-                    d0 = _resize(disps[s], (h, w))
-                    if cfg.rc_distill == "box":
-                        per_scale.append(
-                            L.rc_distillation_loss_box(
-                                d0, d_rc, rc, cfg.min_depth, cfg.max_depth, detach=cfg.detach
-                            )
-                        )
-                    else:
-                        _, depth0 = disp_to_depth(d0, cfg.min_depth, cfg.max_depth)
-                        _, depth_rc = disp_to_depth(
-                            _resize(d_rc, (h, w)), cfg.min_depth, cfg.max_depth
-                        )
-                        per_scale.append(
-                            L.rc_distillation_loss(depth0, depth_rc, rc, detach=cfg.detach)
-                        )
-                sd_rc = torch.stack(per_scale).mean()
+                sd_rc = self._rc_distillation(disps, disps_rc, rc, (h, w))
                 terms["sd_rc"] = sd_rc
         if cfg.split_permute:
             raw_sp = outs[k]
@@ -312,13 +295,39 @@ class BDEdepthObjective:
             ss_sp = self._ss(restored, target, sources, poses, K, generator, smooth, identity)
             terms["ss_sp"] = ss_sp
             if cfg.distill:
-                per_scale = []
-                for s, d_sp in restored.items():
-                    _, depth0 = disp_to_depth(disps[s], cfg.min_depth, cfg.max_depth)
-                    _, depth_sp = disp_to_depth(d_sp, cfg.min_depth, cfg.max_depth)
-                    per_scale.append(L.sp_distillation_loss(depth0, depth_sp, detach=cfg.detach))
-                sd_sp = torch.stack(per_scale).mean()
+                sd_sp = self._sp_distillation(disps, restored)
                 terms["sd_sp"] = sd_sp
         terms["loss"] = L.total_loss(ss, ss_rc, ss_sp, sd_rc, sd_sp, cfg.lam * lam_scale)
         terms["disp"] = disp.detach()
         return terms
+
+    def _rc_distillation(self, disps: dict, disps_rc: dict, rc, size: tuple[int, int]):
+        """Eq. (12), ``L_sd^rc``, averaged over the scales: the original view's disparities
+        ``disps`` against the Resizing-Cropping view's ``disps_rc`` (crop ``rc``), both at the
+        input ``size``; as the released code computes it (``rc_distill`` box) or exactly."""
+        cfg = self.cfg
+        per_scale = []
+        for s, d_rc in disps_rc.items():
+            d0 = _resize(disps[s], size)
+            if cfg.rc_distill == "box":
+                per_scale.append(
+                    L.rc_distillation_loss_box(
+                        d0, d_rc, rc, cfg.min_depth, cfg.max_depth, detach=cfg.detach
+                    )
+                )
+            else:
+                _, depth0 = disp_to_depth(d0, cfg.min_depth, cfg.max_depth)
+                _, depth_rc = disp_to_depth(_resize(d_rc, size), cfg.min_depth, cfg.max_depth)
+                per_scale.append(L.rc_distillation_loss(depth0, depth_rc, rc, detach=cfg.detach))
+        return torch.stack(per_scale).mean()
+
+    def _sp_distillation(self, disps: dict, restored: dict):
+        """Eq. (14), ``L_sd^sp``, averaged over the scales: the original view's disparities
+        ``disps`` against the Splitting-Permuting view's, ``restored`` to the original layout."""
+        cfg = self.cfg
+        per_scale = []
+        for s, d_sp in restored.items():
+            _, depth0 = disp_to_depth(disps[s], cfg.min_depth, cfg.max_depth)
+            _, depth_sp = disp_to_depth(d_sp, cfg.min_depth, cfg.max_depth)
+            per_scale.append(L.sp_distillation_loss(depth0, depth_sp, detach=cfg.detach))
+        return torch.stack(per_scale).mean()
