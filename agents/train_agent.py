@@ -223,15 +223,14 @@ def train_agent(obs: ObsConfig, cfg: AgentConfig, resume: bool = False) -> dict:
         lock.release()
 
 
-def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> dict:
-    from stable_baselines3.common.callbacks import EvalCallback
+def _environments(obs: ObsConfig, cfg: AgentConfig):
+    """``(venv, eval_env, subprocess)``: the training environments (in subprocesses where
+    ``--vec`` asks, or ``auto`` finds several of them and several cores) and, with
+    ``--eval-every``, the evaluation environment on the eval scenes (else None)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, VecTransposeImage
 
-    from agents.agent_io import load_into, new_model
     from agents.env_factory import _EnvFactory
-    from simdepth.io import StopSignals, atomic_write_json
 
-    # -- environments
     subprocess = cfg.vec == "subproc" or (
         cfg.vec == "auto" and cfg.envs > 1 and (os.cpu_count() or 1) > 1
     )
@@ -247,17 +246,16 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
         else:
             eval_env = DummyVecEnv([_EnvFactory(eval_obs, cfg.seed + 10_000)])
         eval_env = VecTransposeImage(eval_env)  # as PPO wraps the training environments
+    return venv, eval_env, subprocess
 
-    # -- the model, or the one to resume
-    last = out / "last.zip"
-    model = new_model(cfg, venv, tensorboard_log=str(out / "tb"))
-    if resume and last.exists():  # its tensors and progress; nothing in it is unpickled
-        load_into(model, last, with_optimizer=True)
-        print(f"resumed {last} at step {model.num_timesteps}", file=sys.stderr)
 
-    # -- callbacks
-    stop = StopSignals()
-    saver = SaveLast(last, cfg.checkpoint_every, stop)
+def _callbacks(
+    obs: ObsConfig, cfg: AgentConfig, out: Path, saver: SaveLast, eval_env
+) -> list[BaseCallback]:
+    """What runs beside PPO's loop: ``saver`` (``last.zip``), the hyper-parameters for
+    TensorBoard, the progress bar, and SB3's ``EvalCallback`` where there is ``eval_env``."""
+    from stable_baselines3.common.callbacks import EvalCallback
+
     callbacks: list[BaseCallback] = [saver, HParams(_flat_hparams(obs, cfg))]
     if cfg.progress:
         callbacks.append(ProgressBar(cfg.steps))
@@ -273,6 +271,46 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
                 verbose=0,
             )
         )
+    return callbacks
+
+
+def _summary(out: Path, model, start_steps: int, seconds: float, subprocess: bool) -> dict:
+    """What ``summary.json`` holds: the steps, wall time and speed of this session, and the
+    last evaluation (``eval/evaluations.npz``) where there is one."""
+    summary = {
+        "run": str(out),
+        "steps": int(model.num_timesteps),
+        "seconds": seconds,
+        "steps_per_s": (model.num_timesteps - start_steps) / max(seconds, 1e-9),
+        "subprocess": subprocess,
+    }
+    evals = out / "eval" / "evaluations.npz"
+    if evals.exists():
+        with np.load(evals) as ev:
+            summary["last_eval"] = {
+                "step": int(ev["timesteps"][-1]),
+                "mean_reward": float(ev["results"][-1].mean()),
+                "success_rate": float(ev["successes"][-1].mean()) if "successes" in ev else None,
+            }
+    return summary
+
+
+def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> dict:
+    from agents.agent_io import load_into, new_model
+    from simdepth.io import StopSignals, atomic_write_json
+
+    venv, eval_env, subprocess = _environments(obs, cfg)
+
+    # -- the model, or the one to resume
+    last = out / "last.zip"
+    model = new_model(cfg, venv, tensorboard_log=str(out / "tb"))
+    if resume and last.exists():  # its tensors and progress; nothing in it is unpickled
+        load_into(model, last, with_optimizer=True)
+        print(f"resumed {last} at step {model.num_timesteps}", file=sys.stderr)
+
+    stop = StopSignals()
+    saver = SaveLast(last, cfg.checkpoint_every, stop)
+    callbacks = _callbacks(obs, cfg, out, saver, eval_env)
 
     # -- the loop
     start_steps = model.num_timesteps
@@ -301,21 +339,7 @@ def _train_agent(obs: ObsConfig, cfg: AgentConfig, out: Path, resume: bool) -> d
             stop.signum,
         )
     model.save(out / "model.zip")
-    summary = {
-        "run": str(out),
-        "steps": int(model.num_timesteps),
-        "seconds": seconds,
-        "steps_per_s": (model.num_timesteps - start_steps) / max(seconds, 1e-9),
-        "subprocess": subprocess,
-    }
-    evals = out / "eval" / "evaluations.npz"
-    if evals.exists():
-        with np.load(evals) as ev:
-            summary["last_eval"] = {
-                "step": int(ev["timesteps"][-1]),
-                "mean_reward": float(ev["results"][-1].mean()),
-                "success_rate": float(ev["successes"][-1].mean()) if "successes" in ev else None,
-            }
+    summary = _summary(out, model, start_steps, seconds, subprocess)
     atomic_write_json(out / "summary.json", summary)
     return summary
 
