@@ -7,11 +7,11 @@ against the exact depth (``sim`` protocol, median scaling).
 
 On this project's 2-core CPU (the numbers in docs/results.md)::
 
-    python experiments/ablation.py --jobs 2
+    python -m experiments.ablation --jobs 2
 
 On a GPU, the same script with a larger budget::
 
-    python experiments/ablation.py --device cuda --threads 0 --steps 20000 --height 192 \\
+    python -m experiments.ablation --device cuda --threads 0 --steps 20000 --height 192 \\
         --width 640 --batch-size 10 --jobs 1
 
 ``--seeds 0 1`` trains every row with each seed (runs in ``OUT/seed{S}/{row}``) and tabulates
@@ -23,28 +23,28 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments.common import (  # noqa: E402
-    add_budget_arguments,
-    budget_from_args,
+from experiments.common import (
+    Budget,
     eval_job,
     generate_if_missing,
     last_validation,
     load_metrics,
     mark_if_collapsed,
+    nan_mean,
+    over_seeds,
     row_note,
     run_jobs,
+    seed_cell,
+    seeds_text,
     train_job,
     train_minutes,
     write_result,
 )
-from simdepth.io import markdown_table  # noqa: E402
+from simdepth.io import markdown_table
+from simdepth.options import parse_dataclasses
 
 MD2 = ["--preset", "monodepth2"]
 # (run name, row title, train-depth options, the paper's Table V AbsRel on KITTI)
@@ -76,32 +76,25 @@ STREET = [
 ]  # fmt: skip
 
 
-def nan_mean(values: list[float]) -> float:
-    """Mean over the seeds that have the value (a collapsed run has no spread or minutes)."""
-    kept = [v for v in values if not np.isnan(v)]
-    return float(np.mean(kept)) if kept else float("nan")
+@dataclass
+class AblationOptions:
+    """Where the ablation's data, runs and table go, and which rows and seeds it trains."""
 
-
-def nan_std(values: list[float]) -> float:
-    kept = [v for v in values if not np.isnan(v)]
-    return float(np.std(kept)) if kept else float("nan")
+    data: Path = Path("data/street")
+    """street dataset"""
+    out: Path = Path("runs/ablation")
+    """runs and table"""
+    rows: list[str] | None = field(default=None, metadata={"nargs": "+"})
+    """only these run names"""
+    seeds: list[int] | None = field(default=None, metadata={"nargs": "+"})
+    """train every row with each (default: --seed)"""
+    jobs: int = 1
+    """rows trained at the same time"""
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, default=Path("data/street"), help="street dataset")
-    p.add_argument("--out", type=Path, default=Path("runs/ablation"), help="runs and table")
-    p.add_argument("--rows", nargs="+", default=None, help="only these run names")
-    p.add_argument(
-        "--seeds",
-        nargs="+",
-        type=int,
-        default=None,
-        help="train every row with each (default: --seed)",
-    )
-    add_budget_arguments(p)
-    args = p.parse_args(argv)
-    budget = budget_from_args(args)
+    args, budget = parse_dataclasses(p, AblationOptions, Budget, argv=argv)
     seeds = args.seeds or [budget.seed]
     rows = [r for r in ROWS if args.rows is None or r[0] in args.rows]
     if args.rows and len(rows) != len(args.rows):
@@ -120,7 +113,7 @@ def main(argv=None) -> int:
     reports = {key: run / "report_street" for key, run in runs.items()}
     jobs = [
         eval_job(
-            f"{name} (seed {s})", runs[name, s], args.data, "sim", reports[name, s], args.device
+            f"{name} (seed {s})", runs[name, s], args.data, "sim", reports[name, s], budget.device
         )
         for (name, s) in runs
     ]
@@ -139,14 +132,11 @@ def main(argv=None) -> int:
             )  # fmt: skip
         results.append(
             {"name": name, "title": title, "options": opts, "paper_abs_rel": paper, "seeds": per_seed,
-             **{k: nan_mean([r[k] for r in per_seed]) for k in METRICS},
-             **{f"{k}_std": nan_std([r[k] for r in per_seed]) for k in METRICS}}
+             **over_seeds(per_seed, METRICS)}
         )  # fmt: skip
 
     def cell(r: dict, k: str, digits: int) -> str:
-        if len(seeds) == 1:
-            return f"{r[k]:.{digits}f}"
-        return f"{r[k]:.{digits}f} ± {r[k + '_std']:.{digits}f}"
+        return seed_cell(r, k, digits, seeds)
 
     header = [
         "method", "AbsRel ↓", "SqRel ↓", "RMSE ↓", "δ<1.25 ↑", "DBE acc ↓", "depth spread",
@@ -159,8 +149,9 @@ def main(argv=None) -> int:
          "; ".join(f"seed {x['seed']}: {x['note']}" for x in r["seeds"] if x["note"])]
         for r in results
     ]  # fmt: skip
-    seeds_text = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean ± std over seeds {seeds}"
-    text = f"Budget: {budget.describe()}; {seeds_text}; data {args.data}; `sim` protocol.\n\n"
+    text = (
+        f"Budget: {budget.describe()}; {seeds_text(seeds)}; data {args.data}; `sim` protocol.\n\n"
+    )
     text += "\n".join(markdown_table(header, table)) + "\n"
     write_result(
         args.out, "ablation", text, {"budget": budget.__dict__, "seeds": seeds, "rows": results}

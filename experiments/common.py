@@ -65,17 +65,50 @@ class Budget:
         )
 
 
-def add_budget_arguments(p) -> None:
-    from simdepth.options import add_dataclass_arguments
-
-    add_dataclass_arguments(p, Budget)
-    p.add_argument("--jobs", type=int, default=1, help="rows trained at the same time")
+PRECISIONS = ("auto", "bf16", "bf16-encoder", "fp32")
+"""train-depth's ``--precision`` choices."""
 
 
-def budget_from_args(args) -> Budget:
-    from simdepth.options import dataclass_from_args
+@dataclass
+class EvalEpisodes:
+    """The fixed evaluation episodes of the navigation experiments."""
 
-    return dataclass_from_args(Budget, args)
+    env_id: str = "SimDepth/PointNav-Indoor-v0"
+    """environment id"""
+    episodes: int = 50
+    """fixed evaluation episodes (per condition)"""
+    seed: int = 1000
+    """evaluation episode i is reset(seed=seed + i)"""
+    scene_seeds: str = "100-107"
+    """unseen scenes of the evaluation episodes"""
+
+
+def nan_mean(values: list[float]) -> float:
+    """Mean over the seeds that have the value (a collapsed run has no spread or minutes)."""
+    kept = [v for v in values if not np.isnan(v)]
+    return float(np.mean(kept)) if kept else float("nan")
+
+
+def nan_std(values: list[float]) -> float:
+    kept = [v for v in values if not np.isnan(v)]
+    return float(np.std(kept)) if kept else float("nan")
+
+
+def over_seeds(per_seed: list[dict], metrics: Sequence[str]) -> dict:
+    """Each metric's mean (``k``) and standard deviation (``k_std``) over the seeds' rows."""
+    mean = {k: nan_mean([r[k] for r in per_seed]) for k in metrics}
+    return mean | {f"{k}_std": nan_std([r[k] for r in per_seed]) for k in metrics}
+
+
+def seed_cell(row: dict, key: str, digits: int, seeds: Sequence[int]) -> str:
+    """A table cell: the value of one seed, or the mean ± std of several (:func:`over_seeds`)."""
+    if len(seeds) == 1:
+        return f"{row[key]:.{digits}f}"
+    return f"{row[key]:.{digits}f} ± {row[key + '_std']:.{digits}f}"
+
+
+def seeds_text(seeds: Sequence[int]) -> str:
+    return f"seed {seeds[0]}" if len(seeds) == 1 else f"mean ± std over seeds {seeds}"
 
 
 def checkpoint_step(run: Path) -> int:

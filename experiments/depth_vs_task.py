@@ -15,7 +15,7 @@ depth the policy was handed against the exact depth of the same frames (AbsRel o
 pixels with a reading, and the fraction of pixels with one), then plots success and SPL
 against AbsRel. On this project's CPU (docs/results.md)::
 
-    python experiments/depth_vs_task.py --episodes 50 --models runs/street_bde/best.pth
+    python -m experiments.depth_vs_task --episodes 50 --models runs/street_bde/best.pth
 
 ``--quick`` is a tiny budget that shows every stage working. A killed run continues where it
 stopped: each finished condition is kept in ``OUT/conditions/`` and reused by a later run of
@@ -30,13 +30,16 @@ import json
 import math
 import re
 import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from agents.planner import PlannerConfig
+from experiments.common import EvalEpisodes, write_result
+from simdepth.io import markdown_table
+from simdepth.options import parse_dataclasses
 
-from experiments.common import write_result  # noqa: E402
-from simdepth.io import markdown_table  # noqa: E402
+_PLANNER = PlannerConfig()
+"""The planner's defaults, the command's too."""
 
 # Every degradation starts from the exact depth: the sensor-noise defaults of noisy-depth off.
 CLEAN = dict(noise_std=0.0, noise_std_per_m=0.0, noise_missing=0.0, noise_edge_dropout=0.0)
@@ -109,7 +112,6 @@ def run_condition(cond: Condition, policy: str, args, folder: Path) -> dict:
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
     from agents.depth_source import load_depth_source
     from agents.observations import ObsConfig
-    from agents.planner import PlannerConfig
     from simdepth.errors import UserError
     from simdepth.io import atomic_write_json
 
@@ -151,9 +153,7 @@ PLANNER_KNOBS = ("depth_filter", "depth_error", "floor_scale", "obstacle_range")
 
 
 def planner_defaults() -> dict:
-    from agents.planner import PlannerConfig
-
-    return {k: getattr(PlannerConfig(), k) for k in PLANNER_KNOBS}
+    return {k: getattr(_PLANNER, k) for k in PLANNER_KNOBS}
 
 
 SETTINGS = ("env_id", "episodes", "seed", "scene_seeds", "height", "width",
@@ -205,46 +205,58 @@ def figure(rows: list[dict], title: str):
     return np.concatenate(panels, axis=1)
 
 
+@dataclass
+class DepthVsTaskOptions(EvalEpisodes):
+    """The policies, the depth conditions, the episodes' camera and time limit, and the
+    planner's settings."""
+
+    policies: list[str] = field(default_factory=lambda: ["planner"], metadata={"nargs": "+"})
+    """planner and/or gap"""
+    models: list[str] = field(default_factory=list, metadata={"nargs": "*"})
+    """depth checkpoints or shipped names"""
+    conditions: list[str] | None = field(default=None, metadata={"nargs": "+"})
+    """only these degradations"""
+    stereo: bool = field(default=False, metadata={"action": "store_true"})
+    """also classical stereo depth and stereo filled in by the models"""
+    with_models: bool = field(
+        default=True, metadata={"flag": "--no-models", "action": "store_false"}
+    )
+    """leave out the predicted-depth models (the shipped ones included)"""
+    calibrate: str = ""
+    """data set calibrating relative-scale models"""
+    height: int = 96
+    """camera height, pixels"""
+    width: int = 320
+    """camera width, pixels"""
+    max_episode_steps: int = 500
+    """time limit, steps"""
+    texture_size: int = 128
+    """scene texture side, pixels"""
+    start_clearance: float = 0.0
+    """starts this far from obstacles, m"""
+    collision_resolution: float = 0.02
+    """clearance-field cell collisions are tested on, m (0: the 0.1 m grid)"""
+    depth_filter: int = _PLANNER.depth_filter
+    """planner: median filter of the depth, pixels (0: none)"""
+    depth_error: float = _PLANNER.depth_error
+    """planner: relative depth error its floor test allows for"""
+    floor_scale: bool = _PLANNER.floor_scale
+    """planner: rescale the depth to the floor it sees"""
+    obstacle_range: float | None = _PLANNER.obstacle_range
+    """planner: map obstacles this far, m (0: no limit; default: range_error / depth_error)"""
+    out: Path = Path("runs/depth_vs_task")
+    """output folder"""
+    quick: bool = field(default=False, metadata={"action": "store_true"})
+    """tiny budget: every stage, no meaning"""
+    progress: bool = True
+    """progress bars"""
+    figure_from: list[Path] | None = field(default=None, metadata={"nargs": "+", "metavar": "JSON"})
+    """run nothing: redraw kept result files into OUT/depth_vs_task.png"""
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--env-id", default="SimDepth/PointNav-Indoor-v0", help="environment id")
-    p.add_argument("--policies", nargs="+", default=["planner"], help="planner and/or gap")
-    p.add_argument("--episodes", type=int, default=50, help="fixed episodes per condition")
-    p.add_argument("--seed", type=int, default=1000, help="episode i is reset(seed=seed + i)")
-    p.add_argument("--scene-seeds", default="100-107", help="unseen scenes of the episodes")
-    p.add_argument("--models", nargs="*", default=[], help="depth checkpoints or shipped names")
-    p.add_argument("--conditions", nargs="+", default=None, help="only these degradations")
-    p.add_argument("--stereo", action="store_true",
-                   help="also classical stereo depth and stereo filled in by the models")  # fmt: skip
-    p.add_argument("--no-models", dest="with_models", action="store_false",
-                   help="leave out the predicted-depth models (the shipped ones included)")  # fmt: skip
-    p.add_argument("--calibrate", default="", help="data set calibrating relative-scale models")
-    p.add_argument("--height", type=int, default=96, help="camera height, pixels")
-    p.add_argument("--width", type=int, default=320, help="camera width, pixels")
-    p.add_argument("--max-episode-steps", type=int, default=500, help="time limit, steps")
-    p.add_argument("--texture-size", type=int, default=128, help="scene texture side, pixels")
-    p.add_argument(
-        "--start-clearance", type=float, default=0.0, help="starts this far from obstacles, m"
-    )
-    p.add_argument("--collision-resolution", type=float, default=0.02,
-                   help="clearance-field cell collisions are tested on, m (0: the 0.1 m grid)")  # fmt: skip
-    defaults = planner_defaults()
-    p.add_argument("--depth-filter", type=int, default=defaults["depth_filter"],
-                   help="planner: median filter of the depth, pixels (0: none)")  # fmt: skip
-    p.add_argument("--depth-error", type=float, default=defaults["depth_error"],
-                   help="planner: relative depth error its floor test allows for")  # fmt: skip
-    p.add_argument("--floor-scale", action=argparse.BooleanOptionalAction,
-                   default=defaults["floor_scale"],
-                   help="planner: rescale the depth to the floor it sees")  # fmt: skip
-    p.add_argument("--obstacle-range", type=float, default=defaults["obstacle_range"],
-                   help="planner: map obstacles this far, m (0: no limit; default: "
-                   "range_error / depth_error)")  # fmt: skip
-    p.add_argument("--out", type=Path, default=Path("runs/depth_vs_task"), help="output folder")
-    p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
-    p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
-    p.add_argument("--figure-from", nargs="+", type=Path, default=None, metavar="JSON",
-                   help="run nothing: redraw kept result files into OUT/depth_vs_task.png")  # fmt: skip
-    args = p.parse_args(argv)
+    (args,) = parse_dataclasses(p, DepthVsTaskOptions, argv=argv)
     if args.figure_from:
         figure_from_results(args.figure_from, args.out / "depth_vs_task.png")
         return 0
@@ -263,7 +275,7 @@ def main(argv=None) -> int:
             p.error(f"unknown condition in {args.conditions}; the known ones: {known}")
     if args.quick:
         conditions = [c for c in conditions if c.name in QUICK_NAMES]
-        args = replace_args(args, episodes=min(args.episodes, 2), max_episode_steps=30,
+        args = replace(args, episodes=min(args.episodes, 2), max_episode_steps=30,
                             height=48, width=160, texture_size=16)  # fmt: skip
     if args.with_models:
         conditions = conditions + model_conditions(args.models, args.env_id, args.calibrate)
@@ -331,12 +343,8 @@ def figure_from_results(paths: list[Path], out: Path) -> None:
     write_png(out, np.concatenate(panels, axis=0))
 
 
-def replace_args(args: argparse.Namespace, **changes) -> argparse.Namespace:
-    return argparse.Namespace(**{**vars(args), **changes})
-
-
-def vars_json(args: argparse.Namespace) -> dict:
-    return {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+def vars_json(args: DepthVsTaskOptions) -> dict:
+    return {k: str(v) if isinstance(v, Path) else v for k, v in asdict(args).items()}
 
 
 if __name__ == "__main__":

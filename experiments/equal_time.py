@@ -8,7 +8,7 @@ spread of its last validation and the steps it reached in the time.
 
 On this project's 2-core CPU (docs/results.md)::
 
-    python experiments/equal_time.py --minutes 40 --seeds 0 1
+    python -m experiments.equal_time --minutes 40 --seeds 0 1
 
 ``--variant NAME "OPTIONS"`` adds a BDEdepth row with more ``train-depth`` options, e.g.
 ``--variant ramp "--distill-ramp-steps 500"``. A killed experiment continues where it
@@ -24,31 +24,18 @@ import argparse
 import json
 import shutil
 import sys
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from depth.figures import scatter_plot, write_png  # noqa: E402
-from depth.train import validation_log  # noqa: E402
-from experiments.ablation import STREET, nan_mean, nan_std  # noqa: E402
-from experiments.common import (  # noqa: E402
-    SIMDEPTH,
-    Budget,
-    Job,
-    collapsed_at,
-    eval_job,
-    generate_if_missing,
-    last_validation,
-    load_metrics,
-    mark_if_collapsed,
-    row_note,
-    run_jobs,
-    trained_seconds,
-    write_result,
-)
-from simdepth.io import markdown_table  # noqa: E402
+from depth.figures import scatter_plot, write_png
+from depth.train import validation_log
+from experiments import common
+from experiments.ablation import STREET
+from experiments.common import PRECISIONS, SIMDEPTH, Budget, Job, collapsed_at, trained_seconds
+from simdepth.io import markdown_table
+from simdepth.options import parse_dataclasses
 
 # (run name, row title, train-depth options)
 ROWS = [
@@ -60,7 +47,40 @@ METRICS = ("abs_rel", "sq_rel", "rmse", "delta1", "dbe_acc", "dbe_comp", "spread
 METRICS += tuple(f"band_{lo:g}_{hi:g}" for lo, hi in BANDS)
 
 
-def train_args(args, seed: int) -> list[str]:
+@dataclass
+class EqualTimeOptions:
+    """The data, the wall clock and the training setting every row shares, and more rows."""
+
+    data: Path = Path("data/street")
+    """street dataset"""
+    out: Path = Path("runs/equal_time")
+    """runs and table"""
+    minutes: float = 40.0
+    """wall clock of every run"""
+    seeds: list[int] = field(default_factory=lambda: [0, 1], metadata={"nargs": "+"})
+    """training seeds: the rows train once per seed"""
+    height: int = 96
+    """training height"""
+    width: int = 320
+    """training width"""
+    batch_size: int = 4
+    """images per step"""
+    precision: str = field(default="auto", metadata={"choices": PRECISIONS})
+    """train-depth's precision"""
+    threads: int = 1
+    """torch threads per run"""
+    device: str = "cpu"
+    """cpu or cuda"""
+    val_every: int = 0
+    """train-depth's validations within an epoch, for the curves (0: epoch ends only)"""
+    variant: list[list[str]] = field(
+        default_factory=list,
+        metadata={"nargs": 2, "action": "append", "metavar": ("NAME", "OPTIONS")},
+    )
+    """another BDEdepth row with these train-depth options (repeatable)"""
+
+
+def train_args(args: EqualTimeOptions, seed: int) -> list[str]:
     """The budget every row gets: ``--minutes`` of wall clock, no step limit in practice."""
     budget = Budget(
         steps=1_000_000, height=args.height, width=args.width, batch_size=args.batch_size,
@@ -70,7 +90,9 @@ def train_args(args, seed: int) -> list[str]:
     return ["--mode", "M", *budget.train_args()]
 
 
-def timed_train_job(name: str, data: Path, run: Path, opts: list[str], args, seed: int):
+def timed_train_job(
+    name: str, data: Path, run: Path, opts: list[str], args: EqualTimeOptions, seed: int
+):
     """The ``train-depth`` command of one row, or None when it has trained its minutes."""
     if trained_seconds(run) >= args.minutes * 60 or collapsed_at(run) is not None:
         return None
@@ -131,31 +153,7 @@ def curve_figure(curves: dict[str, list[tuple[float, float]]], minutes: float) -
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, default=Path("data/street"), help="street dataset")
-    p.add_argument("--out", type=Path, default=Path("runs/equal_time"), help="runs and table")
-    p.add_argument("--minutes", type=float, default=40.0, help="wall clock of every run")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
-    p.add_argument("--height", type=int, default=96)
-    p.add_argument("--width", type=int, default=320)
-    p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument("--precision", default="auto", choices=("auto", "bf16", "bf16-encoder", "fp32"))
-    p.add_argument("--threads", type=int, default=1, help="torch threads per run")
-    p.add_argument("--device", default="cpu")
-    p.add_argument(
-        "--val-every",
-        type=int,
-        default=0,
-        help="train-depth's validations within an epoch, for the curves (0: epoch ends only)",
-    )
-    p.add_argument(
-        "--variant",
-        nargs=2,
-        action="append",
-        default=[],
-        metavar=("NAME", "OPTIONS"),
-        help="another BDEdepth row with these train-depth options (repeatable)",
-    )
-    args = p.parse_args(argv)
+    (args,) = parse_dataclasses(p, EqualTimeOptions, argv=argv)
     if args.minutes <= 0:
         p.error(f"--minutes must be positive, got {args.minutes}")
     rows = list(ROWS)
@@ -164,7 +162,7 @@ def main(argv=None) -> int:
             p.error(f"--variant name {name!r} must be a new identifier (rows: {rows})")
         rows.append((name, f"BDEdepth, {opts}", ["--preset", "bdedepth", *opts.split()]))
 
-    generate_if_missing(args.data, STREET)
+    common.generate_if_missing(args.data, STREET)
     runs = {(name, s): args.out / f"seed{s}" / name for name, *_ in rows for s in args.seeds}
     for s in args.seeds:  # the rows of a seed share the machine for the same minutes
         jobs = [
@@ -177,9 +175,9 @@ def main(argv=None) -> int:
                 "with more of the machine than their rivals had",
                 flush=True,
             )
-        run_jobs(jobs, len(rows))
+        common.run_jobs(jobs, len(rows))
     reports = {key: run / "report_street" for key, run in runs.items()}
-    run_jobs([eval_job(f"{n} (seed {s})", runs[n, s], args.data, "sim", reports[n, s],
+    common.run_jobs([common.eval_job(f"{n} (seed {s})", runs[n, s], args.data, "sim", reports[n, s],
                        args.device) for (n, s) in runs], 1)  # fmt: skip
 
     results = []
@@ -187,24 +185,21 @@ def main(argv=None) -> int:
         per_seed = []
         for s in args.seeds:
             run = runs[name, s]
-            mark_if_collapsed(run, args.data)
-            val = last_validation(run)
+            common.mark_if_collapsed(run, args.data)
+            val = common.last_validation(run)
             per_seed.append(
-                {"seed": s, **dict.fromkeys(METRICS, float("nan")), **load_metrics(reports[name, s]),
+                {"seed": s, **dict.fromkeys(METRICS, float("nan")), **common.load_metrics(reports[name, s]),
                  **band_metrics(reports[name, s]), "spread": val.get("spread", float("nan")),
                  "steps": val.get("step", float("nan")),
-                 "minutes": trained_seconds(run) / 60, "note": row_note(run, 0)}
+                 "minutes": trained_seconds(run) / 60, "note": common.row_note(run, 0)}
             )  # fmt: skip
         results.append(
             {"name": name, "title": title, "options": opts, "seeds": per_seed,
-             **{k: nan_mean([r[k] for r in per_seed]) for k in METRICS},
-             **{f"{k}_std": nan_std([r[k] for r in per_seed]) for k in METRICS}}
+             **common.over_seeds(per_seed, METRICS)}
         )  # fmt: skip
 
     def cell(r: dict, k: str, digits: int) -> str:
-        if len(args.seeds) == 1:
-            return f"{r[k]:.{digits}f}"
-        return f"{r[k]:.{digits}f} ± {r[k + '_std']:.{digits}f}"
+        return common.seed_cell(r, k, digits, args.seeds)
 
     bands = [f"band_{lo:g}_{hi:g}" for lo, hi in BANDS]
     header = ["model", "steps", "AbsRel ↓", "SqRel ↓", "RMSE ↓", "δ<1.25 ↑",
@@ -217,13 +212,10 @@ def main(argv=None) -> int:
          "; ".join(f"seed {x['seed']}: {x['note']}" for x in r["seeds"] if x["note"])]
         for r in results
     ]  # fmt: skip
-    seeds_text = (
-        f"seed {args.seeds[0]}" if len(args.seeds) == 1 else f"mean ± std over seeds {args.seeds}"
-    )
     text = (
         f"Budget: {args.minutes:g} minutes of wall clock per run, the rows of a seed at the "
         f"same time, {args.threads} thread(s) each; {args.width}x{args.height}, batch "
-        f"{args.batch_size}, {args.precision}, M, {args.device}; {seeds_text}; data "
+        f"{args.batch_size}, {args.precision}, M, {args.device}; {common.seeds_text(args.seeds)}; data "
         f"{args.data}; `sim` protocol, median scaling.\n\n"
     )
     text += "\n".join(markdown_table(header, table)) + "\n"
@@ -231,7 +223,7 @@ def main(argv=None) -> int:
     if any(curves.values()):
         write_png(args.out / "equal_time_curves.png", curve_figure(curves, args.minutes))
         text += "\n![validation AbsRel against training minutes](equal_time_curves.png)\n"
-    write_result(args.out, "equal_time", text, {"args": vars(args) | {"data": str(args.data),
+    common.write_result(args.out, "equal_time", text, {"args": asdict(args) | {"data": str(args.data),
                  "out": str(args.out)}, "seeds": args.seeds, "rows": results})  # fmt: skip
     return 0
 

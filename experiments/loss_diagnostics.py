@@ -1,6 +1,6 @@
 """What the photometric loss sees of a trained model, against the simulator's exact depth and poses.
 
-    python experiments/loss_diagnostics.py --checkpoint runs/models/indoor/best.pth \\
+    python -m experiments.loss_diagnostics --checkpoint runs/models/indoor/best.pth \\
         --data runs/models/data/indoor --out runs/diag_indoor
 
 For target frames of a generated dataset (left camera, no augmentation), per band of true
@@ -31,17 +31,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from depth import losses as L  # noqa: E402
-from depth.checkpoint import load_checkpoint  # noqa: E402
-from depth.data import SimTripletDataset, collate  # noqa: E402
-from depth.geometry import disp_to_depth, pose_vec_to_matrix, relative_pose, warp  # noqa: E402
+from depth import losses as L
+from depth.checkpoint import load_checkpoint
+from depth.data import SimTripletDataset, collate
+from depth.geometry import disp_to_depth, pose_vec_to_matrix, relative_pose, warp
+from simdepth.options import parse_dataclasses
 
 #: True-depth band edges [m] (indoor scale; the last band takes everything farther).
 EDGES = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 10.0, 1e9)
@@ -127,15 +127,27 @@ def _f(x) -> str:
     return "-" if x is None else f"{x:.4f}"
 
 
+@dataclass
+class DiagnosticsOptions:
+    """The model, the frames it is looked at on, and where the numbers go."""
+
+    checkpoint: str
+    """a simdepth checkpoint (with its PoseNet)"""
+    data: str
+    """a `simdepth generate --stereo` dataset"""
+    split: str = "train"
+    """the dataset's split the target frames come from"""
+    frames: int = 40
+    """target frames, spread over the split"""
+    out: Path = Path("runs/loss_diagnostics")
+    """output folder (diagnostics.json)"""
+    seed: int = 0
+    """seed of the frames' draw"""
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", required=True, help="a simdepth checkpoint (with its PoseNet)")
-    p.add_argument("--data", required=True, help="a `simdepth generate --stereo` dataset")
-    p.add_argument("--split", default="train")
-    p.add_argument("--frames", type=int, default=40, help="target frames, spread over the split")
-    p.add_argument("--out", type=Path, default=Path("runs/loss_diagnostics"))
-    p.add_argument("--seed", type=int, default=0)
-    args = p.parse_args(argv)
+    (args,) = parse_dataclasses(p, DiagnosticsOptions, argv=argv)
     if args.frames < 1:
         p.error("--frames must be at least 1")
 

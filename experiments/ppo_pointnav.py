@@ -19,7 +19,7 @@ environment steps, a curve per run). Every command is printed and run as a subpr
 finished step is skipped, and a killed training, or one that a larger ``--steps`` extends,
 continues (``--resume``) when run again::
 
-    python experiments/ppo_pointnav.py --seeds 0 1 2 --steps 60000 --train-extra \
+    python -m experiments.ppo_pointnav --seeds 0 1 2 --steps 60000 --train-extra \
         --image-pool 4 --log-std-init -1 --shield --batch-size 256 --lr 2.5e-4
 """
 
@@ -30,14 +30,14 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments.common import SIMDEPTH, write_result  # noqa: E402
-from simdepth.io import markdown_table  # noqa: E402
+from experiments.common import SIMDEPTH, EvalEpisodes, write_result
+from simdepth.io import markdown_table
+from simdepth.options import parse_dataclasses
 
 CONDITIONS = {
     "exact": ["--obs", "true-depth"],
@@ -66,7 +66,7 @@ def condition_args(condition: str, env_id: str) -> list[str]:
     return [*CONDITIONS[condition], *extra]
 
 
-def train(folder: Path, condition: str, seed: int, args) -> None:
+def train(folder: Path, condition: str, seed: int, args: PPOPointNavOptions) -> None:
     """Train one agent into ``folder``: skipped when it has finished ``args.steps``, resumed
     from its last.zip otherwise (a finished run trains on to a larger ``--steps``)."""
     done = folder / "summary.json"
@@ -86,7 +86,9 @@ def train(folder: Path, condition: str, seed: int, args) -> None:
     run(cmd)
 
 
-def evaluate(folder: Path, steps: int, args, on_predicted: bool = False) -> dict:
+def evaluate(
+    folder: Path, steps: int, args: PPOPointNavOptions, on_predicted: bool = False
+) -> dict:
     """The summary of the agent trained for ``steps`` on the fixed evaluation episodes (kept
     in ``folder/eval{episodes}_step{steps}``); ``on_predicted``: driven zero-shot on the
     predicted depth of the world's shipped model instead of the depth it trained on."""
@@ -155,37 +157,44 @@ def tables(runs: list[dict]) -> str:
     return text + "\n\n" + "\n".join(markdown_table(head, agg))
 
 
+@dataclass
+class PPOPointNavOptions(EvalEpisodes):
+    """The conditions and seeds trained, their budget, and the evaluation episodes."""
+
+    conditions: list[str] = field(
+        default_factory=lambda: ["exact", "no depth"],
+        metadata={"nargs": "+", "choices": list(CONDITIONS)},
+    )
+    """exact and no depth by default; predicted: the shipped model of the world"""
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2], metadata={"nargs": "+"})
+    """training seeds"""
+    steps: int | None = None
+    """environment steps per agent (default 100000; 128 with --quick)"""
+    envs: int = 4
+    """environments per agent (one process)"""
+    eval_every: int = 10_000
+    """train-agent's evaluations"""
+    max_episode_steps: int = 300
+    """time limit, steps"""
+    waypoint: bool = field(default=True, metadata={"flag": "--end-to-end", "action": "store_false"})
+    """no planner waypoint: depth and goal vector only"""
+    train_extra: list[str] = field(default_factory=list, metadata={"nargs": argparse.REMAINDER})
+    """more train-agent options, last on the line"""
+    out: Path = Path("runs/ppo_pointnav")
+    """output folder"""
+    quick: bool = field(default=False, metadata={"action": "store_true"})
+    """tiny budget: every stage, no meaning"""
+    progress: bool = True
+    """progress bars"""
+    zero_shot: bool = field(default=False, metadata={"action": "store_true"})
+    """also drive each agent not trained on predicted depth on it"""
+    report: bool = field(default=False, metadata={"action": "store_true"})
+    """train nothing: the tables and curves of the runs already trained"""
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--env-id", default="SimDepth/PointNav-Indoor-v0", help="environment id")
-    p.add_argument(
-        "--conditions",
-        nargs="+",
-        default=["exact", "no depth"],
-        choices=list(CONDITIONS),
-        help="exact and no depth by default; predicted: the shipped model of the world",
-    )
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
-    p.add_argument("--steps", type=int, default=None,
-                   help="environment steps per agent (default 100000; 128 with --quick)")  # fmt: skip
-    p.add_argument("--envs", type=int, default=4, help="environments per agent (one process)")
-    p.add_argument("--eval-every", type=int, default=10_000, help="train-agent's evaluations")
-    p.add_argument("--episodes", type=int, default=50, help="fixed evaluation episodes")
-    p.add_argument("--seed", type=int, default=1000, help="evaluation episode i: seed + i")
-    p.add_argument("--scene-seeds", default="100-107", help="unseen evaluation scenes")
-    p.add_argument("--max-episode-steps", type=int, default=300, help="time limit, steps")
-    p.add_argument("--end-to-end", dest="waypoint", action="store_false",
-                   help="no planner waypoint: depth and goal vector only")  # fmt: skip
-    p.add_argument("--train-extra", nargs=argparse.REMAINDER, default=[],
-                   help="more train-agent options, last on the line")  # fmt: skip
-    p.add_argument("--out", type=Path, default=Path("runs/ppo_pointnav"), help="output folder")
-    p.add_argument("--quick", action="store_true", help="tiny budget: every stage, no meaning")
-    p.add_argument("--no-progress", dest="progress", action="store_false", help="no bars")
-    p.add_argument("--zero-shot", action="store_true",
-                   help="also drive each agent not trained on predicted depth on it")  # fmt: skip
-    p.add_argument("--report", action="store_true",
-                   help="train nothing: the tables and curves of the runs already trained")  # fmt: skip
-    args = p.parse_args(argv)
+    (args,) = parse_dataclasses(p, PPOPointNavOptions, argv=argv)
     if args.quick:
         args.steps = args.steps or 128
         args.episodes, args.eval_every, args.seeds = 1, 0, args.seeds[:1]
@@ -238,7 +247,7 @@ def main(argv=None) -> int:
         args.out,
         "ppo_pointnav",
         text,
-        {"args": {k: str(v) for k, v in vars(args).items()}, "runs": runs},
+        {"args": {k: str(v) for k, v in asdict(args).items()}, "runs": runs},
     )
     return 0
 

@@ -14,9 +14,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from simdepth.io import markdown_table
+from simdepth.options import parse_dataclasses
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results"
@@ -188,10 +190,17 @@ def render() -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
+@dataclass
+class StatusOptions:
+    """Write the page, or only check it."""
+
+    check: bool = field(default=False, metadata={"action": "store_true"})
+    """exit 1 if the page is out of date"""
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--check", action="store_true", help="exit 1 if the page is out of date")
-    args = p.parse_args(argv)
+    (args,) = parse_dataclasses(p, StatusOptions, argv=argv)
     text = render()
     if args.check:
         if not PAGE.is_file() or PAGE.read_text(encoding="utf-8") != text:

@@ -1,7 +1,7 @@
 """How good the stereo yardstick is: SGBM depth (``envs.stereo.sgbm_depth``) on the navigation
 robot's stereo pair against the exact depth of the same frames.
 
-    python experiments/stereo_accuracy.py [--frames 20] [--scene-seeds 100-107] [--compare]
+    python -m experiments.stereo_accuracy [--frames 20] [--scene-seeds 100-107] [--compare]
 
 For each world (indoor, street) it renders ``--frames`` frames from the robot's rig at
 ``--height`` x ``--width`` (frame ``i``: scene ``seeds[i % len(seeds)]``, a random pose drawn by
@@ -19,12 +19,9 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
-from dataclasses import replace
-from pathlib import Path
+from dataclasses import dataclass, field, replace
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
@@ -34,6 +31,7 @@ from depth.metrics import MIN_DEPTH, valid_mask  # noqa: E402
 from envs.camera import camera_intrinsics  # noqa: E402
 from envs.pointnav import PointNavEnv  # noqa: E402
 from envs.stereo import StereoConfig, sgbm_depth  # noqa: E402
+from simdepth.options import parse_dataclasses  # noqa: E402
 
 OPENCV_USUAL = StereoConfig(
     block_size=5, num_disparities=96, uniqueness_ratio=10, speckle_window=100, p1_factor=8,
@@ -81,17 +79,29 @@ def score(data, config: StereoConfig, max_depth: float) -> dict[str, float]:
     }
 
 
+@dataclass
+class StereoAccuracyOptions:
+    """The worlds, frames and camera size scored, and the settings compared."""
+
+    frames: int = 20
+    """frames per world"""
+    scene_seeds: str = "100-107"
+    """scene seeds, e.g. 100-107"""
+    scenes: list[str] = field(default_factory=lambda: ["indoor", "street"], metadata={"nargs": "+"})
+    """the worlds"""
+    height: int = 96
+    """camera height, pixels"""
+    width: int = 320
+    """camera width, pixels"""
+    compare: bool = field(default=False, metadata={"action": "store_true"})
+    """also OpenCV's usual settings"""
+
+
 def main(argv: list[str] | None = None) -> None:
     from envs.depth_encoding import NAV_MAX_DEPTH
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--frames", type=int, default=20, help="frames per world")
-    ap.add_argument("--scene-seeds", default="100-107", help="scene seeds, e.g. 100-107")
-    ap.add_argument("--scenes", nargs="+", default=["indoor", "street"])
-    ap.add_argument("--height", type=int, default=96)
-    ap.add_argument("--width", type=int, default=320)
-    ap.add_argument("--compare", action="store_true", help="also OpenCV's usual settings")
-    args = ap.parse_args(argv)
+    (args,) = parse_dataclasses(ap, StereoAccuracyOptions, argv=argv)
     seeds = parse_seeds(args.scene_seeds)
     configs = {"defaults": StereoConfig()}
     if args.compare:

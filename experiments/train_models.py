@@ -1,8 +1,8 @@
 """Train a depth model to ship with simdepth (issue 12): BDEdepth for one world, at the
 environments' camera size, on generated data, scored on worlds no training split has seen.
 
-    python experiments/train_models.py --world street --minutes 120          # this CPU
-    python experiments/train_models.py --world indoor --device cuda --threads 0 \\
+    python -m experiments.train_models --world street --minutes 120          # this CPU
+    python -m experiments.train_models --world indoor --device cuda --threads 0 \\
         --batch-size 12 --workers 8 --minutes 8                               # a GPU
 
 What it does, each step skipped when its output is complete (so a killed run goes on where it
@@ -31,11 +31,10 @@ import os
 import platform
 import subprocess
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiments.common import (  # noqa: E402
+from experiments.common import (
     REPO,
     SIMDEPTH,
     Job,
@@ -46,6 +45,7 @@ from experiments.common import (  # noqa: E402
     run_jobs,
     trained_seconds,
 )
+from simdepth.options import parse_dataclasses
 
 #: Per world: the scene and the environments' camera size (envs/pointnav.py: 320x96); the data
 #: is rendered from the navigation robot's camera rig (``--camera robot``).
@@ -60,35 +60,51 @@ def machine() -> str:
     return f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPU cores, no GPU"
 
 
+@dataclass
+class TrainModelOptions:
+    """The world, its training and unseen test data, the training, and where the model goes."""
+
+    world: str = field(metadata={"choices": sorted(WORLDS)})
+    """the world the model is for"""
+    out: Path = Path("runs/models")
+    """data, runs, cards"""
+    minutes: float = 120.0
+    """training wall clock"""
+    sequences: int = 32
+    """generated training worlds"""
+    frames: int = 100
+    """frames per sequence"""
+    data_seed: int = 10
+    """run seed of the training data"""
+    unseen_seed: int = 90
+    """run seed of the unseen test"""
+    unseen_sequences: int = 2
+    """sequences of the unseen test"""
+    mode: str = field(default="MS", metadata={"choices": ("M", "MS", "S")})
+    """train-depth's supervision: M (monocular), MS or S (stereo)"""
+    batch_size: int = 4
+    """images per step"""
+    seed: int = 0
+    """training seed"""
+    threads: int = 1
+    """torch threads (0: all)"""
+    workers: int = 1
+    """data-loader processes"""
+    gen_workers: int = 2
+    """rendering processes"""
+    device: str = "cpu"
+    """cpu or cuda"""
+    split_permute: bool = field(default=False, metadata={"action": "store_true"})
+    """train with Splitting-Permuting too (the full BDEdepth objective)"""
+    train_extra: str = ""
+    """more train-depth options, one string (--train-extra='--lr 3e-4')"""
+    model_dir: str | None = None
+    """where to export (default: the package's)"""
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--world", choices=sorted(WORLDS), required=True)
-    p.add_argument("--out", type=Path, default=Path("runs/models"), help="data, runs, cards")
-    p.add_argument("--minutes", type=float, default=120.0, help="training wall clock")
-    p.add_argument("--sequences", type=int, default=32, help="generated training worlds")
-    p.add_argument("--frames", type=int, default=100, help="frames per sequence")
-    p.add_argument("--data-seed", type=int, default=10, help="run seed of the training data")
-    p.add_argument("--unseen-seed", type=int, default=90, help="run seed of the unseen test")
-    p.add_argument("--unseen-sequences", type=int, default=2)
-    p.add_argument("--mode", default="MS", choices=("M", "MS", "S"))
-    p.add_argument("--batch-size", type=int, default=4)
-    p.add_argument("--seed", type=int, default=0, help="training seed")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (0: all)")
-    p.add_argument("--workers", type=int, default=1, help="data-loader processes")
-    p.add_argument("--gen-workers", type=int, default=2, help="rendering processes")
-    p.add_argument("--device", default="cpu")
-    p.add_argument(
-        "--split-permute",
-        action="store_true",
-        help="train with Splitting-Permuting too (the full BDEdepth objective)",
-    )
-    p.add_argument(
-        "--train-extra",
-        default="",
-        help="more train-depth options, one string (--train-extra='--lr 3e-4')",
-    )
-    p.add_argument("--model-dir", default=None, help="where to export (default: the package's)")
-    args = p.parse_args(argv)
+    (args,) = parse_dataclasses(p, TrainModelOptions, argv=argv)
     if args.minutes <= 0 or args.sequences < 3 or args.unseen_sequences < 1:
         p.error("--minutes must be positive, --sequences at least 3, --unseen-sequences >= 1")
     scene, h, w = WORLDS[args.world]
