@@ -1,8 +1,8 @@
 """Agent training speed: PPO environment steps per second (rollouts and updates together) for
 each observation kind at 1 and 4 environments, and the demo's wall time by stage.
 
-    python benchmarks/bench_agent.py                       # 96x320 camera, 512 steps per cell
-    python benchmarks/bench_agent.py --demo demo_out/timings.json   # add a demo's stage times
+    python -m benchmarks.bench_agent                       # 96x320 camera, 512 steps per cell
+    python -m benchmarks.bench_agent --demo demo_out/timings.json   # add a demo's stage times
 
 Each cell trains a fresh agent for ``--warmup`` steps (process start, scene building, first
 update), then times ``--steps`` more. ``pred-depth`` runs the default BDEdepth network
@@ -23,7 +23,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from simdepth.options import parse_dataclasses
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
@@ -97,11 +98,9 @@ def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, engine: str
 def main(argv: list[str] | None = None) -> int:
     from depth.checkpoint import save_checkpoint
     from depth.networks import build_depth_net
-    from simdepth.options import add_dataclass_arguments, dataclass_from_args
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    add_dataclass_arguments(p, BenchConfig)
-    cfg = dataclass_from_args(BenchConfig, p.parse_args(argv))
+    (cfg,) = parse_dataclasses(p, BenchConfig, argv=argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -139,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.json:
         from simdepth.io import atomic_write_json
 
-        command = "python benchmarks/bench_agent.py " + " ".join(argv or sys.argv[1:])
+        command = "python -m benchmarks.bench_agent " + " ".join(argv or sys.argv[1:])
         atomic_write_json(cfg.json, {"what": "PPO training steps/s", "command": command.strip(),
                                      "cpu": cpu_description(), "rows": rows})  # fmt: skip
     if cfg.demo:

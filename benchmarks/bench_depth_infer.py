@@ -12,9 +12,9 @@ weights are random, scaled so that disparities span (0, 1) (the default initiali
 a flat 0.5, which would hide rounding); how much bf16 rounding moves the depth depends on the
 weights, so measure trained ones with ``--checkpoint`` (and a real ``--image``).
 
-    .venv/bin/python benchmarks/bench_depth_infer.py --threads 1        # ~20 min on 2 cores
-    .venv/bin/python benchmarks/bench_depth_infer.py --no-compile       # a few minutes
-    .venv/bin/python benchmarks/bench_depth_infer.py --checkpoint kitti_resnet18_640x192.pth \\
+    .venv/bin/python -m benchmarks.bench_depth_infer --threads 1        # ~20 min on 2 cores
+    .venv/bin/python -m benchmarks.bench_depth_infer --no-compile       # a few minutes
+    .venv/bin/python -m benchmarks.bench_depth_infer --checkpoint kitti_resnet18_640x192.pth \\
         --image street.png --no-compile     # bf16 error of trained weights on a real image
 """
 
@@ -26,7 +26,7 @@ import os
 import platform
 import statistics
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -38,6 +38,7 @@ from depth.checkpoint import CheckpointMeta, load_checkpoint
 from depth.estimator import DepthEstimator, FastPath
 from depth.networks import build_depth_net, depth_net_from_config
 from depth.networks.spread import spread_weights_
+from simdepth.options import parse_dataclasses
 
 SIZES = ((192, 640), (96, 320))  # (H, W): KITTI training size and a quarter of it
 BATCHES = (1, 8)
@@ -163,30 +164,35 @@ def markdown(backbone: str, hw: tuple[int, int], batch: int, rows: list[Row]) ->
     return "\n".join(lines) + "\n"
 
 
-def main() -> None:
+@dataclass
+class InferBenchOptions:
+    """The networks measured, the modes and rounds, and the images fed."""
+
+    rounds: int = 5
+    """timed rounds per mode"""
+    threads: int | None = None
+    """torch threads (default: torch's)"""
+    compile: bool = True
+    """the torch.compile modes (--no-compile: skip them)"""
+    compile_all: bool = field(default=False, metadata={"action": "store_true"})
+    """compile at every size (default: 640x192 only)"""
+    backbones: list[str] = field(
+        default_factory=lambda: ["resnet18", "hrnet18"], metadata={"nargs": "+"}
+    )
+    """the DepthNets' encoders"""
+    checkpoint: Path | None = None
+    """measure this checkpoint's (trained) network instead of random weights"""
+    image: Path | None = None
+    """an RGB image to feed (default: random)"""
+    out: Path | None = None
+    """also write the markdown here"""
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--rounds", type=int, default=5, help="timed rounds per mode")
-    parser.add_argument(
-        "--threads", type=int, default=None, help="torch threads (default: torch's)"
-    )
-    parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile modes")
-    parser.add_argument(
-        "--compile-all", action="store_true", help="compile at every size (default: 640x192 only)"
-    )
-    parser.add_argument("--backbones", nargs="+", default=["resnet18", "hrnet18"])
-    parser.add_argument(
-        "--checkpoint",
-        type=Path,
-        default=None,
-        help="measure this checkpoint's (trained) network instead of random weights",
-    )
-    parser.add_argument(
-        "--image", type=Path, default=None, help="an RGB image to feed (default: random)"
-    )
-    parser.add_argument("--out", type=Path, default=None, help="also write the markdown here")
-    args = parser.parse_args()
+    (args,) = parse_dataclasses(parser, InferBenchOptions, argv=argv)
     if args.threads:
         torch.set_num_threads(args.threads)
 
@@ -215,7 +221,7 @@ def main() -> None:
         for hw in SIZES:
             for batch in BATCHES:
                 modes = [m for m in MODES if not MODES[m].compile]
-                if not args.no_compile and (args.compile_all or hw == SIZES[0]):
+                if args.compile and (args.compile_all or hw == SIZES[0]):
                     modes += [m for m in MODES if MODES[m].compile]
                 rows = bench_config(net, hw, batch, modes, args.rounds, image)
                 block = markdown(name, hw, batch, rows)

@@ -9,8 +9,8 @@ is the median and 99th percentile of ``|d - d_torch| / d_torch`` over those fram
 post-training quantisation) on other frames of other scenes (200-215) than it is scored on.
 Engines are timed round by round, interleaved, and the median of the rounds is reported.
 
-    .venv/bin/python benchmarks/bench_engines.py                  # street, 1 thread, ~3 min
-    .venv/bin/python benchmarks/bench_engines.py --model indoor --threads 2
+    .venv/bin/python -m benchmarks.bench_engines                  # street, 1 thread, ~3 min
+    .venv/bin/python -m benchmarks.bench_engines --model indoor --threads 2
 """
 
 from __future__ import annotations
@@ -22,14 +22,32 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from simdepth.options import parse_dataclasses
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 BATCHES = (1, 8)
+
+
+@dataclass
+class EnginesOptions:
+    """The shipped model, the threads, and how much is measured."""
+
+    model: str = "street"
+    """shipped model (its world's frames)"""
+    threads: int = 1
+    """CPU threads of every engine"""
+    frames: int = 32
+    """frames scored for the depth difference"""
+    rounds: int = 7
+    """timing rounds (median reported)"""
+    json: Path | None = None
+    """also write the table here (JSON)"""
 
 
 def render_frames(world: str, scene_seeds: range, n: int, h: int, w: int) -> np.ndarray:
@@ -119,12 +137,7 @@ def engines(est, calib: np.ndarray) -> dict[str, Callable[[np.ndarray], np.ndarr
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--model", default="street", help="shipped model (its world's frames)")
-    p.add_argument("--threads", type=int, default=1, help="CPU threads of every engine")
-    p.add_argument("--frames", type=int, default=32, help="frames scored for the depth difference")
-    p.add_argument("--rounds", type=int, default=7, help="timing rounds (median reported)")
-    p.add_argument("--json", type=Path, default=None, help="also write the table here (JSON)")
-    args = p.parse_args(argv)
+    (args,) = parse_dataclasses(p, EnginesOptions, argv=argv)
     import torch
 
     from depth.estimator import DepthEstimator
@@ -178,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         from simdepth.io import atomic_write_json
 
-        command = "python benchmarks/bench_engines.py " + " ".join(argv or sys.argv[1:])
+        command = "python -m benchmarks.bench_engines " + " ".join(argv or sys.argv[1:])
         atomic_write_json(args.json, {
             "what": f"DepthNet {args.model!r} alone at {w}x{h}, {args.threads} thread(s)",
             "command": command.strip(), "cpu": cpu_description(), "rows": rows,

@@ -1,7 +1,7 @@
 """PointNav throughput: the raw environment, PredictedDepth per environment, and the batched
 wrapper at 1, 4 and 8 environments (sync and subprocess vector envs).
 
-    python benchmarks/bench_env.py [--scene indoor] [--steps 40] [--envs 1 4 8]
+    python -m benchmarks.bench_env [--scene indoor] [--steps 40] [--envs 1 4 8]
 
 Prints environment steps per second (summed over environments) for
   (a) the raw environment, one env;
@@ -19,12 +19,11 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 # Idle OpenMP threads sleep instead of spinning, so that torch threads in a process that also
 # renders (software EGL) do not steal the renderer's cores between forward passes.
@@ -38,13 +37,40 @@ from depth.checkpoint import save_checkpoint  # noqa: E402
 from depth.estimator import DepthEstimator  # noqa: E402
 from depth.networks import build_depth_net  # noqa: E402
 from envs.wrappers import PredictedDepth, PredictedDepthVector  # noqa: E402
+from simdepth.options import parse_dataclasses  # noqa: E402
 
 
-def _env_kwargs(a: argparse.Namespace) -> dict:
+@dataclass
+class EnvBenchOptions:
+    """The world, the environment counts and camera size, and the estimators' threads."""
+
+    scene: str = field(default="indoor", metadata={"choices": ("indoor", "street")})
+    """the world"""
+    steps: int = 40
+    """timed steps per measurement"""
+    envs: list[int] = field(default_factory=lambda: [1, 4, 8], metadata={"nargs": "+"})
+    """environment counts of (c) and (d)"""
+    height: int = 96
+    """camera height, pixels"""
+    width: int = 320
+    """camera width, pixels"""
+    measure_async: bool = field(
+        default=True, metadata={"flag": "--no-async", "action": "store_false"}
+    )
+    """skip the subprocess measurements"""
+    threads: int = 1
+    """torch threads of each per-env estimator (and of everything in (a)-(c))"""
+    batched_threads: int | None = None
+    """torch threads of the batched wrapper's forward pass (default: --threads)"""
+    fast: bool = field(default=False, metadata={"action": "store_true"})
+    """every estimator (per-env and batched) on the fast path: channels-last + bf16"""
+
+
+def _env_kwargs(a: EnvBenchOptions) -> dict:
     return dict(height=a.height, width=a.width, scene_seeds=(0,), max_episode_steps=10_000)
 
 
-def _env_id(a: argparse.Namespace) -> str:
+def _env_id(a: EnvBenchOptions) -> str:
     return f"SimDepth/PointNav-{a.scene.capitalize()}-v0"
 
 
@@ -93,34 +119,11 @@ class _PerEnvFactory:
         return PredictedDepth(env, DepthEstimator.from_checkpoint(self.ckpt, fast=self.fast))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--scene", default="indoor", choices=["indoor", "street"])
-    p.add_argument("--steps", type=int, default=40, help="timed steps per measurement")
-    p.add_argument("--envs", type=int, nargs="+", default=[1, 4, 8])
-    p.add_argument("--height", type=int, default=96)
-    p.add_argument("--width", type=int, default=320)
-    p.add_argument("--no-async", action="store_true", help="skip the subprocess measurements")
-    p.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="torch threads of each per-env estimator (and of everything in (a)-(c))",
-    )
-    p.add_argument(
-        "--batched-threads",
-        type=int,
-        default=None,
-        help="torch threads of the batched wrapper's forward pass (default: --threads)",
-    )
-    p.add_argument(
-        "--fast",
-        action="store_true",
-        help="every estimator (per-env and batched) on the fast path: channels-last + bf16",
-    )
-    a = p.parse_args()
+    (a,) = parse_dataclasses(p, EnvBenchOptions, argv=argv)
     env_id, kw = _env_id(a), _env_kwargs(a)
     threads = a.threads
     batched_threads = a.batched_threads or threads
@@ -149,7 +152,7 @@ def main() -> None:
             f"(b) PredictedDepth, 1 env          : {wrapped:7.1f} steps/s  ({wrapped / raw:.2f} of raw)"
         )
         kinds = [("sync", gym.vector.SyncVectorEnv)]
-        if not a.no_async:
+        if a.measure_async:
             # Forked workers inherit this process's EGL state and hang: spawn them.
             kinds.append(
                 ("subprocess", functools.partial(gym.vector.AsyncVectorEnv, context="spawn"))

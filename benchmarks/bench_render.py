@@ -1,6 +1,6 @@
 """Rendering throughput: plain mujoco.Renderer vs the dataset generator (1 and 2 workers).
 
-    python benchmarks/bench_render.py [--scene street] [--frames 100] [--sequences 2]
+    python -m benchmarks.bench_render [--scene street] [--frames 100] [--sequences 2]
 
 Prints frames/s for
   (a) a plain ``mujoco.Renderer`` RGB + depth loop on the same scenes, poses and size,
@@ -13,18 +13,34 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
 from envs.generate import generate  # noqa: E402
 from envs.plan import GenerateConfig, plan_sequence, set_rig  # noqa: E402
+from simdepth.options import parse_dataclasses  # noqa: E402
+
+
+@dataclass
+class RenderBenchOptions:
+    """The scenes and frames rendered."""
+
+    scene: str = field(default="street", metadata={"choices": ("street", "indoor")})
+    """the world"""
+    frames: int = 100
+    """frames per sequence"""
+    sequences: int = 2
+    """sequences (scenes)"""
+    height: int = 192
+    """image height, pixels"""
+    width: int = 640
+    """image width, pixels"""
 
 
 def plain_renderer_fps(cfg: GenerateConfig) -> float:
@@ -55,16 +71,11 @@ def generator_fps(cfg: GenerateConfig, workers: int) -> float:
         return cfg.sequences * cfg.frames / (time.perf_counter() - t0)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--scene", default="street", choices=["street", "indoor"])
-    p.add_argument("--frames", type=int, default=100)
-    p.add_argument("--sequences", type=int, default=2)
-    p.add_argument("--height", type=int, default=192)
-    p.add_argument("--width", type=int, default=640)
-    a = p.parse_args()
+    (a,) = parse_dataclasses(p, RenderBenchOptions, argv=argv)
     cfg = GenerateConfig(
         scene=a.scene,
         sequences=a.sequences,

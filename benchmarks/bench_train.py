@@ -1,6 +1,6 @@
 """Training-step speed: the default BDEdepth step against the float32 eager step, in one process.
 
-    python benchmarks/bench_train.py [--sizes 96x320 192x640] [--steps 3] [--rounds 3]
+    python -m benchmarks.bench_train [--sizes 96x320 192x640] [--steps 3] [--rounds 3]
         [--batch 4] [--threads 2] [--preset bdedepth]
 
 A training step is what ``train-depth`` does per batch: the objective (every view through the
@@ -42,10 +42,13 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from simdepth.options import add_dataclass_arguments, dataclass_from_args
+
 os.environ.setdefault("MUJOCO_GL", "egl")
+REPO = Path(__file__).resolve().parents[1]
 
 # name -> (views_forward, precision, channels_last, fused AdamW, native kernels); "auto" is
 # train-depth's default precision on this machine (bf16 only where it is native).
@@ -60,6 +63,38 @@ CONFIGS = {
     "bf16-encoder": ("separate", "bf16-encoder", True, True, False),
 }
 BASELINE = "fp32 eager joint"
+
+
+@dataclass
+class StepOptions:
+    """The training step measured (this benchmark's and ``bench_train_ceiling``'s)."""
+
+    batch: int = 4
+    """images per step"""
+    threads: int = 2
+    """torch threads"""
+    preset: str = field(default="bdedepth", metadata={"choices": ("bdedepth", "monodepth2")})
+    """train-depth's preset"""
+    mode: str = field(default="M", metadata={"choices": ("M", "MS")})
+    """M (monocular) or MS (with the stereo partner)"""
+
+
+@dataclass
+class TrainBenchOptions(StepOptions):
+    """The sizes and configurations timed, and for how long."""
+
+    sizes: list[str] = field(default_factory=lambda: ["96x320", "192x640"], metadata={"nargs": "+"})
+    """HxW"""
+    steps: int = 3
+    """timed steps per round"""
+    rounds: int = 3
+    """rounds, the configurations taking turns (the fastest counts)"""
+    configs: list[str] = field(
+        default_factory=lambda: list(CONFIGS), metadata={"nargs": "+", "choices": list(CONFIGS)}
+    )
+    """the configurations timed (the baseline always)"""
+    memory: bool = True
+    """the peak-memory processes (--no-memory: skip them)"""
 
 
 def fixed_batch(data: Path, h: int, w: int, batch: int, mode: str) -> dict:
@@ -161,35 +196,30 @@ def make_step(name: str, preset: str, batch: dict):
 def peak_memory(spec: dict) -> float:
     """Peak RSS (GB) of a child process that runs two steps of one configuration."""
     r = subprocess.run(
-        [sys.executable, __file__, "--memory-of", json.dumps(spec)],
+        [sys.executable, "-m", "benchmarks.bench_train", "--memory-of", json.dumps(spec)],
         capture_output=True,
         text=True,
         check=True,
+        cwd=REPO,
     )
     return float(r.stdout.strip().splitlines()[-1])
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--sizes", nargs="+", default=["96x320", "192x640"], help="HxW")
-    p.add_argument("--steps", type=int, default=3, help="timed steps per round")
-    p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--batch", type=int, default=4)
-    p.add_argument("--threads", type=int, default=2, help="torch threads")
-    p.add_argument("--preset", default="bdedepth", choices=("bdedepth", "monodepth2"))
-    p.add_argument("--mode", default="M", choices=("M", "MS"))
-    p.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
-    p.add_argument("--no-memory", action="store_true", help="skip the peak-memory processes")
+    add_dataclass_arguments(p, TrainBenchOptions)
+    # Not an option for users: the child process of peak_memory, one configuration's steps.
     p.add_argument("--memory-of", default=None, help=argparse.SUPPRESS)
-    a = p.parse_args()
+    parsed = p.parse_args(argv)
+    a = dataclass_from_args(TrainBenchOptions, parsed)
 
     import torch
 
     torch.set_num_threads(a.threads)
-    if a.memory_of:
-        spec = json.loads(a.memory_of)
+    if parsed.memory_of:
+        spec = json.loads(parsed.memory_of)
         step = make_step(
             spec["name"],
             spec["preset"],
@@ -233,7 +263,7 @@ def main() -> None:
             print(f"\n{w}x{h}")
             for n in names:
                 mem = ""
-                if not a.no_memory:
+                if a.memory:
                     spec = dict(name=n, preset=a.preset, data=str(data), h=h, w=w,
                                 batch=a.batch, mode=a.mode)  # fmt: skip
                     mem = f", peak RSS {peak_memory(spec):.2f} GB"

@@ -2,7 +2,7 @@
 the rate they run at against the CPU's dense matrix-multiply rate, and the largest ratio to
 the float32 eager step that faster kernels could give on this machine.
 
-    python benchmarks/bench_train_ceiling.py [--size 96x320] [--batch 4] [--threads 2]
+    python -m benchmarks.bench_train_ceiling [--size 96x320] [--batch 4] [--threads 2]
         [--configs "fp32 eager joint" default]
 
 For each configuration of ``bench_train.py`` named (same networks, batch and step) it counts the
@@ -25,16 +25,30 @@ exact; ``bench_train.py`` is the benchmark of record for step times.
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from bench_train import BASELINE, CONFIGS, make_step, street_batch  # noqa: E402
+from benchmarks.bench_train import BASELINE, CONFIGS, StepOptions, make_step, street_batch
+from simdepth.options import parse_dataclasses
 
 CONV_OPS = ("aten::mkldnn_convolution", "aten::convolution_backward")
+
+
+@dataclass
+class CeilingOptions(StepOptions):
+    """The size and configurations profiled."""
+
+    size: str = "96x320"
+    """HxW"""
+    configs: list[str] = field(
+        default_factory=lambda: [BASELINE, "default"],
+        metadata={"nargs": "+", "choices": list(CONFIGS)},
+    )
+    """the configurations profiled (the baseline always)"""
+    shapes: bool = field(default=False, metadata={"action": "store_true"})
+    """also time each distinct convolution of the step alone"""
 
 
 def matmul_rate(dtype, n: int = 2048, reps: int = 5) -> float:
@@ -141,22 +155,11 @@ def profile_step(step) -> tuple[float, float]:
     return conv / 1e6, total / 1e6
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--size", default="96x320", help="HxW")
-    p.add_argument("--batch", type=int, default=4)
-    p.add_argument("--threads", type=int, default=2, help="torch threads")
-    p.add_argument("--preset", default="bdedepth", choices=("bdedepth", "monodepth2"))
-    p.add_argument("--mode", default="M", choices=("M", "MS"))
-    p.add_argument("--configs", nargs="+", default=[BASELINE, "default"], choices=list(CONFIGS))
-    p.add_argument(
-        "--shapes",
-        action="store_true",
-        help="also time each distinct convolution of the step alone",
-    )
-    a = p.parse_args()
+    (a,) = parse_dataclasses(p, CeilingOptions, argv=argv)
 
     import torch
 
