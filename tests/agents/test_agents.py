@@ -540,7 +540,7 @@ def test_delivered_depth_error_against_exact_values():
 @pytest.mark.slow  # 71 s of the default suite on an AVX2-only CPU; make test-slow runs it
 def test_depth_vs_task_runs_end_to_end(tmp_path):
     out = tmp_path / "dvt"
-    argv = [sys.executable, "experiments/depth_vs_task.py", "--quick", "--no-progress",
+    argv = [sys.executable, "-m", "experiments.depth_vs_task", "--quick", "--no-progress",
             "--episodes", "1", "--out", str(out)]  # fmt: skip
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)

@@ -228,7 +228,7 @@ def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
 
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "ppo"
-    argv = [sys.executable, "experiments/ppo_pointnav.py", "--quick", "--no-progress",
+    argv = [sys.executable, "-m", "experiments.ppo_pointnav", "--quick", "--no-progress",
             "--out", str(out)]  # fmt: skip
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     r = subprocess.run(argv, cwd=root, capture_output=True, text=True, timeout=600, env=env)
@@ -256,7 +256,7 @@ def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
     (run,) = json.loads((out / "ppo_pointnav.json").read_text())["runs"]
     assert run["steps"] >= 256 and (out / "exact__seed0" / "eval1_step256").is_dir()
     # --report trains nothing: a seed never trained is left out, the others are reported.
-    report = [sys.executable, "experiments/ppo_pointnav.py", "--no-progress", "--out", str(out),
+    report = [sys.executable, "-m", "experiments.ppo_pointnav", "--no-progress", "--out", str(out),
               "--report", "--seeds", "0", "1", "--episodes", "1"]  # fmt: skip
     r = subprocess.run(report, cwd=root, capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -1,18 +1,13 @@
-"""benchmarks/bench_train_ceiling.py: the convolution operation count it divides by."""
-
-import sys
-from pathlib import Path
+"""benchmarks.bench_train_ceiling: the convolution operation count it divides by."""
 
 import torch
 from torch import nn
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 
 def test_conv_flops_counts_forward_weight_and_needed_input_gradients():
     """A first convolution on an image (no input gradient) and a second on its output: the
     count is 2 x forward for the first, 3 x forward for the second, and nothing else."""
-    from bench_train_ceiling import conv_flops
+    from benchmarks.bench_train_ceiling import conv_flops
 
     first = nn.Conv2d(3, 8, 3, padding=1)
     second = nn.Conv2d(8, 4, 5, stride=2, padding=2, groups=2)

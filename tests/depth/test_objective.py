@@ -272,13 +272,9 @@ def test_short_training_grows_depth_structure_from_the_flat_start(street_train_d
 
 
 def test_native_and_fast_kernels_give_the_same_training_gradients(batch):
-    """benchmarks/bench_train.py times the step before issue 11 with nn.PReLU and avg_pool2d:
+    """benchmarks.bench_train times the step before issue 11 with nn.PReLU and avg_pool2d:
     in float32 it is the same computation as today's kernels, to float rounding."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-    from bench_train import native_kernels, with_native_prelu
+    from benchmarks.bench_train import native_kernels, with_native_prelu
 
     grads = []
     for native in (False, True):
