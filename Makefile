@@ -39,4 +39,4 @@ format: install
 	$(BIN)/ruff format . && $(BIN)/ruff check --fix .
 
 bench: install
-	$(BIN)/python benchmarks/bench_render.py
+	$(BIN)/python -m benchmarks.bench_render
