@@ -32,6 +32,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 class BenchConfig:
     """What the benchmark measures."""
 
+    kinds: str = "true-depth,noisy-depth,pred-depth,rgb"
+    """observation kinds, comma-separated"""
+    envs: str = "1,4"
+    """environment counts, comma-separated"""
+    engines: str = "torch,openvino"
+    """depth engines of the pred-depth cells, comma-separated"""
     steps: int = 512
     """timed steps per cell"""
     warmup: int = 128
@@ -40,12 +46,6 @@ class BenchConfig:
     """camera height"""
     width: int = 320
     """camera width"""
-    kinds: str = "true-depth,noisy-depth,pred-depth,rgb"
-    """observation kinds, comma-separated"""
-    envs: str = "1,4"
-    """environment counts, comma-separated"""
-    engines: str = "torch,openvino"
-    """depth engines of the pred-depth cells, comma-separated"""
     demo: str = ""
     """a demo's timings.json to add to the report"""
     json: str = ""

@@ -40,14 +40,14 @@ class EnginesOptions:
 
     model: str = "street"
     """shipped model (its world's frames)"""
+    json: Path | None = None
+    """also write the table here (JSON)"""
     threads: int = 1
     """CPU threads of every engine"""
     frames: int = 32
     """frames scored for the depth difference"""
     rounds: int = 7
     """timing rounds (median reported)"""
-    json: Path | None = None
-    """also write the table here (JSON)"""
 
 
 def render_frames(world: str, scene_seeds: range, n: int, h: int, w: int) -> np.ndarray:

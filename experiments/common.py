@@ -14,7 +14,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -73,14 +73,14 @@ PRECISIONS = ("auto", "bf16", "bf16-encoder", "fp32")
 class EvalEpisodes:
     """The fixed evaluation episodes of the navigation experiments."""
 
-    env_id: str = "SimDepth/PointNav-Indoor-v0"
+    env_id: str = field(default="SimDepth/PointNav-Indoor-v0", metadata={"metavar": "ID"})
     """environment id"""
+    scene_seeds: str = field(default="100-107", metadata={"metavar": "SEEDS"})
+    """unseen scenes of the evaluation episodes (e.g. 100-107 or 1,4,9)"""
     episodes: int = 50
     """fixed evaluation episodes (per condition)"""
     seed: int = 1000
     """evaluation episode i is reset(seed=seed + i)"""
-    scene_seeds: str = "100-107"
-    """unseen scenes of the evaluation episodes"""
 
 
 def nan_mean(values: list[float]) -> float:

@@ -84,18 +84,18 @@ class TrainModelOptions:
     """train-depth's supervision: M (monocular), MS or S (stereo)"""
     batch_size: int = 4
     """images per step"""
+    device: str = "cpu"
+    """cpu or cuda"""
     seed: int = 0
     """training seed"""
     threads: int = 1
     """torch threads (0: all)"""
     workers: int = 1
     """data-loader processes"""
-    gen_workers: int = 2
-    """rendering processes"""
-    device: str = "cpu"
-    """cpu or cuda"""
     split_permute: bool = field(default=False, metadata={"action": "store_true"})
     """train with Splitting-Permuting too (the full BDEdepth objective)"""
+    gen_workers: int = 2
+    """rendering processes"""
     train_extra: str = ""
     """more train-depth options, one string (--train-extra='--lr 3e-4')"""
     model_dir: str | None = None
