@@ -122,17 +122,23 @@ def navigation_section() -> list[str]:
 
 
 def navigation_50_section() -> list[str]:
-    nav = _load("nav50_street.json")
-    if nav is None:
-        return []
-    rows = [[r["condition"], str(r["episodes"]), _f(r["success_rate"]), _f(r["spl"], 3),
-             _f(r["collisions"]), _f(r["depth_abs_rel"], 3)] for r in nav["rows"]]  # fmt: skip
-    lines = ["### The street on 50 episodes", "", _sentence(nav["what"]), ""]
-    lines += markdown_table(
-        ["depth", "episodes", "success", "SPL", "collisions / ep.", "AbsRel"], rows
-    )
-    lines += [""] + [f"- {r['condition']}: `{r['command']}`" for r in nav["rows"]]
-    return lines + [""]
+    lines: list[str] = []
+    for world in ("street", "indoor"):
+        nav = _load(f"nav50_{world}.json")
+        if nav is None:
+            continue
+        rows = [[r["condition"], str(r["episodes"]), _f(r["success_rate"]), _f(r["spl"], 3),
+                 _f(r["collisions"]), _f(r["depth_abs_rel"], 3)] for r in nav["rows"]]  # fmt: skip
+        lines += [f"### The {world} on 50 episodes", "", _sentence(nav["what"]), ""]
+        lines += markdown_table(
+            ["depth", "episodes", "success", "SPL", "collisions / ep.", "AbsRel"], rows
+        )
+        lines += [""] + [f"- {r['condition']}: `{r['command']}`" for r in nav["rows"]] + [""]
+    tuning = _load("planner_tuning.json")
+    if tuning is not None:
+        lines += ["The planner's allowance tuned on other episodes (`experiments/results/"
+                  f"planner_tuning.json`): {tuning['finding']}", ""]  # fmt: skip
+    return lines
 
 
 def ppo_section() -> list[str]:
