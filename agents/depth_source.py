@@ -32,7 +32,7 @@ def load_depth_source(cfg: ObsConfig) -> DepthSource:
     """The :class:`DepthSource` of ``cfg.depth_checkpoint`` (a file or a shipped model's name);
     a bad checkpoint or a scale that cannot be honoured is a :class:`UserError`."""
     from depth.networks.weights import CheckpointError
-    from depth.pretrained import resolve
+    from depth.registry import resolve
 
     try:
         path = str(resolve(cfg.depth_checkpoint))  # a file, or a shipped model's name

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.baseline import GapFollower, GapFollowerConfig
+from agents.gap_follower import GapFollower, GapFollowerConfig
 
 
 class ExplorePolicy:

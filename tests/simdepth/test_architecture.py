@@ -141,3 +141,21 @@ def test_the_cycle_check_sees_a_function_level_cycle(tmp_path):
     graph = import_graph(tmp_path, ["agents"])
     assert graph["agents.c"] == {"agents.a"}  # relative imports resolve
     assert import_cycles(graph) == [["agents.a", "agents.b"]]
+
+
+def test_library_modules_import_no_command_module():
+    # A command module (one that `simdepth` runs: its options and `run`) may import library
+    # modules, never the reverse: what a command module defines for others lives in a library
+    # module that it imports (the planner's GapFollower, AgentConfig, the model registry).
+    # The demo's stages (agents.demo_*) are the demo command's own parts, which run the others.
+    from simdepth.cli import COMMANDS
+
+    commands = {module for module, _ in COMMANDS.values()}
+    graph = import_graph()
+    wrong = [
+        f"{mod} imports {target}"
+        for mod, targets in sorted(graph.items())
+        if mod not in commands and not mod.startswith("agents.demo_")
+        for target in sorted(targets & commands)
+    ]
+    assert not wrong, "library modules import command modules:\n" + "\n".join(wrong)
