@@ -16,7 +16,8 @@ class ObsInfoWrapper:
     env: Any
 
     def _apply(self, obs: Any, info: dict) -> tuple[Any, dict]:
-        raise NotImplementedError
+        """The observation and info this wrapper hands on: each wrapper defines its own."""
+        raise NotImplementedError(f"{type(self).__name__} must define _apply(obs, info)")
 
     def _on_reset(self) -> None:
         """Called after the wrapped environment's reset, before :meth:`_apply`."""
