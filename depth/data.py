@@ -7,6 +7,8 @@ Each item is a dict of tensors::
     K             (3, 3) intrinsics in pixels at the training size (h, w)
     stereo_T      (4, 4) T_t->s of the stereo partner (when "s" is asked for)
     depth_gt      (H, W) exact depth in metres (simulated data, when with_depth)
+    hint          (1, h, w) depth hint in metres of the target frame (when ``hints`` is set):
+                  semi-global matching on its stereo pair at the training size, 0 = no match
 
 Images are decoded and resized once: ``preload=True`` keeps the uint8 frames of the split in
 memory (shared with data-loader workers by fork), so the training loop only indexes arrays.
@@ -25,6 +27,7 @@ import torch
 from torch.utils.data import Dataset
 
 from depth.geometry import resize_intrinsics
+from depth.stereo import StereoConfig, sgbm_depth
 
 FrameId = int | str
 
@@ -147,6 +150,7 @@ class TripletDataset(Dataset, ABC):
         jitter: ColorJitter | None = ColorJitter(),
         flip_p: float = 0.5,
         seed: int = 0,
+        hints: StereoConfig | None = None,
     ) -> None:
         if not entries:
             raise ValueError("the split is empty")
@@ -156,6 +160,7 @@ class TripletDataset(Dataset, ABC):
         self.jitter = jitter if train else None
         self.flip_p = flip_p if train else 0.0
         self.seed, self.epoch = int(seed), 0
+        self.hints = hints
         self._cache: dict[tuple[str, int, str], np.ndarray] = {}
 
     # -- subclass interface
@@ -185,6 +190,20 @@ class TripletDataset(Dataset, ABC):
         )
 
     # -- frames
+    def hint(self, e: Entry, K: np.ndarray) -> np.ndarray:
+        """The depth hint ``(h, w)`` float32 metres of target ``e`` (unflipped; ``K`` at the
+        training size): :func:`depth.stereo.sgbm_depth` on the target and its stereo partner at
+        the training size. A right-camera target has its partner on the left: the mirrored
+        pair puts it on the right, and the result is mirrored back."""
+        other = {"l": "r", "r": "l"}[e.side]
+        target = self.frame((e.sequence, e.frame, e.side))
+        partner = self.frame((e.sequence, e.frame, other))
+        fx, b = float(K[0, 0]), self.baseline(e.sequence)
+        if e.side == "l":
+            return sgbm_depth(target, partner, fx, b, config=self.hints)
+        mirrored = sgbm_depth(target[:, ::-1], partner[:, ::-1], fx, b, config=self.hints)
+        return np.ascontiguousarray(mirrored[:, ::-1])
+
     def _sources(self, e: Entry) -> list[tuple[FrameId, tuple[str, int, str]]]:
         other = {"l": "r", "r": "l"}[e.side]
         out = []
@@ -234,6 +253,7 @@ class TripletDataset(Dataset, ABC):
         K = resize_intrinsics(
             self.raw_K(e.sequence), self.raw_size(e.sequence), (self.height, self.width)
         )
+        hint = self.hint(e, K) if self.hints is not None else None
         if flipped:
             K = flip_intrinsics(K, self.width)
         item: dict = {"color": {}, "color_aug": {}, "index": index}
@@ -249,6 +269,9 @@ class TripletDataset(Dataset, ABC):
             item["stereo_T"] = torch.from_numpy(
                 stereo_transform(e.side, self.baseline(e.sequence), flipped)
             ).float()
+        if hint is not None:
+            hint = hint[:, ::-1] if flipped else hint
+            item["hint"] = torch.from_numpy(np.ascontiguousarray(hint))[None]
         if self.with_depth:
             depth = self.load_depth(e.sequence, e.frame, e.side)
             item["depth_gt"] = torch.from_numpy(

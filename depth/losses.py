@@ -292,6 +292,37 @@ def sp_distillation_loss(
 
 
 # --------------------------------------------------------------------------------------------
+# Depth hints (a departure from the paper: Watson et al., "Self-Supervised Monocular Depth
+# Hints", ICCV 2019)
+
+
+@dataclass(frozen=True)
+class HintLoss:
+    """Result of :func:`depth_hint_loss`."""
+
+    loss: torch.Tensor
+    """Scalar: ``log(1 + |D - H|)`` averaged over the pixels that use the hint (0 if none)."""
+    used: torch.Tensor
+    """``(B, 1, H, W)`` bool: the pixels where the hint reprojects better than the depth."""
+
+
+def depth_hint_loss(
+    depth: torch.Tensor, hint: torch.Tensor, error: torch.Tensor, hint_error: torch.Tensor
+) -> HintLoss:
+    """The depth-hint term: where a hint exists (``hint > 0``) and warping the stereo partner
+    with it gives a lower photometric error than the prediction's own minimum reprojection
+    error (``hint_error < error``), the depth ``(B, 1, H, W)`` is pulled towards the hint by
+    ``log(1 + |D - H|)``; elsewhere the hint is ignored, so a wrong hint (occlusion, repeated
+    texture) costs nothing while the photometric loss still decides. ``error`` is compared
+    without its gradient: the choice of pixels is not trained."""
+    used = (hint > 0) & (hint_error < error.detach())
+    per_pixel = torch.log1p((depth - hint).abs())
+    n = used.sum()
+    loss = (per_pixel * used.to(per_pixel.dtype)).sum() / n.clamp_min(1).to(per_pixel.dtype)
+    return HintLoss(loss=loss, used=used)
+
+
+# --------------------------------------------------------------------------------------------
 # Total, eq. (18)
 
 

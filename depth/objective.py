@@ -20,6 +20,8 @@ L_sd^rc (eq. 12)        crop disparity resized onto     ``rc_distill="exact"``: 
 multi-scale decoder     every view at every scale       (the U-Net rows of Table V)
 photometric scales      full resolution                 ``pyramid=N``: also pooled by 2..2**(N-1)
 auto-mask               on                              ``automask=False``
+depth hints             off (not in the paper)          ``hints=True``: SGBM hints of the
+                                                        stereo pair, original view
 ======================  ==============================  =====================================
 """
 
@@ -83,7 +85,17 @@ class ObjectiveConfig:
     a depth that is far off moves the warp by many pixels, where the full-resolution error
     is flat; at the coarse scales the same error is a few pixels)"""
 
+    hints: bool = False
+    """depth hints (a departure, Watson et al. 2019): the batch's ``hint`` (semi-global
+    matching on the stereo pair, ``depth.data``) pulls the original view's depth towards it by
+    ``log(1 + |D - H|)`` where warping the stereo partner with the hint reprojects better than
+    the prediction; needs the stereo partner ``"s"`` (MS or S training)"""
+    hint_weight: float = 1.0
+    """weight of the hint term in the total"""
+
     def __post_init__(self) -> None:
+        if self.hint_weight < 0:
+            raise ValueError(f"hint_weight must be 0 or more, got {self.hint_weight}")
         if not 1 <= self.pyramid <= 6:
             raise ValueError(f"pyramid must be 1 to 6 image scales, got {self.pyramid}")
         for name, allowed in CHOICES.items():
@@ -178,11 +190,15 @@ class BDEdepthObjective:
             ]
         return [{s: d.float() for s, d in self._net(self.depth_net, v).items()} for v in views]
 
-    def _ss(self, disps, target, sources, poses, K, gen, smooth_images, identity, terms=None):
+    def _ss(
+        self, disps, target, sources, poses, K, gen, smooth_images, identity, terms=None,
+        reprojected=None,
+    ):  # fmt: skip
         """``L_ss`` of one view (eqs. 15-17) averaged over the decoder's scales: the auto-masked
         minimum reprojection error of each disparity up-sampled to ``target``'s size, plus
         ``gamma`` times the smoothness of ``smooth_images[s] = (disp_s, image_s)`` over
-        ``2**s``. ``identity``: the auto-mask's identity errors of ``sources`` (or None)."""
+        ``2**s``. ``identity``: the auto-mask's identity errors of ``sources`` (or None).
+        ``reprojected``: a list that receives ``(depth, min reprojection error)`` per scale."""
         cfg = self.cfg
         hw = target.shape[-2:]
         ids = list(sources)
@@ -191,6 +207,8 @@ class BDEdepthObjective:
             _, depth = disp_to_depth(_resize(d, hw), cfg.min_depth, cfg.max_depth)
             warped = [warp(sources[f], depth, poses[f], K) for f in ids]
             pe = L.photometric_loss(target, warped, identity, generator=gen)
+            if reprojected is not None:
+                reprojected.append((depth, pe.error))
             pe_loss = pe.loss
             if cfg.pyramid > 1:
                 coarse = pyramid_photometric_loss(
@@ -252,9 +270,10 @@ class BDEdepthObjective:
             identity = L.identity_error(target, [sources[f] for f in source_ids])
 
         # Original view (eqs. 3-5).
+        reprojected: list | None = [] if cfg.hints else None
         ss = self._ss(
             disps, target, sources, poses, K, generator,
-            {s: (d, images[s]) for s, d in disps.items()}, identity, terms,
+            {s: (d, images[s]) for s, d in disps.items()}, identity, terms, reprojected,
         )  # fmt: skip
         terms["ss"] = ss
         disp = _resize(disps[0], (h, w))
@@ -298,8 +317,31 @@ class BDEdepthObjective:
                 sd_sp = self._sp_distillation(disps, restored)
                 terms["sd_sp"] = sd_sp
         terms["loss"] = L.total_loss(ss, ss_rc, ss_sp, sd_rc, sd_sp, cfg.lam * lam_scale)
+        if cfg.hints:
+            hint = self._hint_loss(batch, target, sources, poses, K, reprojected, terms)
+            terms["loss"] = terms["loss"] + cfg.hint_weight * hint
         terms["disp"] = disp.detach()
         return terms
+
+    def _hint_loss(self, batch, target, sources, poses, K, reprojected, terms) -> torch.Tensor:
+        """The depth-hint term of the original view, averaged over the decoder's scales
+        (:func:`depth.losses.depth_hint_loss`): the hint's own photometric error is that of the
+        stereo partner warped with the hint (pixels without a hint warped at ``max_depth``,
+        and never used)."""
+        if "hint" not in batch:
+            raise KeyError("ObjectiveConfig.hints needs the batch's 'hint' (TripletDataset hints=)")
+        if "s" not in sources:
+            raise ValueError("depth hints need the stereo partner 's': train in MS or S mode")
+        hint = batch["hint"].to(target.dtype)
+        with torch.no_grad():
+            placeholder = torch.where(hint > 0, hint, torch.full_like(hint, self.cfg.max_depth))
+            warped = warp(sources["s"], placeholder, poses["s"], K)
+            hint_error = L.photometric_error(target, warped)
+        per_scale = [L.depth_hint_loss(d, hint, e, hint_error) for d, e in reprojected]
+        loss = torch.stack([h.loss for h in per_scale]).mean()
+        terms["hint"] = loss.detach()
+        terms["hint_used"] = per_scale[0].used.float().mean().detach()
+        return loss
 
     def _rc_distillation(self, disps: dict, disps_rc: dict, rc, size: tuple[int, int]):
         """Eq. (12), ``L_sd^rc``, averaged over the scales: the original view's disparities

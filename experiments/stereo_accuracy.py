@@ -1,4 +1,4 @@
-"""How good the stereo yardstick is: SGBM depth (``envs.stereo.sgbm_depth``) on the navigation
+"""How good the stereo yardstick is: SGBM depth (``depth.stereo.sgbm_depth``) on the navigation
 robot's stereo pair against the exact depth of the same frames.
 
     python -m experiments.stereo_accuracy [--frames 20] [--scene-seeds 100-107] [--compare]
@@ -30,7 +30,7 @@ from agents.observations import parse_seeds  # noqa: E402
 from depth.metrics import MIN_DEPTH, valid_mask  # noqa: E402
 from envs.camera import camera_intrinsics  # noqa: E402
 from envs.pointnav import PointNavEnv  # noqa: E402
-from envs.stereo import StereoConfig, sgbm_depth  # noqa: E402
+from depth.stereo import StereoConfig, sgbm_depth  # noqa: E402
 from simdepth.options import parse_dataclasses  # noqa: E402
 
 OPENCV_USUAL = StereoConfig(

@@ -59,6 +59,12 @@ class TrainConfig:
     pyramid: int = 1
     """image scales of the photometric term (1: full resolution, as released; n: its mean over
     the images average-pooled by 1, 2, ..., 2**(n-1), a departure, docs/training.md)"""
+    depth_hints: bool = False
+    """depth hints (a departure from the paper, Watson et al. 2019): semi-global matching on
+    each target's stereo pair pulls the depth towards it where it reprojects better than the
+    prediction (MS or S only; docs/training.md, "Depth hints")"""
+    hint_weight: float = 1.0
+    """weight of the depth-hint term"""
     automask: bool = True
     """Monodepth2's auto-mask (as released; --no-automask trains on every pixel, a departure
     measured on the indoor worlds in docs/models.md)"""
@@ -144,6 +150,11 @@ class TrainConfig:
             problems.append(
                 "--pose-pretrained starts a PoseNet, and S training has none: drop it or "
                 "train --mode MS"
+            )
+        if self.depth_hints and "s" not in MODES.get(self.mode, ()):
+            problems.append(
+                f"--depth-hints match each target against its stereo partner, which "
+                f"--mode {self.mode} does not load: train --mode MS or S"
             )
         if self.select_by not in SELECT_BY:
             problems.append(
@@ -236,6 +247,7 @@ class TrainConfig:
             ("distill_ramp_steps", "0: constant lambda"),
             ("time_budget_min", "minutes; 0: no limit"),
             ("weight_decay", "0: off"),
+            ("hint_weight", "0: the hint term is logged but not trained"),
             ("clip_grad", "0: off"),
             ("val_images", "0: all"),
             ("val_every", "0: at epoch ends only"),
@@ -294,6 +306,8 @@ def objective_config(cfg: TrainConfig):
         rc_distill=cfg.rc_distill,
         automask=cfg.automask,
         pyramid=cfg.pyramid,
+        hints=cfg.depth_hints,
+        hint_weight=cfg.hint_weight,
         min_depth=cfg.min_depth,
         max_depth=cfg.max_depth,
     )

@@ -12,11 +12,13 @@ from depth.training.config import MODES, TrainConfig
 
 def build_datasets(cfg: TrainConfig):
     from depth.data import KittiTripletDataset, SimTripletDataset
+    from depth.stereo import StereoConfig
 
     frame_ids = MODES[cfg.mode]
     common = dict(height=cfg.height, width=cfg.width, frame_ids=frame_ids, seed=cfg.seed)
+    hints = {"hints": StereoConfig()} if cfg.depth_hints else {}
     if cfg.dataset == "sim":
-        train = SimTripletDataset(cfg.data, cfg.train_split, train=True, **common)
+        train = SimTripletDataset(cfg.data, cfg.train_split, train=True, **common, **hints)
         val = (
             SimTripletDataset(
                 cfg.data,
@@ -30,7 +32,7 @@ def build_datasets(cfg: TrainConfig):
         )
     else:
         train = KittiTripletDataset(
-            cfg.data, cfg.train_split, ext=cfg.image_ext, train=True, **common
+            cfg.data, cfg.train_split, ext=cfg.image_ext, train=True, **common, **hints
         )
         val = None  # KITTI validation needs projected LiDAR: evaluate with `simdepth eval-depth`
     return train, val

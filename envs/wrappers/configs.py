@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from envs.depth_encoding import DepthEncoding
-from envs.stereo import StereoConfig
+from depth.stereo import StereoConfig
 
 DepthScale = Literal["metric", "median-true", "none"]
 SCALES: tuple[str, ...] = ("metric", "median-true", "none")

@@ -1,5 +1,5 @@
 """Classical stereo depth in front of an agent (:class:`StereoDepth`): semi-global matching
-(:func:`envs.stereo.sgbm_depth`) on the robot's ``rgb`` (left) and ``stereo_rgb`` (right)
+(:func:`depth.stereo.sgbm_depth`) on the robot's ``rgb`` (left) and ``stereo_rgb`` (right)
 images, in place of (or beside) the ``depth`` observation."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from gymnasium import spaces
 from envs.camera import camera_intrinsics
 from envs.config_tools import config_with
 from envs.depth_encoding import DepthEncoding, decode_depth, depth_space, encode_depth
-from envs.stereo import StereoConfig, sgbm_depth
+from depth.stereo import StereoConfig, sgbm_depth
 from envs.wrappers.base import ObsInfoWrapper
 from envs.wrappers.configs import FILLS, StereoDepthConfig, StereoFill  # noqa: F401
 
@@ -38,7 +38,7 @@ def encode_stereo(depth: np.ndarray, encoding: DepthEncoding, max_depth: float) 
 
 class StereoDepth(ObsInfoWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Depth from the robot's stereo pair by semi-global matching (OpenCV ``StereoSGBM``,
-    settings :class:`envs.stereo.StereoConfig`) under ``depth``, in the environment's encoding.
+    settings :class:`depth.stereo.StereoConfig`) under ``depth``, in the environment's encoding.
 
     The environment must render ``rgb`` (the left camera) and ``stereo_rgb`` (the right one):
     ``obs_keys=("rgb", "stereo_rgb", "depth", "pointgoal")``. ``fx`` and ``baseline`` are read
@@ -51,7 +51,7 @@ class StereoDepth(ObsInfoWrapper, gym.Wrapper, gym.utils.RecordConstructorArgs):
         config: a :class:`~envs.wrappers.configs.StereoDepthConfig` (what is matched and how
             the depth is delivered: ``fill``, ``mode``, ``encoding``, ``max_depth``, ``fx``,
             ``baseline``, the matcher's ``sgbm`` settings), or just the matcher's
-            :class:`~envs.stereo.StereoConfig`.
+            :class:`~depth.stereo.StereoConfig`.
         **fields: the config's fields as keywords (``StereoDepth(env, fill="incoming")``),
             replacing those of ``config``.
 

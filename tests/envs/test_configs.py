@@ -13,7 +13,7 @@ import pytest
 import envs  # noqa: F401  (registers the ids)
 from envs.pointnav import PointNavConfig, PointNavEnv
 from envs.registration import ENV_IDS
-from envs.stereo import StereoConfig
+from depth.stereo import StereoConfig
 from envs.wrappers import DepthNoise, StereoDepth, depth_noise
 from envs.wrappers.configs import DepthNoiseConfig, PredictedDepthConfig, StereoDepthConfig
 

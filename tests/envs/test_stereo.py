@@ -1,4 +1,4 @@
-"""The stereo yardstick: SGBM depth (``envs.stereo``) on a hand-made pair of known disparity
+"""The stereo yardstick: SGBM depth (``depth.stereo``) on a hand-made pair of known disparity
 and on the robot rig's rendered frames against the exact depth, the ``StereoDepth`` wrapper
 (encodings, fills, errors), the ``stereo-depth`` and ``fused-depth`` observation kinds, and a
 short run of the mapping planner on ``stereo-depth``."""
@@ -19,7 +19,7 @@ from depth.metrics import MIN_DEPTH, valid_mask
 from envs.camera import camera_intrinsics
 from envs.depth_encoding import NAV_MAX_DEPTH, encode_depth
 from envs.pointnav import PointNavEnv
-from envs.stereo import StereoConfig, disparity_to_depth, sgbm_depth, sgbm_disparity
+from depth.stereo import StereoConfig, disparity_to_depth, sgbm_depth, sgbm_disparity
 from envs.wrappers import StereoDepth
 from envs.wrappers.stereo import encode_stereo
 from simdepth.errors import UserError
