@@ -1,0 +1,104 @@
+"""Depth hints (``train-depth --depth-hints``, a departure from the paper): the dataset's hint is
+semi-global matching on the target's own stereo pair, aligned with the simulator's exact depth
+for either camera and either flip; the hint term uses a hint only where it reprojects better
+than the prediction, and pulls the depth towards it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from depth import losses as L
+from depth.data import SimTripletDataset, collate
+from depth.geometry import warp
+from depth.networks import PoseNet, build_depth_net
+from depth.objective import BDEdepthObjective, ObjectiveConfig
+from depth.stereo import StereoConfig
+from depth.training.config import TrainConfig
+
+
+def _dataset(root, flip_p: float, frame_ids=(0, "s")) -> SimTripletDataset:
+    return SimTripletDataset(
+        root, "train", 96, 320, frame_ids=frame_ids, flip_p=flip_p, with_depth=True,
+        jitter=None, hints=StereoConfig(),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("flip", [False, True])
+@pytest.mark.parametrize("side", ["l", "r"])
+def test_hint_matches_the_exact_depth_of_the_target(street_robot_data, side, flip):
+    """For a left or a right target, flipped or not, the hint lies on the target's pixels: on
+    the pixels it matches its median relative error to the exact depth is a few percent (the
+    right camera's hint, matched on the mirrored pair, as well as the left one's)."""
+    ds = _dataset(street_robot_data, 1.0 if flip else 0.0)
+    index = next(i for i, e in enumerate(ds.entries) if e.side == side)
+    item = ds[index]
+    hint, exact = item["hint"][0].numpy(), item["depth_gt"].numpy()
+    used = (hint > 0) & (exact > 0)
+    assert used.mean() > 0.4, used.mean()
+    rel = np.abs(hint[used] - exact[used]) / exact[used]
+    assert np.median(rel) < 0.05, np.median(rel)
+    # The unflipped hint mirrored is the flipped one: the flip is applied after matching.
+    other = _dataset(street_robot_data, 0.0 if flip else 1.0)[index]["hint"][0].numpy()
+    np.testing.assert_array_equal(other[:, ::-1], hint)
+
+
+def _stereo_item(root):
+    item = _dataset(root, 0.0)[0]
+    batch = collate([item])
+    exact = batch["depth_gt"][:, None].float()
+    warped = lambda d: warp(batch["color"]["s"], d, batch["stereo_T"], batch["K"])  # noqa: E731
+    error = lambda d: L.photometric_error(batch["color"][0], warped(d))  # noqa: E731
+    return batch, exact.clamp_min(0.1), error
+
+
+def test_hint_loss_keeps_only_hints_that_reproject_better(street_robot_data):
+    """Exact depth as the hint of a prediction 1.5x too far: the hint is used on most matched
+    pixels and its gradient pulls the depth nearer. The other way round (the prediction exact,
+    the hint 1.5x too far) almost no pixel uses it. No-hint pixels are never used."""
+    batch, exact, error = _stereo_item(street_robot_data)
+    hint = torch.where(batch["hint"] > 0, exact, torch.zeros_like(exact))
+    far = (1.5 * exact).requires_grad_(True)
+    out = L.depth_hint_loss(far, hint, error(far), error(exact))
+    matched = hint > 0
+    assert not out.used[~matched].any()
+    assert out.used[matched].float().mean() > 0.7
+    out.loss.backward()
+    assert (far.grad[out.used] > 0).all()  # descending the loss brings the depth nearer
+    wrong = L.depth_hint_loss(exact, 1.5 * hint, error(exact), error(1.5 * exact))
+    assert wrong.used[matched].float().mean() < 0.1
+
+
+@pytest.fixture(scope="module")
+def hint_batch(street_robot_data):
+    ds = SimTripletDataset(
+        street_robot_data, "train", 96, 320, frame_ids=(0, -1, 1, "s"), hints=StereoConfig()
+    )
+    return collate([ds[i] for i in range(2)])
+
+
+def test_objective_adds_the_weighted_hint_term(hint_batch):
+    """With hints on, the total is BDEdepth's eq. (18) plus ``hint_weight`` times the hint
+    term; at weight 0 it is eq. (18) exactly; without the batch's hint it refuses."""
+    torch.manual_seed(0)
+    net, pose = build_depth_net(), PoseNet()
+    run = lambda cfg, b=hint_batch: BDEdepthObjective(net, pose, cfg)(  # noqa: E731
+        b, torch.Generator().manual_seed(0)
+    )
+    with torch.no_grad():
+        plain = run(ObjectiveConfig())
+        zero = run(ObjectiveConfig(hints=True, hint_weight=0.0))
+        two = run(ObjectiveConfig(hints=True, hint_weight=2.0))
+    assert torch.equal(plain["loss"], zero["loss"])
+    assert two["hint"] > 0 and 0 < two["hint_used"] < 1
+    torch.testing.assert_close(two["loss"], plain["loss"] + 2.0 * two["hint"])
+    no_hint = {k: v for k, v in hint_batch.items() if k != "hint"}
+    with pytest.raises(KeyError, match="hint"):
+        run(ObjectiveConfig(hints=True), no_hint)
+
+
+def test_hints_need_the_stereo_partner():
+    with pytest.raises(ValueError, match="--mode MS or S"):
+        TrainConfig(data="x", mode="M", depth_hints=True)
+    assert TrainConfig(data="x", mode="MS", depth_hints=True).depth_hints
