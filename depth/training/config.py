@@ -65,6 +65,9 @@ class TrainConfig:
     prediction (MS or S only; docs/training.md, "Depth hints")"""
     hint_weight: float = 1.0
     """weight of the depth-hint term"""
+    hint_disparities: int = 128
+    """disparities the hints' matcher searches (a multiple of 16): the nearest hint is
+    ``fx * baseline / (hint_disparities - 1)``, 0.55 m on the street robot rig at 128"""
     automask: bool = True
     """Monodepth2's auto-mask (as released; --no-automask trains on every pixel, a departure
     measured on the indoor worlds in docs/models.md)"""
@@ -155,6 +158,11 @@ class TrainConfig:
             problems.append(
                 f"--depth-hints match each target against its stereo partner, which "
                 f"--mode {self.mode} does not load: train --mode MS or S"
+            )
+        if self.hint_disparities < 16 or self.hint_disparities % 16:
+            problems.append(
+                f"--hint-disparities must be a positive multiple of 16, got "
+                f"{self.hint_disparities}"
             )
         if self.select_by not in SELECT_BY:
             problems.append(

@@ -16,7 +16,9 @@ def build_datasets(cfg: TrainConfig):
 
     frame_ids = MODES[cfg.mode]
     common = dict(height=cfg.height, width=cfg.width, frame_ids=frame_ids, seed=cfg.seed)
-    hints = {"hints": StereoConfig()} if cfg.depth_hints else {}
+    hints = {}
+    if cfg.depth_hints:
+        hints["hints"] = StereoConfig(num_disparities=cfg.hint_disparities)
     if cfg.dataset == "sim":
         train = SimTripletDataset(cfg.data, cfg.train_split, train=True, **common, **hints)
         val = (

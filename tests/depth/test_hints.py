@@ -102,3 +102,5 @@ def test_hints_need_the_stereo_partner():
     with pytest.raises(ValueError, match="--mode MS or S"):
         TrainConfig(data="x", mode="M", depth_hints=True)
     assert TrainConfig(data="x", mode="MS", depth_hints=True).depth_hints
+    with pytest.raises(ValueError, match="--hint-disparities must be a positive multiple of 16"):
+        TrainConfig(data="x", mode="MS", depth_hints=True, hint_disparities=100)
