@@ -28,9 +28,9 @@ import numpy as np  # noqa: E402
 
 from agents.observations import parse_seeds  # noqa: E402
 from depth.metrics import MIN_DEPTH, valid_mask  # noqa: E402
+from depth.stereo import StereoConfig, sgbm_depth  # noqa: E402
 from envs.camera import camera_intrinsics  # noqa: E402
 from envs.pointnav import PointNavEnv  # noqa: E402
-from depth.stereo import StereoConfig, sgbm_depth  # noqa: E402
 from simdepth.options import parse_dataclasses  # noqa: E402
 
 OPENCV_USUAL = StereoConfig(

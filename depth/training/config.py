@@ -161,8 +161,7 @@ class TrainConfig:
             )
         if self.hint_disparities < 16 or self.hint_disparities % 16:
             problems.append(
-                f"--hint-disparities must be a positive multiple of 16, got "
-                f"{self.hint_disparities}"
+                f"--hint-disparities must be a positive multiple of 16, got {self.hint_disparities}"
             )
         if self.select_by not in SELECT_BY:
             problems.append(

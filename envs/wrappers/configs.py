@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from envs.depth_encoding import DepthEncoding
 from depth.stereo import StereoConfig
+from envs.depth_encoding import DepthEncoding
 
 DepthScale = Literal["metric", "median-true", "none"]
 SCALES: tuple[str, ...] = ("metric", "median-true", "none")

@@ -10,10 +10,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from depth.stereo import StereoConfig, sgbm_depth
 from envs.camera import camera_intrinsics
 from envs.config_tools import config_with
 from envs.depth_encoding import DepthEncoding, decode_depth, depth_space, encode_depth
-from depth.stereo import StereoConfig, sgbm_depth
 from envs.wrappers.base import ObsInfoWrapper
 from envs.wrappers.configs import FILLS, StereoDepthConfig, StereoFill  # noqa: F401
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import envs  # noqa: F401  (registers the ids)
+from depth.stereo import StereoConfig
 from envs.pointnav import PointNavConfig, PointNavEnv
 from envs.registration import ENV_IDS
-from depth.stereo import StereoConfig
 from envs.wrappers import DepthNoise, StereoDepth, depth_noise
 from envs.wrappers.configs import DepthNoiseConfig, PredictedDepthConfig, StereoDepthConfig
 

@@ -16,10 +16,10 @@ import torch
 import envs  # noqa: F401  (registers the ids)
 from agents.observations import ObsConfig
 from depth.metrics import MIN_DEPTH, valid_mask
+from depth.stereo import StereoConfig, disparity_to_depth, sgbm_depth, sgbm_disparity
 from envs.camera import camera_intrinsics
 from envs.depth_encoding import NAV_MAX_DEPTH, encode_depth
 from envs.pointnav import PointNavEnv
-from depth.stereo import StereoConfig, disparity_to_depth, sgbm_depth, sgbm_disparity
 from envs.wrappers import StereoDepth
 from envs.wrappers.stereo import encode_stereo
 from simdepth.errors import UserError
