@@ -30,6 +30,8 @@ from depth.geometry import resize_intrinsics
 from depth.stereo import StereoConfig, sgbm_depth
 
 FrameId = int | str
+OTHER_SIDE = {"l": "r", "r": "l"}
+"""The stereo partner of each camera: left ``l``, right ``r``."""
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,7 @@ class TripletDataset(Dataset, ABC):
         self.seed, self.epoch = int(seed), 0
         self.hints = hints
         self._cache: dict[tuple[str, int, str], np.ndarray] = {}
+        self._hint_cache: dict[tuple[str, int, str], np.ndarray] = {}
 
     # -- subclass interface
     @abstractmethod
@@ -190,22 +193,29 @@ class TripletDataset(Dataset, ABC):
         )
 
     # -- frames
-    def hint(self, e: Entry, K: np.ndarray) -> np.ndarray:
-        """The depth hint ``(h, w)`` float32 metres of target ``e`` (unflipped; ``K`` at the
-        training size): :func:`depth.stereo.sgbm_depth` on the target and its stereo partner at
-        the training size. A right-camera target has its partner on the left: the mirrored
+    def train_K(self, seq: str) -> np.ndarray:
+        """``K`` of sequence ``seq`` at the training size (unflipped)."""
+        return resize_intrinsics(self.raw_K(seq), self.raw_size(seq), (self.height, self.width))
+
+    def hint(self, e: Entry) -> np.ndarray:
+        """The depth hint ``(h, w)`` float32 metres of target ``e``, unflipped (from the cache
+        when preloaded): :func:`depth.stereo.sgbm_depth` on the target and its stereo partner
+        at the training size. A right-camera target has its partner on the left: the mirrored
         pair puts it on the right, and the result is mirrored back."""
-        other = {"l": "r", "r": "l"}[e.side]
-        target = self.frame((e.sequence, e.frame, e.side))
-        partner = self.frame((e.sequence, e.frame, other))
-        fx, b = float(K[0, 0]), self.baseline(e.sequence)
+        key = (e.sequence, e.frame, e.side)
+        cached = self._hint_cache.get(key)
+        if cached is not None:
+            return cached
+        target = self.frame(key)
+        partner = self.frame((e.sequence, e.frame, OTHER_SIDE[e.side]))
+        fx, b = float(self.train_K(e.sequence)[0, 0]), self.baseline(e.sequence)
         if e.side == "l":
             return sgbm_depth(target, partner, fx, b, config=self.hints)
         mirrored = sgbm_depth(target[:, ::-1], partner[:, ::-1], fx, b, config=self.hints)
         return np.ascontiguousarray(mirrored[:, ::-1])
 
     def _sources(self, e: Entry) -> list[tuple[FrameId, tuple[str, int, str]]]:
-        other = {"l": "r", "r": "l"}[e.side]
+        other = OTHER_SIDE[e.side]
         out = []
         for f in self.frame_ids:
             out.append(
@@ -228,7 +238,9 @@ class TripletDataset(Dataset, ABC):
         return img
 
     def preload(self, progress: bool = True) -> None:
-        """Decode and resize every frame the split needs, once, into memory."""
+        """Decode and resize every frame the split needs, once, into memory; with ``hints``,
+        match every target's hint once too (they depend on the frames only, not on the
+        epoch's flips)."""
         from tqdm import tqdm
 
         keys = sorted({k for e in self.entries for _, k in self._sources(e)})
@@ -237,6 +249,13 @@ class TripletDataset(Dataset, ABC):
         ):
             if key not in self._cache:
                 self._cache[key] = self.frame(key)
+        if self.hints is None:
+            return
+        for e in tqdm(self.entries, desc="preload hints", unit="frame", disable=not progress,
+                      leave=False):  # fmt: skip
+            key = (e.sequence, e.frame, e.side)
+            if key not in self._hint_cache:
+                self._hint_cache[key] = self.hint(e)
 
     def set_epoch(self, epoch: int) -> None:
         """Per-epoch augmentation stream (items stay a pure function of seed, epoch, index)."""
@@ -250,10 +269,8 @@ class TripletDataset(Dataset, ABC):
         rng = np.random.default_rng([self.seed, self.epoch, index])
         flipped = rng.random() < self.flip_p
         jitter = self.jitter.sample(rng) if self.jitter is not None else None
-        K = resize_intrinsics(
-            self.raw_K(e.sequence), self.raw_size(e.sequence), (self.height, self.width)
-        )
-        hint = self.hint(e, K) if self.hints is not None else None
+        K = self.train_K(e.sequence)
+        hint = self.hint(e) if self.hints is not None else None
         if flipped:
             K = flip_intrinsics(K, self.width)
         item: dict = {"color": {}, "color_aug": {}, "index": index}

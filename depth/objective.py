@@ -326,16 +326,16 @@ class BDEdepthObjective:
     def _hint_loss(self, batch, target, sources, poses, K, reprojected, terms) -> torch.Tensor:
         """The depth-hint term of the original view, averaged over the decoder's scales
         (:func:`depth.losses.depth_hint_loss`): the hint's own photometric error is that of the
-        stereo partner warped with the hint (pixels without a hint warped at ``max_depth``,
-        and never used)."""
+        stereo partner warped with the hint."""
         if "hint" not in batch:
             raise KeyError("ObjectiveConfig.hints needs the batch's 'hint' (TripletDataset hints=)")
         if "s" not in sources:
             raise ValueError("depth hints need the stereo partner 's': train in MS or S mode")
         hint = batch["hint"].to(target.dtype)
         with torch.no_grad():
-            placeholder = torch.where(hint > 0, hint, torch.full_like(hint, self.cfg.max_depth))
-            warped = warp(sources["s"], placeholder, poses["s"], K)
+            # warp() needs a positive depth everywhere; no-hint pixels are never used.
+            hint_or_far = torch.where(hint > 0, hint, torch.full_like(hint, self.cfg.max_depth))
+            warped = warp(sources["s"], hint_or_far, poses["s"], K)
             hint_error = L.photometric_error(target, warped)
         per_scale = [L.depth_hint_loss(d, hint, e, hint_error) for d, e in reprojected]
         loss = torch.stack([h.loss for h in per_scale]).mean()

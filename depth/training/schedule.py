@@ -16,11 +16,9 @@ def build_datasets(cfg: TrainConfig):
 
     frame_ids = MODES[cfg.mode]
     common = dict(height=cfg.height, width=cfg.width, frame_ids=frame_ids, seed=cfg.seed)
-    hints = {}
-    if cfg.depth_hints:
-        hints["hints"] = StereoConfig(num_disparities=cfg.hint_disparities)
+    hints = StereoConfig(num_disparities=cfg.hint_disparities) if cfg.depth_hints else None
     if cfg.dataset == "sim":
-        train = SimTripletDataset(cfg.data, cfg.train_split, train=True, **common, **hints)
+        train = SimTripletDataset(cfg.data, cfg.train_split, train=True, hints=hints, **common)
         val = (
             SimTripletDataset(
                 cfg.data,
@@ -34,7 +32,7 @@ def build_datasets(cfg: TrainConfig):
         )
     else:
         train = KittiTripletDataset(
-            cfg.data, cfg.train_split, ext=cfg.image_ext, train=True, **common, **hints
+            cfg.data, cfg.train_split, ext=cfg.image_ext, train=True, hints=hints, **common
         )
         val = None  # KITTI validation needs projected LiDAR: evaluate with `simdepth eval-depth`
     return train, val

@@ -11,7 +11,7 @@ import torch
 
 from depth import losses as L
 from depth.data import SimTripletDataset, collate
-from depth.geometry import warp
+from depth.geometry import disp_to_depth, warp
 from depth.networks import PoseNet, build_depth_net
 from depth.objective import BDEdepthObjective, ObjectiveConfig
 from depth.stereo import StereoConfig
@@ -42,6 +42,16 @@ def test_hint_matches_the_exact_depth_of_the_target(street_robot_data, side, fli
     # The unflipped hint mirrored is the flipped one: the flip is applied after matching.
     other = _dataset(street_robot_data, 0.0 if flip else 1.0)[index]["hint"][0].numpy()
     np.testing.assert_array_equal(other[:, ::-1], hint)
+
+
+def test_preloaded_hints_are_the_matched_ones(street_robot_data):
+    """``preload`` matches each target's hint once; the items then carry exactly the hints
+    matched on demand, flipped or not."""
+    lazy, eager = _dataset(street_robot_data, 0.5), _dataset(street_robot_data, 0.5)
+    eager.preload(progress=False)
+    assert len(eager._hint_cache) == len(eager.entries)
+    for i in range(len(lazy)):
+        torch.testing.assert_close(eager[i]["hint"], lazy[i]["hint"], rtol=0, atol=0)
 
 
 def _stereo_item(root):
@@ -93,6 +103,20 @@ def test_objective_adds_the_weighted_hint_term(hint_batch):
     assert torch.equal(plain["loss"], zero["loss"])
     assert two["hint"] > 0 and 0 < two["hint_used"] < 1
     torch.testing.assert_close(two["loss"], plain["loss"] + 2.0 * two["hint"])
+    # The term itself, from the same depth: the hint's error is the stereo partner's warp.
+    b = hint_batch
+    with torch.no_grad():
+        objective = BDEdepthObjective(net, pose, ObjectiveConfig())
+        poses = objective.poses(b)
+        _, depth = disp_to_depth(net(b["color_aug"][0])[0], 0.1, 100.0)
+        target, hint = b["color"][0], b["hint"]
+        warp_with = lambda f, d: warp(b["color"][f], d, poses[f], b["K"])  # noqa: E731
+        error = L.min_photometric_error(target, [warp_with(f, depth) for f in (-1, 1, "s")])
+        far = torch.where(hint > 0, hint, torch.full_like(hint, 100.0))
+        expected = L.depth_hint_loss(
+            depth, hint, error, L.photometric_error(target, warp_with("s", far))
+        )
+    torch.testing.assert_close(two["hint"], expected.loss, rtol=1e-4, atol=1e-6)
     no_hint = {k: v for k, v in hint_batch.items() if k != "hint"}
     with pytest.raises(KeyError, match="hint"):
         run(ObjectiveConfig(hints=True), no_hint)
