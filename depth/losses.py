@@ -301,22 +301,41 @@ class HintLoss:
     """Result of :func:`depth_hint_loss`."""
 
     loss: torch.Tensor
-    """Scalar: ``log(1 + |D - H|)`` averaged over the pixels that use the hint (0 if none)."""
+    """Scalar: the per-pixel distance to the hint averaged over the pixels that use it (0 if
+    none)."""
     used: torch.Tensor
     """``(B, 1, H, W)`` bool: the pixels where the hint reprojects better than the depth."""
 
 
+HINT_LOSSES = ("metric", "relative")
+"""The distances :func:`depth_hint_loss` pulls the depth by."""
+
+
 def depth_hint_loss(
-    depth: torch.Tensor, hint: torch.Tensor, error: torch.Tensor, hint_error: torch.Tensor
+    depth: torch.Tensor,
+    hint: torch.Tensor,
+    error: torch.Tensor,
+    hint_error: torch.Tensor,
+    kind: str = "metric",
 ) -> HintLoss:
     """The depth-hint term: where a hint exists (``hint > 0``) and warping the stereo partner
     with it gives a lower photometric error than the prediction's own minimum reprojection
-    error (``hint_error < error``), the depth ``(B, 1, H, W)`` is pulled towards the hint by
-    ``log(1 + |D - H|)``; elsewhere the hint is ignored, so a wrong hint (occlusion, repeated
-    texture) costs nothing while the photometric loss still decides. ``error`` is compared
-    without its gradient: the choice of pixels is not trained."""
+    error (``hint_error < error``), the depth ``(B, 1, H, W)`` is pulled towards the hint;
+    elsewhere the hint is ignored, so a wrong hint (occlusion, repeated texture) costs nothing
+    while the photometric loss still decides. ``error`` is compared without its gradient: the
+    choice of pixels is not trained.
+
+    ``kind``: ``"metric"``, Watson et al.'s ``log(1 + |D - H|)``, whose pull on a pixel does
+    not shrink with its distance (a 10 % error costs 0.03 at 0.3 m and 0.5 at 6 m, so the far
+    pixels dominate it); ``"relative"``, ``|log D - log H|``, the same for the same relative
+    error at any distance, so near obstacles weigh as much as the far wall."""
+    if kind not in HINT_LOSSES:
+        raise ValueError(f"hint loss must be one of {HINT_LOSSES}, got {kind!r}")
     used = (hint > 0) & (hint_error < error.detach())
-    per_pixel = torch.log1p((depth - hint).abs())
+    if kind == "metric":
+        per_pixel = torch.log1p((depth - hint).abs())
+    else:  # no-hint pixels are never used: any positive stand-in keeps the log finite
+        per_pixel = (depth.clamp_min(1e-6).log() - hint.clamp_min(1e-6).log()).abs()
     n = used.sum()
     loss = (per_pixel * used.to(per_pixel.dtype)).sum() / n.clamp_min(1).to(per_pixel.dtype)
     return HintLoss(loss=loss, used=used)

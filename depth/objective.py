@@ -22,6 +22,7 @@ photometric scales      full resolution                 ``pyramid=N``: also pool
 auto-mask               on                              ``automask=False``
 depth hints             off (not in the paper)          ``hints=True``: SGBM hints of the
                                                         stereo pair, original view
+hint distance           log(1 + |D - H|) (Watson)       ``hint_loss="relative"``: |log D/H|
 ======================  ==============================  =====================================
 """
 
@@ -42,6 +43,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "sp_smooth": ("restored", "permuted"),
     "rc_distill": ("box", "exact"),
     "detach": ("none", "teacher", "student"),
+    "hint_loss": L.HINT_LOSSES,
 }
 
 
@@ -92,6 +94,9 @@ class ObjectiveConfig:
     the prediction; needs the stereo partner ``"s"`` (MS or S training)"""
     hint_weight: float = 1.0
     """weight of the hint term in the total"""
+    hint_loss: str = "metric"
+    """the hint term's distance: metric, ``log(1 + |D - H|)`` (Watson et al.), or relative,
+    ``|log D - log H|`` (a departure: the near range weighs as much as the far)"""
 
     def __post_init__(self) -> None:
         if self.hint_weight < 0:
@@ -337,7 +342,9 @@ class BDEdepthObjective:
             hint_or_far = torch.where(hint > 0, hint, torch.full_like(hint, self.cfg.max_depth))
             warped = warp(sources["s"], hint_or_far, poses["s"], K)
             hint_error = L.photometric_error(target, warped)
-        per_scale = [L.depth_hint_loss(d, hint, e, hint_error) for d, e in reprojected]
+        per_scale = [
+            L.depth_hint_loss(d, hint, e, hint_error, self.cfg.hint_loss) for d, e in reprojected
+        ]
         loss = torch.stack([h.loss for h in per_scale]).mean()
         terms["hint"] = loss.detach()
         terms["hint_used"] = per_scale[0].used.float().mean().detach()

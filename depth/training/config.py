@@ -65,6 +65,9 @@ class TrainConfig:
     prediction (MS or S only; docs/training.md, "Depth hints")"""
     hint_weight: float = 1.0
     """weight of the depth-hint term"""
+    hint_loss: str = "metric"
+    """the hint term's distance: metric, log(1 + |D - H|) as Watson et al., or relative,
+    |log D - log H|, which weighs a near obstacle's error as much as the far wall's"""
     hint_disparities: int = 128
     """disparities the hints' matcher searches (a multiple of 16): the nearest hint is
     ``fx * baseline / (hint_disparities - 1)``, 0.55 m on the street robot rig at 128"""
@@ -315,6 +318,7 @@ def objective_config(cfg: TrainConfig):
         pyramid=cfg.pyramid,
         hints=cfg.depth_hints,
         hint_weight=cfg.hint_weight,
+        hint_loss=cfg.hint_loss,
         min_depth=cfg.min_depth,
         max_depth=cfg.max_depth,
     )

@@ -5,6 +5,8 @@ than the prediction, and pulls the depth towards it."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -80,6 +82,28 @@ def test_hint_loss_keeps_only_hints_that_reproject_better(street_robot_data):
     assert wrong.used[matched].float().mean() < 0.1
 
 
+def test_relative_hint_loss_weighs_every_distance_alike():
+    """The relative distance is ``|log D - log H|`` on the used pixels: a prediction 20 % too
+    far costs log(1.2) at 0.3 m and at 6 m alike, where the metric one costs 20x more at 6 m;
+    per unit of log depth (what a disparity network moves) its pull is the same at both, and
+    it is invariant to the scene's scale. A hint of 0 is never used, and an unknown kind is
+    refused."""
+    hint = torch.tensor([0.3, 6.0, 0.0]).reshape(1, 1, 1, 3)
+    log_d = torch.tensor([0.36, 7.2, 1.0]).log().reshape(1, 1, 1, 3).requires_grad_(True)
+    better, worse = torch.zeros_like(hint), torch.ones_like(hint)
+    rel = L.depth_hint_loss(log_d.exp(), hint, worse, better, "relative")
+    assert rel.used.tolist() == [[[[True, True, False]]]]
+    torch.testing.assert_close(rel.loss, torch.tensor(math.log(1.2)))
+    rel.loss.backward()
+    torch.testing.assert_close(log_d.grad[..., 0], log_d.grad[..., 1])
+    metric = L.depth_hint_loss(1.2 * hint, hint, worse, better, "metric")
+    torch.testing.assert_close(metric.loss, torch.tensor((math.log1p(0.06) + math.log1p(1.2)) / 2))
+    scaled = L.depth_hint_loss(10 * 1.2 * hint, 10 * hint, worse, better, "relative")
+    torch.testing.assert_close(scaled.loss, rel.loss)
+    with pytest.raises(ValueError, match="metric"):
+        L.depth_hint_loss(hint, hint, worse, better, "squared")
+
+
 @pytest.fixture(scope="module")
 def hint_batch(street_robot_data):
     ds = SimTripletDataset(
@@ -100,6 +124,7 @@ def test_objective_adds_the_weighted_hint_term(hint_batch):
         plain = run(ObjectiveConfig())
         zero = run(ObjectiveConfig(hints=True, hint_weight=0.0))
         two = run(ObjectiveConfig(hints=True, hint_weight=2.0))
+        rel = run(ObjectiveConfig(hints=True, hint_loss="relative"))
     assert torch.equal(plain["loss"], zero["loss"])
     assert two["hint"] > 0 and 0 < two["hint_used"] < 1
     torch.testing.assert_close(two["loss"], plain["loss"] + 2.0 * two["hint"])
@@ -117,6 +142,11 @@ def test_objective_adds_the_weighted_hint_term(hint_batch):
             depth, hint, error, L.photometric_error(target, warp_with("s", far))
         )
     torch.testing.assert_close(two["hint"], expected.loss, rtol=1e-4, atol=1e-6)
+    expected_rel = L.depth_hint_loss(
+        depth, hint, error, L.photometric_error(target, warp_with("s", far)), "relative"
+    )
+    torch.testing.assert_close(rel["hint"], expected_rel.loss, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(rel["loss"], plain["loss"] + rel["hint"])
     no_hint = {k: v for k, v in hint_batch.items() if k != "hint"}
     with pytest.raises(KeyError, match="hint"):
         run(ObjectiveConfig(hints=True), no_hint)
@@ -128,3 +158,5 @@ def test_hints_need_the_stereo_partner():
     assert TrainConfig(data="x", mode="MS", depth_hints=True).depth_hints
     with pytest.raises(ValueError, match="--hint-disparities must be a positive multiple of 16"):
         TrainConfig(data="x", mode="MS", depth_hints=True, hint_disparities=100)
+    with pytest.raises(ValueError, match="--hint-loss must be one of metric, relative"):
+        TrainConfig(data="x", mode="MS", depth_hints=True, hint_loss="squared")
