@@ -85,6 +85,8 @@ class ObsConfig:
     """indoor room grid, e.g. 1x1 for one open room (empty: drawn per scene)"""
     texture_size: int = 128
     """scene texture side, pixels (smaller renders faster)"""
+    textured_props: bool = False
+    """street: props painted with textures instead of flat colours (envs.pointnav_config)"""
     max_episode_steps: int = 500
     """time limit of an episode, steps"""
     start_clearance: float = 0.0
@@ -228,6 +230,8 @@ def env_kwargs(cfg: ObsConfig, obs_keys: tuple[str, ...], **extra: Any) -> dict[
         kwargs["start_clearance"] = cfg.start_clearance
     if gym.spec(cfg.env_id).kwargs.get("scene") == "indoor":
         kwargs["rooms"] = parse_rooms(cfg.rooms)
+    if cfg.textured_props:
+        kwargs["textured_props"] = True
     kwargs.update(extra)
     return kwargs
 

@@ -87,6 +87,8 @@ class RecordConfig:
     """camera image width, pixels"""
     texture_size: int = 128
     """scene texture side, pixels (the environment's default)"""
+    textured_props: bool = False
+    """street: props painted with textures instead of flat colours (envs.pointnav_config)"""
 
     def validate(self) -> None:
         import gymnasium as gym
@@ -163,6 +165,7 @@ def make_env(cfg: RecordConfig):
         obs_keys=("rgb", "depth", "pointgoal", "stereo_rgb"),
         scene_seeds=parse_seeds(seeds),
         texture_size=cfg.texture_size,
+        **({"textured_props": True} if cfg.textured_props else {}),
         info_depth_true=True,
         max_episode_steps=cfg.steps,
     )

@@ -26,6 +26,7 @@ import numpy as np
 from envs.occupancy import OccupancyGrid, distance_field, occupancy_from_model
 from envs.robot import MAX_WHEEL_SPEED, PREFIX, WHEEL_RADIUS, WHEEL_SEPARATION, add_robot
 from envs.scenes import Scene, SceneConfig, build_scene
+from envs.scenes.builder import SceneBuilder
 
 #: Radius of a disc that holds the robot's footprint (chassis corners at 0.20 x 0.14 m,
 #: wheels out to 0.19 m), metres.
@@ -68,31 +69,59 @@ def body_velocity(forward: float, turn: float) -> tuple[float, float]:
     return float(WHEEL_RADIUS * (wl + wr) / 2), float(WHEEL_RADIUS * (wr - wl) / WHEEL_SEPARATION)
 
 
-def _add_street_props(spec: mujoco.MjSpec, layout: dict, length: float, count: int, seed: int):
+#: The street props' colours and, with ``textured_props``, the texture painted in that colour
+#: (``envs.textures``) and its repeats per metre: traffic cones and barrels are worn
+#: paint, crates wood, the barriers plaster.
+PROP_LOOKS = {
+    "cone": ((0.95, 0.45, 0.08), "plaster", 3.0),
+    "barrel": ((0.85, 0.2, 0.15), "plaster", 3.0),
+    "crate": ((0.55, 0.42, 0.25), "wood", 2.0),
+    "barrier": ((0.9, 0.9, 0.9), "plaster", 2.0),
+}
+
+
+def _add_street_props(
+    spec: mujoco.MjSpec,
+    layout: dict,
+    length: float,
+    count: int,
+    seed: int,
+    textured: bool = False,
+    texture_size: int = 128,
+) -> None:
     """Obstacles on the road of a street scene: cones, barrels and crates in the lanes, and a
-    barrier across the road at each end of the segment ``s = 0 .. length``."""
+    barrier across the road at each end of the segment ``s = 0 .. length``; in flat colours,
+    or with ``textured`` painted with procedural textures of those colours (the same geometry:
+    the textures come from their own random stream)."""
     rng = np.random.default_rng([seed, 6])
     line, half = layout["centreline"], layout["road_half_width"]
+    builder = SceneBuilder(
+        rng=rng, tex_rng=np.random.default_rng([seed, 7]), name=spec.modelname,
+        texture_size=texture_size, spec=spec, prefix="nav_",
+    )  # fmt: skip
     mats = {}
-    for name, rgba in (
-        ("nav_cone", (0.95, 0.45, 0.08, 1)),
-        ("nav_barrel", (0.85, 0.2, 0.15, 1)),
-        ("nav_crate", (0.55, 0.42, 0.25, 1)),
-        ("nav_barrier", (0.9, 0.9, 0.9, 1)),
-    ):
-        mat = spec.add_material(name=name)
-        mat.rgba = list(rgba)
-        mat.specular = 0.2
-        mats[name] = name
+    for name, (color, kind, per_metre) in PROP_LOOKS.items():
+        if textured:
+            mats[name] = builder.material(
+                kind, repeat=(per_metre, per_metre), color=color, specular=0.2
+            )
+        else:
+            mat = spec.add_material(name=f"nav_{name}")
+            mat.rgba = [*color, 1.0]
+            mat.specular = 0.2
+            mats[name] = mat.name
+
+    def add(kind, pos, size, quat, material):
+        if textured:  # the builder sizes the texture's repeats to the geom
+            builder.geom(kind, pos, size, material=material, quat=quat)
+        else:
+            spec.worldbody.add_geom(type=kind, pos=pos, size=size, quat=quat, material=material)
+
+    box, cylinder = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER
     for s_end in (0.0, length):
         x, y, h = line.at(s_end)
-        spec.worldbody.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            pos=[float(x), float(y), 0.5],
-            size=[0.15, half + 0.3, 0.5],
-            quat=[math.cos(h / 2), 0, 0, math.sin(h / 2)],
-            material=mats["nav_barrier"],
-        )
+        yaw = [math.cos(h / 2), 0, 0, math.sin(h / 2)]
+        add(box, [float(x), float(y), 0.5], [0.15, half + 0.3, 0.5], yaw, mats["barrier"])
     for _ in range(count):
         s = rng.uniform(2.0, length - 2.0)
         lateral = rng.uniform(-half + 2.5, half - 2.5)  # clear of the parking strips
@@ -100,21 +129,13 @@ def _add_street_props(spec: mujoco.MjSpec, layout: dict, length: float, count: i
         kind = rng.choice(["cone", "barrel", "crate"])
         if kind == "crate":
             a, b, c = rng.uniform(0.25, 0.5, 3)
-            spec.worldbody.add_geom(
-                type=mujoco.mjtGeom.mjGEOM_BOX,
-                pos=[float(x), float(y), c],
-                size=[a, b, c],
-                quat=[math.cos(h / 2), 0, 0, math.sin(h / 2)],
-                material=mats["nav_crate"],
-            )
+            yaw = [math.cos(h / 2), 0, 0, math.sin(h / 2)]
+            add(box, [float(x), float(y), c], [a, b, c], yaw, mats["crate"])
         else:
             r, hh = (0.18, 0.35) if kind == "cone" else (0.3, 0.45)
-            spec.worldbody.add_geom(
-                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                pos=[float(x), float(y), hh],
-                size=[r, hh, 0],
-                material=mats[f"nav_{kind}"],
-            )
+            add(cylinder, [float(x), float(y), hh], [r, hh, 0], [1, 0, 0, 0], mats[str(kind)])
+    if textured:
+        spec.assets = {**spec.assets, **builder.assets}
 
 
 def _street_bounds(layout: dict, length: float, margin: float) -> tuple[float, float, float, float]:
@@ -135,6 +156,7 @@ class NavWorld:
         grid_resolution: cell size of the occupancy grid, metres.
         street_length: length of the street segment the robot may use, metres.
         street_obstacles: cones, barrels and crates placed in the street's lanes.
+        textured_props: paint the street's props with textures instead of flat colours.
         rooms: indoor room grid ``(nx, ny)``; None draws it from the seed.
         collision_resolution: cell of the clearance field that collisions are tested on,
             metres; 0 tests them on :attr:`free_space` instead, which takes up to about
@@ -150,6 +172,7 @@ class NavWorld:
         grid_resolution: float = 0.1,
         street_length: float = 30.0,
         street_obstacles: int = 8,
+        textured_props: bool = False,
         rooms: tuple[int, int] | None = None,
         collision_resolution: float = 0.02,
     ) -> None:
@@ -169,7 +192,10 @@ class NavWorld:
         # The dataset camera rig is not needed: the robot carries the cameras.
         spec.delete(spec.body("rig"))
         if scene == "street":
-            _add_street_props(spec, self.scene.layout, street_length, street_obstacles, seed)
+            _add_street_props(
+                spec, self.scene.layout, street_length, street_obstacles, seed,
+                textured=textured_props, texture_size=texture_size,
+            )  # fmt: skip
         add_robot(spec, (0.0, 0.0, 0.0), 0.0, self.scene.rig)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)

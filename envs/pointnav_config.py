@@ -17,7 +17,7 @@ DEFAULT_KEYS: tuple[str, ...] = ("rgb", "depth", "pointgoal")
 RENDER_MODES: tuple[str, ...] = ("rgb_array",)
 WORLD_FIELDS: tuple[str, ...] = (
     "texture_size", "grid_resolution", "collision_resolution", "street_length",
-    "street_obstacles", "rooms",
+    "street_obstacles", "textured_props", "rooms",
 )  # fmt: skip
 """The fields that are ``envs.nav_world.NavWorld`` arguments (besides the scene kind)."""
 
@@ -85,6 +85,8 @@ class PointNavConfig:
     """length of the street segment, m"""
     street_obstacles: int = 8
     """props in the street's lanes"""
+    textured_props: bool = False
+    """the street's props (cones, barrels, crates, barriers) painted with textures instead of flat colours: flat colour gives stereo and the photometric loss nothing to match inside them"""
     grid_resolution: float = 0.1
     """occupancy-grid cell (starts, goals, shortest paths), m"""
     collision_resolution: float = 0.02

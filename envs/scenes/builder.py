@@ -59,6 +59,8 @@ class SceneBuilder:
     texture_size: int = 256
     spec: mujoco.MjSpec = field(default_factory=mujoco.MjSpec)
     assets: dict[str, bytes] = field(default_factory=dict)
+    prefix: str = ""
+    """put before every texture and material name (a builder adding to a built scene's spec)"""
     _n: int = 0
     _per_metre: dict = field(default_factory=dict)
     _sized: dict = field(default_factory=dict)
@@ -72,7 +74,7 @@ class SceneBuilder:
 
     def _uid(self, prefix: str) -> str:
         self._n += 1
-        return f"{prefix}{self._n}"
+        return f"{self.prefix}{prefix}{self._n}"
 
     def material(
         self,

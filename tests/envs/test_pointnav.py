@@ -257,6 +257,41 @@ def test_street_episodes_put_an_obstacle_on_the_straight_line():
     env.close()
 
 
+def test_textured_props_change_the_look_of_the_street_props_only():
+    """``textured_props``: every cone, barrel, crate and barrier gets a texture of its colour
+    with real contrast (the flat colours have none), and the world's geometry, free space and
+    every other material are those of the flat-coloured world of the same seed."""
+    import mujoco
+
+    from envs.nav_world import NavWorld
+
+    flat, textured = NavWorld("street", 101), NavWorld("street", 101, textured_props=True)
+    a, b = flat.model, textured.model
+    for field in ("geom_type", "geom_size", "geom_pos", "geom_quat"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    np.testing.assert_array_equal(flat.free_space.occupied, textured.free_space.occupied)
+    rgb = mujoco.mjtTextureRole.mjTEXROLE_RGB
+    props = [
+        g for g in range(a.ngeom)
+        if a.geom_matid[g] >= 0 and a.mat(a.geom_matid[g]).name.startswith("nav_")
+    ]  # fmt: skip
+    assert len(props) == 8 + 2  # street_obstacles and the two barriers
+    for g in props:
+        assert a.mat_texid[a.geom_matid[g], rgb] == -1  # flat: no texture
+        tex = b.mat_texid[b.geom_matid[g], rgb]
+        assert tex >= 0 and b.mat(b.geom_matid[g]).name.startswith("nav_")
+        n = b.tex_height[tex] * b.tex_width[tex] * b.tex_nchannel[tex]
+        pixels = b.tex_data[b.tex_adr[tex] : b.tex_adr[tex] + n].astype(float)
+        assert pixels.std() > 10, b.mat(b.geom_matid[g]).name
+
+    def texture(m, g):  # by name: the robot's textures come after the props' in the model
+        tex = m.mat_texid[m.geom_matid[g], rgb] if m.geom_matid[g] >= 0 else -1
+        return m.tex(tex).name if tex >= 0 else None
+
+    others = [g for g in range(a.ngeom) if g not in props]
+    assert [texture(a, g) for g in others] == [texture(b, g) for g in others]
+
+
 def test_start_clearance_keeps_drawn_starts_away_from_obstacles():
     env = _make(start_clearance=0.8, obs_keys=("pointgoal",))
     u = env.unwrapped
