@@ -26,3 +26,20 @@ def test_the_noise_options_build_the_noise_config():
 def test_a_bad_noise_option_is_refused_by_the_noise_config():
     with pytest.raises(ValueError, match=r"missing must be a probability in \[0, 1\], got 1.5"):
         ObsConfig(obs="noisy-depth", noise_missing=1.5).noise_config()
+
+
+def test_textured_props_reach_the_environment():
+    """``--textured-props`` is passed to ``gym.make`` (and the environment builds its world with
+    it); left off, the environment gets no such argument and keeps its default."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+    from agents.observations import env_kwargs
+
+    street = "SimDepth/PointNav-Street-v0"
+    on = env_kwargs(ObsConfig(env_id=street, textured_props=True), ("depth", "pointgoal"))
+    assert on["textured_props"] is True
+    assert "textured_props" not in env_kwargs(ObsConfig(env_id=street), ("depth", "pointgoal"))
+    env = gym.make(street, **on)
+    assert env.unwrapped.config.textured_props
+    env.close()
