@@ -269,3 +269,27 @@ def test_the_depth_vs_task_figure_is_redrawn_from_the_kept_results(tmp_path):
     assert img is not None and img.shape[0] > img.shape[1] / 2  # two worlds, stacked
     assert depth_vs_task.family_of("scale x0.9") == "scale"
     assert depth_vs_task.family_of("fused indoor") == "stereo"
+
+
+def test_hint_coverage_matches_the_exact_depth_where_it_reads(street_robot_data, tmp_path):
+    """The matcher's coverage and error per band on a generated stereo dataset: it reads most
+    of the 2-5 m band within a few percent of the exact depth; the near-share filter keeps
+    fewer frames; the JSON holds the command and every band."""
+    from experiments import hint_coverage
+
+    out = tmp_path / "cov.json"
+    argv = ["--data", str(street_robot_data), "--sequence-stride", "1", "--frame-stride", "2",
+            "--out", str(out)]  # fmt: skip
+    assert hint_coverage.main(argv) == 0
+    saved = json.loads(out.read_text())
+    (row,) = saved["datasets"]
+    assert saved["command"].endswith(" ".join(argv)) and row["frames"] > 0
+    mid = next(b for b in row["bands"] if b["lo"] == 2.0)
+    assert mid["pixels"] > 0 and mid["coverage"] > 0.4 and mid["median_rel_error"] < 0.05
+    near = hint_coverage.coverage(
+        street_robot_data,
+        hint_coverage.HintCoverageOptions(
+            frame_stride=2, sequence_stride=1, near=3.0, near_share=0.5
+        ),  # fmt: skip
+    )
+    assert near["frames"] < row["frames"]
