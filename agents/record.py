@@ -165,7 +165,7 @@ def make_env(cfg: RecordConfig):
         obs_keys=("rgb", "depth", "pointgoal", "stereo_rgb"),
         scene_seeds=parse_seeds(seeds),
         texture_size=cfg.texture_size,
-        **({"textured_props": True} if cfg.textured_props else {}),
+        textured_props=cfg.textured_props,
         info_depth_true=True,
         max_episode_steps=cfg.steps,
     )

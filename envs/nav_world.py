@@ -99,29 +99,16 @@ def _add_street_props(
         rng=rng, tex_rng=np.random.default_rng([seed, 7]), name=spec.modelname,
         texture_size=texture_size, spec=spec, prefix="nav_",
     )  # fmt: skip
-    mats = {}
-    for name, (color, kind, per_metre) in PROP_LOOKS.items():
-        if textured:
-            mats[name] = builder.material(
-                kind, repeat=(per_metre, per_metre), color=color, specular=0.2
-            )
-        else:
-            mat = spec.add_material(name=f"nav_{name}")
-            mat.rgba = [*color, 1.0]
-            mat.specular = 0.2
-            mats[name] = mat.name
-
-    def add(kind, pos, size, quat, material):
-        if textured:  # the builder sizes the texture's repeats to the geom
-            builder.geom(kind, pos, size, material=material, quat=quat)
-        else:
-            spec.worldbody.add_geom(type=kind, pos=pos, size=size, quat=quat, material=material)
-
+    mats = {
+        name: builder.material(kind, repeat=(per_metre, per_metre), color=color, specular=0.2)
+        if textured
+        else builder.flat_material([*color, 1.0], specular=0.2)
+        for name, (color, kind, per_metre) in PROP_LOOKS.items()
+    }
     box, cylinder = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER
     for s_end in (0.0, length):
         x, y, h = line.at(s_end)
-        yaw = [math.cos(h / 2), 0, 0, math.sin(h / 2)]
-        add(box, [float(x), float(y), 0.5], [0.15, half + 0.3, 0.5], yaw, mats["barrier"])
+        builder.geom(box, [float(x), float(y), 0.5], [0.15, half + 0.3, 0.5], h, mats["barrier"])
     for _ in range(count):
         s = rng.uniform(2.0, length - 2.0)
         lateral = rng.uniform(-half + 2.5, half - 2.5)  # clear of the parking strips
@@ -129,13 +116,11 @@ def _add_street_props(
         kind = rng.choice(["cone", "barrel", "crate"])
         if kind == "crate":
             a, b, c = rng.uniform(0.25, 0.5, 3)
-            yaw = [math.cos(h / 2), 0, 0, math.sin(h / 2)]
-            add(box, [float(x), float(y), c], [a, b, c], yaw, mats["crate"])
+            builder.geom(box, [float(x), float(y), c], [a, b, c], h, mats["crate"])
         else:
             r, hh = (0.18, 0.35) if kind == "cone" else (0.3, 0.45)
-            add(cylinder, [float(x), float(y), hh], [r, hh, 0], [1, 0, 0, 0], mats[str(kind)])
-    if textured:
-        spec.assets = {**spec.assets, **builder.assets}
+            builder.geom(cylinder, [float(x), float(y), hh], [r, hh], 0.0, mats[str(kind)])
+    spec.assets = {**spec.assets, **builder.assets}
 
 
 def _street_bounds(layout: dict, length: float, margin: float) -> tuple[float, float, float, float]:

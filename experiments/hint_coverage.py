@@ -7,19 +7,18 @@ gives a reading on, and its median relative error there, in recorded datasets.
 
 Every ``--sequence-stride``-th sequence, every ``--frame-stride``-th frame of it, left camera;
 ``--near-share``: only the frames with more than that share of their valid pixels nearer than
-``--near`` metres (the frames where the robot is close to something). Bands are those of the
-robot-frame protocol's near range.
+``--near`` metres (the frames where the robot is close to something). Bands: the robot-frame
+protocols' near range (0-0.5, 0.5-1, 1-2 m, ``depth.protocols.ROBOT_BINS``), then 2-5, 5-10 and
+beyond 10 m.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from depth.stereo import StereoConfig, sgbm_depth
@@ -51,32 +50,28 @@ class HintCoverageOptions:
 
 def coverage(root: Path, opts: HintCoverageOptions) -> dict:
     """Per band: pixels, the matched share and the median relative error of the matched."""
+    from depth.readers.sim import DatasetError, SimDataset
+
     config = StereoConfig(num_disparities=opts.num_disparities)
-    seqs = sorted(p for p in (root / "sequences").iterdir() if (p / "calib.json").is_file())
-    if not seqs:
-        raise SystemExit(f"{root}: no sequences/<seq>/calib.json (not a simdepth dataset)")
+    try:
+        data = SimDataset(root)
+        seqs = data.sequences
+    except (DatasetError, OSError) as err:
+        raise SystemExit(f"{root}: {err}") from None
     n_bands = len(BANDS) - 1
     total, matched = np.zeros(n_bands), np.zeros(n_bands)
     errors: list[list[np.ndarray]] = [[] for _ in range(n_bands)]
     frames = 0
     for seq in seqs[:: opts.sequence_stride]:
-        calib = json.loads((seq / "calib.json").read_text(encoding="utf-8"))
-        fx, baseline = float(calib["K"][0][0]), float(calib["baseline"])
-        for depth_file in sorted((seq / "depth_02" / "data").glob("*.npy"))[:: opts.frame_stride]:
-            gt = np.load(depth_file, allow_pickle=False)
+        fx, baseline = float(data.intrinsics(seq)[0, 0]), data.baseline(seq)
+        for i in range(0, data.num_frames(seq), opts.frame_stride):
+            gt = data.depth(seq, i)
             valid = gt > 0
             if opts.near_share and not (
                 (valid & (gt < opts.near)).sum() > opts.near_share * valid.sum()
             ):
                 continue
-            name = depth_file.stem + ".png"
-            left = cv2.imread(str(seq / "image_02" / "data" / name))
-            right = cv2.imread(str(seq / "image_03" / "data" / name))
-            if left is None or right is None:
-                raise SystemExit(f"{seq}: frame {name} has no left or right image")
-            hint = sgbm_depth(
-                left[..., ::-1].copy(), right[..., ::-1].copy(), fx, baseline, config=config
-            )
+            hint = sgbm_depth(data.rgb(seq, i), data.rgb(seq, i, "r"), fx, baseline, config=config)
             frames += 1
             for k in range(n_bands):
                 band = valid & (gt > BANDS[k]) & (gt <= BANDS[k + 1])

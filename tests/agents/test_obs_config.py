@@ -41,5 +41,8 @@ def test_textured_props_reach_the_environment():
     assert on["textured_props"] is True
     assert "textured_props" not in env_kwargs(ObsConfig(env_id=street), ("depth", "pointgoal"))
     env = gym.make(street, **on)
-    assert env.unwrapped.config.textured_props
+    env.reset(seed=0)
+    model = env.unwrapped.world.model  # the props' materials carry textures
+    textured = [m for m in range(model.nmat) if model.mat(m).name.startswith("nav_")]
+    assert textured and all(model.mat_texid[m].max() >= 0 for m in textured)
     env.close()

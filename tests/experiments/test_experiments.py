@@ -289,7 +289,7 @@ def test_hint_coverage_matches_the_exact_depth_where_it_reads(street_robot_data,
     near = hint_coverage.coverage(
         street_robot_data,
         hint_coverage.HintCoverageOptions(
-            frame_stride=2, sequence_stride=1, near=3.0, near_share=0.5
+            frame_stride=2, sequence_stride=1, near=3.0, near_share=0.4
         ),  # fmt: skip
     )
-    assert near["frames"] < row["frames"]
+    assert 0 < near["frames"] < row["frames"]
