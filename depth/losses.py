@@ -335,7 +335,7 @@ def depth_hint_loss(
     if kind == "metric":
         per_pixel = torch.log1p((depth - hint).abs())
     else:  # no-hint pixels are never used: any positive stand-in keeps the log finite
-        per_pixel = (depth.log() - hint.clamp_min(1e-6).log()).abs()
+        per_pixel = (depth.clamp_min(1e-6).log() - hint.clamp_min(1e-6).log()).abs()
     n = used.sum()
     loss = (per_pixel * used.to(per_pixel.dtype)).sum() / n.clamp_min(1).to(per_pixel.dtype)
     return HintLoss(loss=loss, used=used)
