@@ -1,7 +1,7 @@
 """What the mapping planner does to a depth image before it maps it: a median over the
 readings only (:func:`masked_median`), the depth's scale from the floor it sees
-(:func:`floor_scale`) and a median along image columns over obstacle readings
-(:func:`column_median`)."""
+(:func:`floor_scale`), a median along image columns over obstacle readings
+(:func:`column_median`) and the readings on depth edges (:func:`depth_edges`)."""
 
 from __future__ import annotations
 
@@ -82,3 +82,26 @@ def column_median(depth: np.ndarray, mask: np.ndarray, k: int) -> np.ndarray:
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN windows (no mask)
             med = np.nanmedian(window, axis=-1)
     return np.where(mask, med, depth).astype(depth.dtype)
+
+
+def depth_edges(depth: np.ndarray, jump: float, reach: int) -> np.ndarray:
+    """The pixels of ``depth`` (H, W, metres; 0 = no reading) behind a depth edge: those with a
+    reading within ``reach`` columns in their row that is nearer by more than ``jump`` in log
+    depth. bool (H, W).
+
+    A depth network blurs the silhouette of an object against what stands behind it over a
+    few pixels, and those pixels' depths lie between the two, on points in the free space
+    along the rays past the silhouette (flying pixels), which a map takes for obstacles: fans
+    of them beside and behind furniture. Along an image row the floor's planar depth is
+    constant (the camera has no roll) and a wall's changes by a few per cent per pixel, even
+    seen at a slant, so a jump of ``jump`` within ``reach`` columns is an edge. Only the far
+    side goes: the nearest surface, a pole as thin as the reach included, keeps its readings."""
+    log = np.log(np.where(depth > 0, depth, 1.0))
+    has = depth > 0
+    behind = np.zeros(depth.shape, bool)
+    for k in range(1, reach + 1):
+        both = has[:, k:] & has[:, :-k]
+        rise = log[:, k:] - log[:, :-k]  # the right pixel's log depth over its left neighbour's
+        behind[:, k:] |= both & (rise > jump)
+        behind[:, :-k] |= both & (rise < -jump)
+    return behind

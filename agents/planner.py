@@ -51,7 +51,7 @@ import cv2
 import numpy as np
 
 from agents.astar import astar
-from agents.depth_readings import column_median, floor_scale, masked_median
+from agents.depth_readings import column_median, depth_edges, floor_scale, masked_median
 from agents.gap_follower import GapFollower, GapFollowerConfig
 from agents.planner_config import NOT_EXACT, PlannerConfig
 
@@ -185,6 +185,9 @@ class MappingPlanner:
         low = self._sensor.config.min_height + tolerance
         high = self._sensor.config.max_height
         on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
+        if self.config.below_floor > 0:
+            # Read beyond where its ray meets the floor: the depth is wrong, not the floor.
+            on_floor &= pts[:, 2] >= -self.config.below_floor * tolerance
         reach = self.config.mapped_range
         if reach < math.inf:
             above &= np.hypot(pts[:, 0], pts[:, 1]) <= reach
@@ -266,8 +269,11 @@ class MappingPlanner:
         depth[levels == 0] = 0.0  # level 0: a dropped reading
         if self.config.floor_scale:
             depth = self._rescale(depth)
+        if self.config.edge_filter > 0:
+            depth[depth_edges(depth, self.config.edge_filter, self.config.edge_reach)] = 0.0
         if self.config.column_filter > 1:
             depth = self._column_median(depth)
+        self.mapped_depth = depth  # what the map was given (metres, 0 = no reading)
         self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))
         self._grown: dict[int, np.ndarray] = {}
 

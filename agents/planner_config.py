@@ -92,6 +92,18 @@ class PlannerConfig:
     (:func:`floor_scale`, averaged over frames): a global scale error of the depth (a network's
     metric scale off by 10 %) lifts or sinks the whole floor, which the floor test would read
     as a field of obstacles or as no obstacles at all"""
+    edge_filter: float = 0.0
+    """readings within ``edge_reach`` columns of a jump in log depth larger than this along
+    their image row are dropped before mapping (0: none), :func:`depth_edges`: a network's
+    blurred silhouettes put points in the free space beside and behind objects"""
+    edge_reach: int = 4
+    """how many columns either side of a pixel ``edge_filter`` looks for a jump"""
+    below_floor: float = 0.0
+    """a point lower than the floor by more than this many times its tolerance (the height
+    that ``depth_error`` and the encoding's rounding can move it by) is no evidence at all,
+    neither floor nor obstacle (0: it counts as floor): its ray meets the floor nearer than
+    it reads, so the reading is wrong (a network reads a near surface without texture as far
+    away), and taken as floor where it lands it would clear the obstacles seen there before"""
     floor_memory: float = 0.3
     """weight of each frame's floor scale in the running estimate after the first frame that
     shows floor (1: each frame's alone)"""
@@ -114,6 +126,13 @@ class PlannerConfig:
             raise UserError(
                 f"column_filter must be 0 or an odd number >= 3, got {self.column_filter}"
             )
+        if self.edge_filter < 0 or self.edge_reach < 1:
+            raise UserError(
+                f"--edge-filter must be >= 0 and --edge-reach >= 1, got {self.edge_filter} "
+                f"and {self.edge_reach}"
+            )
+        if self.below_floor < 0:
+            raise UserError(f"--below-floor must be >= 0, got {self.below_floor}")
         if (self.obstacle_range is not None and self.obstacle_range < 0) or self.range_error <= 0:
             raise UserError("obstacle_range must be >= 0 (or None) and range_error > 0")
 

@@ -447,3 +447,123 @@ def test_the_masked_median_ignores_dropped_readings():
     dense = np.full((9, 9), 100, np.uint8)
     dense[4, 4], dense[0, :] = 250, 0
     assert masked_median(dense, 5)[4, 4] == 100
+
+
+def _pillar_view(planner, pillar_x: float, half_width: float, wall_x: float) -> np.ndarray:
+    """Exact planar depth (H, W) through the planner's camera of a flat floor, a 2.5 m wall
+    across the view ``wall_x`` ahead and a 1 m tall pillar, ``2 * half_width`` wide, whose
+    face stands ``pillar_x`` ahead on the camera's axis."""
+    s = planner._sensor
+    R, c = s.T_robot_cam[:3, :3], s.T_robot_cam[:3, 3]
+    dirs = s._rays @ R.T
+    depth = _wall_view(planner, wall_x).reshape(-1)
+    t = np.where(dirs[:, 0] > 1e-6, (pillar_x - c[0]) / np.maximum(dirs[:, 0], 1e-6), np.inf)
+    y, z = c[1] + t * dirs[:, 1], c[2] + t * dirs[:, 2]
+    face = (np.abs(y) <= half_width) & (z >= 0) & (z <= 1.0)
+    depth[face] = np.minimum(depth[face], t[face])
+    return depth.reshape(planner._floor_depth.shape)
+
+
+def _phantom_cells_beside_a_pillar(config: PlannerConfig, blur: int) -> tuple[int, int]:
+    """(obstacle cells farther than 0.2 m from the pillar's and the wall's surfaces, cells on
+    the pillar) after one view of the pillar scene whose depth is blurred along the rows over
+    ``blur`` pixels, as a depth network blurs a silhouette."""
+    import cv2
+
+    from envs.depth_encoding import encode_depth
+
+    env, _ = _room_view()  # for the camera's calibration only
+    planner = MappingPlanner(config)
+    planner.reset(env)
+    far = env.unwrapped.max_depth
+    env.close()
+    depth = _pillar_view(planner, 1.5, 0.15, 3.5)
+    depth = np.where(np.isfinite(depth), depth, far).astype(np.float32)
+    if blur > 1:
+        depth = cv2.blur(depth, (blur, 1))
+    goal = np.array([12.0, 0.0], np.float32)
+    planner.observe({"depth": encode_depth(depth, "uint8", far), "pointgoal": goal})
+    i, j = np.nonzero(planner._occupied)
+    r = planner.config.map_resolution
+    x, y = planner._x0 + (j + 0.5) * r, planner._y0 + (i + 0.5) * r
+    # Distance to the pillar's face (a box 1.5-1.8 m ahead, |y| <= 0.15) and to the wall.
+    dx = np.maximum(np.maximum(1.5 - x, x - 1.8), 0.0)
+    dy = np.maximum(np.abs(y) - 0.15, 0.0)
+    to_pillar = np.hypot(dx, dy)
+    phantom = (to_pillar > 0.2) & (np.abs(x - 3.5) > 0.2)
+    return int(phantom.sum()), int((to_pillar <= 0.1).sum())
+
+
+def test_the_edge_filter_drops_a_blurred_silhouette_and_keeps_the_pillar():
+    from agents.depth_readings import depth_edges
+
+    noisy = dict(depth_filter=5, depth_error=0.1)
+    exact, pillar = _phantom_cells_beside_a_pillar(PlannerConfig(), blur=1)
+    assert exact == 0 and pillar >= 6, (exact, pillar)
+    # Blurred over 9 pixels, the silhouette's depths lie between the pillar and the wall:
+    # points in the free space beside the pillar, which the map takes for obstacles.
+    blurred, _ = _phantom_cells_beside_a_pillar(PlannerConfig(**noisy), blur=9)
+    assert blurred >= 4, blurred
+    kept, pillar = _phantom_cells_beside_a_pillar(PlannerConfig(**noisy, edge_filter=0.12), blur=9)
+    assert kept <= blurred // 4 and pillar >= 6, (kept, blurred, pillar)
+
+    # The floor (constant along a row) and a wall at a slant have no edges.
+    rows = np.linspace(1.0, 6.0, 40)[:, None] * np.ones((40, 64))
+    slant = 2.0 / (0.5 + np.linspace(0.0, 1.0, 64))[None, :] * np.ones((40, 1))
+    assert not depth_edges(rows, 0.12, 4).any() and not depth_edges(slant, 0.12, 4).any()
+    # Only the far side of a jump goes: the near surface, a pole as thin as the reach, stays.
+    step = np.where(np.arange(64) < 30, 1.5, 3.0)[None, :] * np.ones((4, 1))
+    edge = depth_edges(step, 0.12, 4)
+    assert edge[:, 30:34].all() and not edge[:, :30].any() and not edge[:, 34:].any()
+    pole = np.full((4, 64), 3.0)
+    pole[:, 30:32] = 1.5
+    edge = depth_edges(pole, 0.12, 4)
+    assert not edge[:, 30:32].any() and edge[:, 26:30].all() and edge[:, 32:36].all()
+    no_reading = step.copy()
+    no_reading[:, 30:] = 0.0  # a dropped reading is no depth to jump to
+    assert not depth_edges(no_reading, 0.12, 4).any()
+    with pytest.raises(UserError, match="edge-filter"):
+        PlannerConfig(edge_filter=-1)
+
+
+def _pillar_cells_after_near_misreadings(config: PlannerConfig, factor: float) -> tuple[int, int]:
+    """(pillar cells on the map after an exact view of a pillar 2.2 m ahead, the same after
+    three more views in which everything nearer than 2.5 m, the pillar and the floor before
+    it (this camera sees the floor from 1.46 m on), reads ``factor`` times too far, as the
+    shipped models read what is near and without texture)."""
+    from envs.depth_encoding import encode_depth
+
+    env, _ = _room_view()  # for the camera's calibration only
+    planner = MappingPlanner(config)
+    planner.reset(env)
+    far = env.unwrapped.max_depth
+    env.close()
+    depth = _pillar_view(planner, 2.2, 0.15, 4.5)
+    depth = np.where(np.isfinite(depth), depth, far).astype(np.float32)
+    misread = np.where(depth < 2.5, np.minimum(factor * depth, far), depth).astype(np.float32)
+    goal = np.array([12.0, 0.0], np.float32)
+    r = planner.config.map_resolution
+
+    def pillar() -> int:
+        i, j = np.nonzero(planner._occupied)
+        x, y = planner._x0 + (j + 0.5) * r, planner._y0 + (i + 0.5) * r
+        return int(((x > 2.1) & (x < 2.4) & (np.abs(y) < 0.25)).sum())
+
+    planner.observe({"depth": encode_depth(depth, "uint8", far), "pointgoal": goal})
+    seen = pillar()
+    for _ in range(3):
+        planner.observe({"depth": encode_depth(misread, "uint8", far), "pointgoal": goal})
+    return seen, pillar()
+
+
+def test_readings_below_the_floor_do_not_clear_what_was_seen():
+    # The floor's scale off: the misreading is of the near range only, not a scale.
+    noisy = dict(depth_filter=5, depth_error=0.1, floor_scale=False)
+    seen, after = _pillar_cells_after_near_misreadings(PlannerConfig(**noisy), 1.5)
+    # The floor before the pillar read 1.5 times as far lands on the pillar's cells, below the
+    # floor, and votes them floor: the pillar is gone from the map.
+    assert seen >= 4 and after == 0, (seen, after)
+    seen, after = _pillar_cells_after_near_misreadings(PlannerConfig(**noisy, below_floor=2.0), 1.5)
+    assert seen >= 4 and after == seen, (seen, after)
+    with pytest.raises(UserError, match="below-floor"):
+        PlannerConfig(below_floor=-1)
