@@ -84,18 +84,30 @@ def column_median(depth: np.ndarray, mask: np.ndarray, k: int) -> np.ndarray:
     return np.where(mask, med, depth).astype(depth.dtype)
 
 
-def depth_edges(depth: np.ndarray, jump: float, reach: int) -> np.ndarray:
+def depth_edges(
+    depth: np.ndarray,
+    jump: float,
+    reach: int,
+    floor_depth: np.ndarray | None = None,
+    floor_error: float = 0.1,
+) -> np.ndarray:
     """The pixels of ``depth`` (H, W, metres; 0 = no reading) behind a depth edge: those with a
     reading within ``reach`` columns in their row that is nearer by more than ``jump`` in log
-    depth. bool (H, W).
+    depth, and with ``floor_depth`` (H, W: where each ray meets the floor, 0 where it never
+    does) also those with such a reading within ``reach`` rows below them that is not floor
+    (nearer than ``1 - floor_error`` times its ray's floor depth, or on a ray that never meets
+    the floor). bool (H, W).
 
     A depth network blurs the silhouette of an object against what stands behind it over a
     few pixels, and those pixels' depths lie between the two, on points in the free space
     along the rays past the silhouette (flying pixels), which a map takes for obstacles: fans
-    of them beside and behind furniture. Along an image row the floor's planar depth is
-    constant (the camera has no roll) and a wall's changes by a few per cent per pixel, even
-    seen at a slant, so a jump of ``jump`` within ``reach`` columns is an edge. Only the far
-    side goes: the nearest surface, a pole as thin as the reach included, keeps its readings."""
+    of them beside and behind furniture, cones and barrels. Along an image row the floor's
+    planar depth is constant (the camera has no roll) and a wall's changes by a few per cent
+    per pixel, even seen at a slant, so a jump of ``jump`` within ``reach`` columns is an
+    edge; down a column the floor's depth falls fast near the horizon, so only a jump from
+    something that is not floor counts there (an object's top against what is behind it).
+    Only the far side goes: the nearest surface, a pole as thin as the reach included, keeps
+    its readings."""
     log = np.log(np.where(depth > 0, depth, 1.0))
     has = depth > 0
     behind = np.zeros(depth.shape, bool)
@@ -104,4 +116,9 @@ def depth_edges(depth: np.ndarray, jump: float, reach: int) -> np.ndarray:
         rise = log[:, k:] - log[:, :-k]  # the right pixel's log depth over its left neighbour's
         behind[:, k:] |= both & (rise > jump)
         behind[:, :-k] |= both & (rise < -jump)
+    if floor_depth is not None:
+        solid = has & ((floor_depth <= 0) | (depth < (1.0 - floor_error) * floor_depth))
+        for k in range(1, reach + 1):  # row r against row r + k below it
+            below = has[:-k] & solid[k:] & (log[:-k] - log[k:] > jump)
+            behind[:-k] |= below
     return behind

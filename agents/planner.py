@@ -269,8 +269,17 @@ class MappingPlanner:
         depth[levels == 0] = 0.0  # level 0: a dropped reading
         if self.config.floor_scale:
             depth = self._rescale(depth)
+        if self.config.bottom_rows > 0:
+            depth[-self.config.bottom_rows :] = 0.0
         if self.config.edge_filter > 0:
-            depth[depth_edges(depth, self.config.edge_filter, self.config.edge_reach)] = 0.0
+            k = self._sensor.config.stride
+            seen = depth[::k, ::k]  # a view: what the map reads
+            floor = self._floor_depth if self.config.edge_rows else None
+            edges = depth_edges(
+                seen, self.config.edge_filter, self.config.edge_reach, floor,
+                max(self.config.depth_error, 0.05),
+            )  # fmt: skip
+            seen[edges] = 0.0
         if self.config.column_filter > 1:
             depth = self._column_median(depth)
         self.mapped_depth = depth  # what the map was given (metres, 0 = no reading)

@@ -97,7 +97,15 @@ class PlannerConfig:
     their image row are dropped before mapping (0: none), :func:`depth_edges`: a network's
     blurred silhouettes put points in the free space beside and behind objects"""
     edge_reach: int = 4
-    """how many columns either side of a pixel ``edge_filter`` looks for a jump"""
+    """how many columns either side of a pixel (and rows below it) ``edge_filter`` looks for
+    a jump"""
+    edge_rows: bool = False
+    """``edge_filter`` also looks down the columns, from pixels that are not floor (an
+    object's top blurred into what stands behind it: fans of false obstacles behind it)"""
+    bottom_rows: int = 0
+    """the image's bottom rows left off the map (0: none): a depth network reads the rows
+    beside its padding worst, and the floor there, the nearest the camera sees, is lifted
+    into a ring of false obstacles around the robot as it turns"""
     below_floor: float = 0.0
     """a point lower than the floor by more than this many times its tolerance (the height
     that ``depth_error`` and the encoding's rounding can move it by) is no evidence at all,
@@ -131,6 +139,8 @@ class PlannerConfig:
                 f"--edge-filter must be >= 0 and --edge-reach >= 1, got {self.edge_filter} "
                 f"and {self.edge_reach}"
             )
+        if self.bottom_rows < 0:
+            raise UserError(f"--bottom-rows must be >= 0, got {self.bottom_rows}")
         if self.below_floor < 0:
             raise UserError(f"--below-floor must be >= 0, got {self.below_floor}")
         if (self.obstacle_range is not None and self.obstacle_range < 0) or self.range_error <= 0:

@@ -464,10 +464,13 @@ def _pillar_view(planner, pillar_x: float, half_width: float, wall_x: float) -> 
     return depth.reshape(planner._floor_depth.shape)
 
 
-def _phantom_cells_beside_a_pillar(config: PlannerConfig, blur: int) -> tuple[int, int]:
+def _phantom_cells_beside_a_pillar(
+    config: PlannerConfig, blur: int, vertical: bool = False
+) -> tuple[int, int]:
     """(obstacle cells farther than 0.2 m from the pillar's and the wall's surfaces, cells on
-    the pillar) after one view of the pillar scene whose depth is blurred along the rows over
-    ``blur`` pixels, as a depth network blurs a silhouette."""
+    the pillar) after one view of the pillar scene whose depth is blurred along the rows (or
+    with ``vertical`` down the columns) over ``blur`` pixels, as a depth network blurs a
+    silhouette."""
     import cv2
 
     from envs.depth_encoding import encode_depth
@@ -480,7 +483,7 @@ def _phantom_cells_beside_a_pillar(config: PlannerConfig, blur: int) -> tuple[in
     depth = _pillar_view(planner, 1.5, 0.15, 3.5)
     depth = np.where(np.isfinite(depth), depth, far).astype(np.float32)
     if blur > 1:
-        depth = cv2.blur(depth, (blur, 1))
+        depth = cv2.blur(depth, (1, blur) if vertical else (blur, 1))
     goal = np.array([12.0, 0.0], np.float32)
     planner.observe({"depth": encode_depth(depth, "uint8", far), "pointgoal": goal})
     i, j = np.nonzero(planner._occupied)
@@ -506,6 +509,27 @@ def test_the_edge_filter_drops_a_blurred_silhouette_and_keeps_the_pillar():
     assert blurred >= 4, blurred
     kept, pillar = _phantom_cells_beside_a_pillar(PlannerConfig(**noisy, edge_filter=0.12), blur=9)
     assert kept <= blurred // 4 and pillar >= 6, (kept, blurred, pillar)
+
+    # The pillar's top blurred into the wall behind it: a fan of points behind the pillar,
+    # which only the look down the columns takes away.
+    top, _ = _phantom_cells_beside_a_pillar(PlannerConfig(**noisy), 9, vertical=True)
+    rows_off, _ = _phantom_cells_beside_a_pillar(
+        PlannerConfig(**noisy, edge_filter=0.12), 9, vertical=True
+    )
+    rows_on, pillar = _phantom_cells_beside_a_pillar(
+        PlannerConfig(**noisy, edge_filter=0.12, edge_rows=True), 9, vertical=True
+    )
+    assert top >= 4 and rows_off >= top // 2 and rows_on <= top // 4 and pillar >= 6, (
+        top, rows_off, rows_on, pillar,
+    )  # fmt: skip
+    # Down the columns the floor is never an edge: a view of floor alone keeps every reading.
+    env, _ = _room_view()
+    planner = MappingPlanner()
+    planner.reset(env)
+    far = env.unwrapped.max_depth
+    env.close()
+    floor = np.minimum(_wall_view(planner, math.inf), far)  # the sky reads the range's end
+    assert not depth_edges(floor, 0.12, 4, planner._floor_depth).any()
 
     # The floor (constant along a row) and a wall at a slant have no edges.
     rows = np.linspace(1.0, 6.0, 40)[:, None] * np.ones((40, 64))
