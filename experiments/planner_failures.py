@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> dict:
     source = load_depth_source(cfg) if cfg.predicted else None
     env = make_eval_env(cfg, source=source)
     max_depth = max_depth_of(cfg)
-    driving_cfg = replace(PlannerConfig(), **NOT_EXACT, **json.loads(args.planner))
+    driving_cfg = replace(PlannerConfig(), **{**NOT_EXACT, **json.loads(args.planner)})
     nb = len(BANDS) - 1
     confusion = np.zeros((nb, len(CLASSES), len(CLASSES)), np.int64)  # band, exact, delivered
     sources = np.zeros((nb, len(CLASSES)), np.int64)  # band, exact class of phantom pixels

@@ -138,6 +138,11 @@ def navigation_50_section() -> list[str]:
     if tuning is not None:
         lines += ["The planner's allowance tuned on other episodes (`experiments/results/"
                   f"planner_tuning.json`): {tuning['finding']}", ""]  # fmt: skip
+    filters = _load("planner_filters.json")
+    if filters is not None:
+        lines += ["The planner's filters for a network's errors (docs/agents.md), tuned on "
+                  "other episodes (`experiments/results/planner_filters.json`): "
+                  f"{_sentence(filters['finding'])}", ""]  # fmt: skip
     return lines
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from experiments import ablation, generalisation
@@ -293,3 +294,33 @@ def test_hint_coverage_matches_the_exact_depth_where_it_reads(street_robot_data,
         ),  # fmt: skip
     )
     assert 0 < near["frames"] < row["frames"]
+
+
+def test_planner_failures_finds_nothing_when_both_maps_read_the_same_depth(tmp_path):
+    from experiments import planner_failures
+
+    out = tmp_path / "failures"
+    # Exact depth with the shadow's own settings: both planners map the same readings from
+    # the same poses, so every pixel keeps its class and neither map holds a cell the other
+    # lacks.
+    same = json.dumps({"depth_filter": 0, "depth_error": 0.0})
+    args = ["--obs", "true-depth", "--episodes", "1", "--max-episode-steps", "12",
+            "--scene-seeds", "120", "--planner", same, "--out", str(out), "--no-progress",
+            "--obs-extra", json.dumps({"texture_size": 16})]  # fmt: skip
+    assert planner_failures.main(args) == 0
+    result = json.loads((out / "planner_failures.json").read_text())
+    conf = np.array(result["confusion"])
+    assert conf.sum() == 12 * 96 * 320
+    assert conf.sum() == np.trace(conf, axis1=1, axis2=2).sum()
+    episode = result["episodes"][0]
+    assert episode["phantom_cells_max"] == 0 and episode["missed_cells_near_mean"] == 0
+    assert "phantom" in (out / "planner_failures.md").read_text()
+    # Noisy depth drives a map the exact one disagrees with: the counts see it.
+    noisy = tmp_path / "noisy"
+    args = ["--obs", "noisy-depth", "--episodes", "1", "--max-episode-steps", "12",
+            "--scene-seeds", "120", "--out", str(noisy), "--no-progress",
+            "--obs-extra", json.dumps({"texture_size": 16, "noise_std_per_m": 0.1})]  # fmt: skip
+    assert planner_failures.main(args) == 0
+    result = json.loads((noisy / "planner_failures.json").read_text())
+    conf = np.array(result["confusion"])
+    assert conf.sum() > np.trace(conf, axis1=1, axis2=2).sum()
