@@ -88,7 +88,8 @@ def _write_report(run: DemoRun, rows: list, ppo_note: list[str]) -> Path:
         "same for every row (`simdepth baseline --policy planner|gap --obs "
         f"true-depth|pred-depth --episodes {b.episodes} --seed {seed} "
         f"--max-episode-steps {b.max_episode_steps}`, the planner with `--depth-filter 5 "
-        f"--depth-error 0.1` on depth that is not exact; the shipped model: `--obs pred-depth "
+        "--depth-error 0.1` on depth that is not exact and `--edge-filter 0.12 --edge-rows` "
+        "besides on predicted depth; the shipped model: `--obs pred-depth "
         f"--depth-model {SHIPPED}`; no depth: `--obs noisy-depth --noise-missing 1`).",
         "",
         *markdown_table(NAV_HEADER, rows),

@@ -37,7 +37,7 @@ def navigate(run: DemoRun, ckpt: Path, shipped):
 
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
     from agents.observations import ObsConfig
-    from agents.planner import NOT_EXACT, PlannerConfig
+    from agents.planner import NETWORK, NOT_EXACT, PlannerConfig
 
     torch.set_num_threads(1)  # rendering and torch threads fight otherwise
     b = run.budget
@@ -64,8 +64,10 @@ def navigate(run: DemoRun, ckpt: Path, shipped):
     for policy, name in (("planner", "mapping planner"), ("gap", "gap-following baseline")):
         for key, title, ocfg in nav_rows:
             t0 = stage(f"navigate: {name} on {title}")
-            # The planner's error allowance for depth that is not exact (docs/agents.md).
-            planner = PlannerConfig() if key == "true-depth" else PlannerConfig(**NOT_EXACT)
+            # The planner's error allowance for depth that is not exact, and for a network's
+            # depth its edge filter (docs/agents.md).
+            settings = {"true-depth": {}, "no-depth": NOT_EXACT}.get(key, NETWORK)
+            planner = PlannerConfig(**settings)
             tag = key if policy == "gap" else f"{policy}_{key}"
             video_here = key == "pred-depth" and policy == "gap"
             ecfg = EvalConfig(

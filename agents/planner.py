@@ -53,10 +53,10 @@ import numpy as np
 from agents.astar import astar
 from agents.depth_readings import column_median, depth_edges, floor_scale, masked_median
 from agents.gap_follower import GapFollower, GapFollowerConfig
-from agents.planner_config import NOT_EXACT, PlannerConfig
+from agents.planner_config import NETWORK, NOT_EXACT, PlannerConfig
 
 __all__ = [
-    "FINE", "NOT_EXACT", "MappingPlanner", "PlannerConfig", "astar", "column_median",
+    "FINE", "NETWORK", "NOT_EXACT", "MappingPlanner", "PlannerConfig", "astar", "column_median",
     "floor_scale", "masked_median",
 ]  # fmt: skip
 

@@ -10,6 +10,11 @@ NOT_EXACT = {"depth_filter": 5, "depth_error": 0.1}
 """The planner's settings for depth that is not exact (predicted, stereo, or none): a 5-pixel
 median filter and a 10 % relative error allowance (docs/agents.md)."""
 
+NETWORK = {**NOT_EXACT, "edge_filter": 0.12, "edge_rows": True}
+"""The planner's settings for a depth network's output: :data:`NOT_EXACT` and the readings
+behind depth edges dropped, where the network blurs silhouettes (docs/agents.md; measured on
+the shipped models in experiments/results/planner_filters.json)."""
+
 
 @dataclass
 class PlannerConfig:
