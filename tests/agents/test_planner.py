@@ -464,6 +464,21 @@ def _pillar_view(planner, pillar_x: float, half_width: float, wall_x: float) -> 
     return depth.reshape(planner._floor_depth.shape)
 
 
+def _pillar_planner(
+    config: PlannerConfig, pillar_x: float, wall_x: float
+) -> tuple[MappingPlanner, np.ndarray, float]:
+    """A planner of ``config`` reset on the test room's camera, the exact depth of the pillar
+    scene (a 0.3 m wide pillar ``pillar_x`` ahead, a wall at ``wall_x``; the sky at the
+    range's end) through it, and that range, m."""
+    env, _ = _room_view()  # for the camera's calibration only
+    planner = MappingPlanner(config)
+    planner.reset(env)
+    far = env.unwrapped.max_depth
+    env.close()
+    depth = _pillar_view(planner, pillar_x, 0.15, wall_x)
+    return planner, np.where(np.isfinite(depth), depth, far).astype(np.float32), far
+
+
 def _phantom_cells_beside_a_pillar(
     config: PlannerConfig, blur: int, vertical: bool = False
 ) -> tuple[int, int]:
@@ -475,13 +490,7 @@ def _phantom_cells_beside_a_pillar(
 
     from envs.depth_encoding import encode_depth
 
-    env, _ = _room_view()  # for the camera's calibration only
-    planner = MappingPlanner(config)
-    planner.reset(env)
-    far = env.unwrapped.max_depth
-    env.close()
-    depth = _pillar_view(planner, 1.5, 0.15, 3.5)
-    depth = np.where(np.isfinite(depth), depth, far).astype(np.float32)
+    planner, depth, far = _pillar_planner(config, 1.5, 3.5)
     if blur > 1:
         depth = cv2.blur(depth, (1, blur) if vertical else (blur, 1))
     goal = np.array([12.0, 0.0], np.float32)
@@ -557,13 +566,7 @@ def _pillar_cells_after_near_misreadings(config: PlannerConfig, factor: float) -
     shipped models read what is near and without texture)."""
     from envs.depth_encoding import encode_depth
 
-    env, _ = _room_view()  # for the camera's calibration only
-    planner = MappingPlanner(config)
-    planner.reset(env)
-    far = env.unwrapped.max_depth
-    env.close()
-    depth = _pillar_view(planner, 2.2, 0.15, 4.5)
-    depth = np.where(np.isfinite(depth), depth, far).astype(np.float32)
+    planner, depth, far = _pillar_planner(config, 2.2, 4.5)
     misread = np.where(depth < 2.5, np.minimum(factor * depth, far), depth).astype(np.float32)
     goal = np.array([12.0, 0.0], np.float32)
     r = planner.config.map_resolution
