@@ -77,7 +77,7 @@ def _nav_rows(world: str) -> dict[str, dict]:
     if fused:
         for r in fused["rows"]:
             if r["world"] == world:
-                rows["fused"] = r
+                rows["fused, filters" if r.get("filters") else "fused"] = r
     return rows
 
 
@@ -87,6 +87,7 @@ NAV_ORDER = (
     ("model", "shipped model's prediction"),
     ("stereo (SGBM)", "classical stereo (SGBM)"),
     ("fused", "stereo, the model where SGBM has no match"),
+    ("fused, filters", "the same, today's model, the planner's network filters"),
     ("noise 12.5%/m", "exact + noise 12.5 %/m"),
     ("no depth", "no depth"),
 )
