@@ -96,6 +96,7 @@ class MappingPlanner:
         self._escape_heading: float | None = None  # a heading turned to, to drive next step
         turns = math.ceil(2 * math.pi / self._sensor.step_turn) if self.config.scan else 0
         self._scan_left = turns
+        self.mapped_depth: np.ndarray | None = None  # the last depth mapped (m, 0: none)
         self._log_scale = 0.0  # running floor-scale estimate of the depth, log
         self._scale_seen = False
         s = self._sensor
@@ -161,16 +162,21 @@ class MappingPlanner:
         self._clearance_here: float | None = None  # the robot's clearance, once per step
         self._goal_w = goal
 
-    def _flat(self, pts: np.ndarray, fine: int = 1) -> np.ndarray:
-        """The flat map-cell index of each robot-frame point ``(N, 2)`` inside the map (on the
-        grid ``fine`` times finer)."""
+    def flat_cells(self, pts: np.ndarray, fine: int = 1) -> np.ndarray:
+        """The flat map-cell index of each robot-frame point ``(N, 2)`` (on the grid ``fine``
+        times finer), -1 for a point outside the map."""
         c, s = math.cos(self._yaw), math.sin(self._yaw)
         world = pts @ np.array([[c, s], [-s, c]]) + self._pos
         r = self.config.map_resolution / fine
         ij = np.floor((world[:, ::-1] - [self._y0, self._x0]) / r).astype(int)
         h, w = self._hits.shape[0] * fine, self._hits.shape[1] * fine
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < h) & (ij[:, 1] >= 0) & (ij[:, 1] < w)
-        return ij[ok, 0] * w + ij[ok, 1]
+        return np.where(ok, ij[:, 0] * w + ij[:, 1], -1)
+
+    def _flat(self, pts: np.ndarray, fine: int = 1) -> np.ndarray:
+        """:meth:`flat_cells` of the points inside the map only."""
+        flat = self.flat_cells(pts, fine)
+        return flat[flat >= 0]
 
     def _cells(self, pts: np.ndarray) -> np.ndarray:
         """The distinct map cells ``(K, 2)`` of robot-frame points ``(N, 2)`` inside the map."""
@@ -178,16 +184,25 @@ class MappingPlanner:
         flat = np.unique(self._flat(pts))  # faster than unique rows
         return np.stack([flat // w, flat % w], 1)
 
-    def _update_map(self, pts: np.ndarray, tolerance: np.ndarray | float = 0.0) -> None:
-        """Add one frame's points (robot frame, m) to the floor and evidence maps; a point
-        within ``min_height`` plus its ``tolerance`` (the depth encoding's rounding) of the
-        floor is floor."""
+    def point_classes(
+        self, pts: np.ndarray, tolerance: np.ndarray | float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(on_floor, band)`` of robot-frame points ``(N, 3)``: the floor's (within
+        ``min_height`` plus their ``tolerance`` of it, not ``below_floor`` under it) and those in
+        the obstacle band of heights above it (the map keeps those within ``mapped_range``)."""
         low = self._sensor.config.min_height + tolerance
         high = self._sensor.config.max_height
-        on_floor, above = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
+        on_floor, band = pts[:, 2] <= low, (pts[:, 2] > low) & (pts[:, 2] < high)
         if self.config.below_floor > 0:
             # Read beyond where its ray meets the floor: the depth is wrong, not the floor.
             on_floor &= pts[:, 2] >= -self.config.below_floor * tolerance
+        return on_floor, band
+
+    def _update_map(self, pts: np.ndarray, tolerance: np.ndarray | float = 0.0) -> None:
+        """Add one frame's points (robot frame, m) to the floor and evidence maps
+        (:meth:`point_classes`; ``tolerance``: the depth encoding's rounding and the depth's
+        error allowance)."""
+        on_floor, above = self.point_classes(pts, tolerance)
         reach = self.config.mapped_range
         if reach < math.inf:
             above &= np.hypot(pts[:, 0], pts[:, 1]) <= reach
@@ -275,6 +290,8 @@ class MappingPlanner:
             k = self._sensor.config.stride
             seen = depth[::k, ::k]  # a view: what the map reads
             floor = self._floor_depth if self.config.edge_rows else None
+            # "Not floor" down a column: nearer than its floor depth by the error allowance
+            # (5 % at least, the jump an exact floor never makes from row to row).
             edges = depth_edges(
                 seen, self.config.edge_filter, self.config.edge_reach, floor,
                 max(self.config.depth_error, 0.05),
@@ -282,7 +299,7 @@ class MappingPlanner:
             seen[edges] = 0.0
         if self.config.column_filter > 1:
             depth = self._column_median(depth)
-        self.mapped_depth = depth  # what the map was given (metres, 0 = no reading)
+        self.mapped_depth = depth
         self._update_map(*self._sensor.points_and_tolerance(depth, self.config.depth_error))
         self._grown: dict[int, np.ndarray] = {}
 
@@ -312,13 +329,18 @@ class MappingPlanner:
             d = cv2.distanceTransform(free, cv2.DIST_L2, 5) * self.config.map_resolution
             near = np.clip(1.0 - d / self.config.proximity_range, 0.0, 1.0)
             costs = costs + self.config.proximity_cost * near
-        for inflate in (self.inflate, self.inflate - self.config.clearance, 0.5 * self.inflate):
+        for inflate in self.inflations():
             path = astar(self.blocked(inflate), start, goal, costs)
             if path is not None:
                 self._no_path = False
                 return np.array([self._world(i, j) for i, j in path[1:]] + [self._goal_w])
         self._no_path = True
         return self._goal_w[None].copy()  # no path on the map: head for the goal
+
+    def inflations(self) -> tuple[float, float, float]:
+        """The obstacle growths a plan is tried with, in turn: the robot's radius plus
+        ``clearance``, the radius alone, half of the first."""
+        return (self.inflate, self.inflate - self.config.clearance, 0.5 * self.inflate)
 
     def _current_path(self) -> np.ndarray:
         """The path still ahead: the last plan from the point nearest the robot on, replanned

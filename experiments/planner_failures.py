@@ -42,34 +42,25 @@ BANDS = (0.0, 0.5, 1.0, 2.0, 3.0, math.inf)
 """Bands of exact distance (planar depth, m) of the pixel tables."""
 
 CLASSES = ("floor", "obstacle", "high", "none")
-"""A pixel's class: floor, in the obstacle band of heights, above it, no reading (dropped,
-or at the far end of the range)."""
+"""A pixel's class: floor, in the obstacle band of heights, above it (or below the floor where
+``below_floor`` makes that no evidence), no reading (dropped, or at the far end of the range)."""
 
 
-def pixel_classes(
-    planner: MappingPlanner, depth_m: np.ndarray, relative_error: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Each pixel's index into :data:`CLASSES` as ``planner``'s floor test reads ``depth_m``
-    (H, W, metres; 0 = no reading) with ``relative_error`` allowed, and the flat map cell each
-    obstacle pixel within the planner's mapped range lands in (-1 for the others)."""
+def pixel_classes(planner: MappingPlanner, depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each pixel's index into :data:`CLASSES` as ``planner``'s map reads ``depth_m`` (H, W,
+    metres; 0 = no reading) with its error allowance (:meth:`MappingPlanner.point_classes`),
+    and the flat map cell each obstacle pixel within its mapped range lands in (-1 for the
+    others)."""
     s = planner._sensor
     z = depth_m.reshape(-1)
     out = np.full(z.size, 3, np.int8)
     cell = np.full(z.size, -1, np.int64)
-    keep = (z > 0) & (z < 0.999 * s.max_depth)
-    pts, tol = s.points_and_tolerance(depth_m, relative_error)
-    low, high = s.config.min_height + tol, s.config.max_height
-    cls = np.where(pts[:, 2] <= low, 0, np.where(pts[:, 2] < high, 1, 2))
-    out[keep] = cls
-    mapped = (cls == 1) & (np.hypot(pts[:, 0], pts[:, 1]) <= planner.config.mapped_range)
-    c, sn = math.cos(planner._yaw), math.sin(planner._yaw)
-    world = pts[:, :2] @ np.array([[c, sn], [-sn, c]]) + planner._pos
-    r = planner.config.map_resolution
-    ij = np.floor((world[:, ::-1] - [planner._y0, planner._x0]) / r).astype(np.int64)
-    n = planner._hits.shape[0]
-    inside = mapped & (ij >= 0).all(1) & (ij < n).all(1)
-    flat = np.where(inside, ij[:, 0] * n + ij[:, 1], -1)
-    cell[np.flatnonzero(keep)] = flat
+    keep = (z > 0) & (z < 0.999 * s.max_depth)  # the pixels points_and_tolerance keeps
+    pts, tol = s.points_and_tolerance(depth_m, planner.config.depth_error)
+    on_floor, band = planner.point_classes(pts, tol)
+    out[keep] = np.where(on_floor, 0, np.where(band, 1, 2))
+    mapped = band & (np.hypot(pts[:, 0], pts[:, 1]) <= planner.config.mapped_range)
+    cell[keep] = np.where(mapped, planner.flat_cells(pts[:, :2]), -1)
     return out.reshape(depth_m.shape), cell
 
 
@@ -90,12 +81,7 @@ def _path_exists(planner: MappingPlanner) -> bool:
     from agents.astar import astar
 
     start, goal = planner._cell(planner._pos), planner._cell(planner._goal_w)
-    inflations = (
-        planner.inflate,
-        planner.inflate - planner.config.clearance,
-        0.5 * planner.inflate,
-    )
-    return any(astar(planner.blocked(k), start, goal) is not None for k in inflations)
+    return any(astar(planner.blocked(k), start, goal) is not None for k in planner.inflations())
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -125,6 +111,7 @@ def run(args: argparse.Namespace) -> dict:
         drive, shadow = MappingPlanner(driving_cfg), MappingPlanner(PlannerConfig())
         drive.reset(env)
         shadow.reset(env)
+        centres = None  # the map's cell centres, once the first frame has made the map
         steps, done, action = 0, False, None
         phantom_cells, missed_cells, walled, held, no_path = [], [], 0, 0, 0
         while not done:
@@ -134,8 +121,8 @@ def run(args: argparse.Namespace) -> dict:
             shadow.observe(exact_obs, last_action=action)
             action = new_action
             # Each pixel as each map read it (the driving one after its filter and rescale).
-            ce, _ = pixel_classes(shadow, shadow.mapped_depth, 0.0)
-            cd, cells = pixel_classes(drive, drive.mapped_depth, driving_cfg.depth_error)
+            ce, _ = pixel_classes(shadow, shadow.mapped_depth)
+            cd, cells = pixel_classes(drive, drive.mapped_depth)
             band = _band_index(np.where(truth > 0, truth, max_depth))
             np.add.at(confusion, (band.ravel(), ce.ravel(), cd.ravel()), 1)
             # The driving frame's obstacle pixels that land on floor the shadow has seen,
@@ -150,7 +137,8 @@ def run(args: argparse.Namespace) -> dict:
                 (band[obstacle], _ratio_bin(drive.mapped_depth[obstacle] / truth[obstacle])),
                 1,
             )
-            near = _near_cells(shadow, args.reach)
+            centres = _cell_centres(shadow) if centres is None else centres
+            near = np.hypot(centres[0] - shadow._pos[0], centres[1] - shadow._pos[1]) <= args.reach
             phantom = drive._occupied & ~shadow._occupied & (shadow._hits < 0)
             missed = shadow._occupied & ~drive._occupied & near
             phantom_cells.append(int(phantom.sum()))
@@ -184,13 +172,12 @@ def run(args: argparse.Namespace) -> dict:
             "episodes": rows}  # fmt: skip
 
 
-def _near_cells(planner: MappingPlanner, reach: float) -> np.ndarray:
+def _cell_centres(planner: MappingPlanner) -> tuple[np.ndarray, np.ndarray]:
+    """The map's cell centres ``(x, y)``, m, each (n, n), once ``planner`` has a map."""
     n = planner._hits.shape[0]
     r = planner.config.map_resolution
     jj, ii = np.meshgrid(np.arange(n), np.arange(n))
-    x = planner._x0 + (jj + 0.5) * r
-    y = planner._y0 + (ii + 0.5) * r
-    return np.hypot(x - planner._pos[0], y - planner._pos[1]) <= reach
+    return planner._x0 + (jj + 0.5) * r, planner._y0 + (ii + 0.5) * r
 
 
 def _quantiles(hist: np.ndarray, centres: np.ndarray, qs) -> list[float]:

@@ -594,3 +594,24 @@ def test_readings_below_the_floor_do_not_clear_what_was_seen():
     assert seen >= 4 and after == seen, (seen, after)
     with pytest.raises(UserError, match="below-floor"):
         PlannerConfig(below_floor=-1)
+
+
+def test_the_bottom_rows_read_too_near_stay_off_the_map():
+    from envs.depth_encoding import encode_depth
+
+    noisy = dict(depth_filter=5, depth_error=0.1)
+
+    def false_cells(**config) -> int:
+        """Obstacle cells after one view of bare floor whose bottom 4 rows read 20 % near."""
+        planner, _, far = _pillar_planner(PlannerConfig(**noisy, **config), 1.5, 3.5)
+        floor = np.minimum(_wall_view(planner, math.inf), far).astype(np.float32)
+        floor[-4:] *= 0.8  # as the street model reads the floor nearest the camera
+        goal = np.array([12.0, 0.0], np.float32)
+        planner.observe({"depth": encode_depth(floor, "uint8", far), "pointgoal": goal})
+        return int(planner._occupied.sum())
+
+    # The lifted rows are obstacles on the map, a band across the view; left off, none.
+    assert false_cells() >= 5
+    assert false_cells(bottom_rows=4) == 0
+    with pytest.raises(UserError, match="bottom-rows"):
+        PlannerConfig(bottom_rows=-1)

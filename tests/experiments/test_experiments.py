@@ -314,6 +314,8 @@ def test_planner_failures_finds_nothing_when_both_maps_read_the_same_depth(tmp_p
     assert conf.sum() == np.trace(conf, axis1=1, axis2=2).sum()
     episode = result["episodes"][0]
     assert episode["phantom_cells_max"] == 0 and episode["missed_cells_near_mean"] == 0
+    # (the feet of obstacles: obstacle pixels that their cell's vote outweighs)
+    outvoted = np.array(result["phantom_sources"]).sum()
     assert "phantom" in (out / "planner_failures.md").read_text()
     # Noisy depth drives a map the exact one disagrees with: the counts see it.
     noisy = tmp_path / "noisy"
@@ -324,3 +326,5 @@ def test_planner_failures_finds_nothing_when_both_maps_read_the_same_depth(tmp_p
     result = json.loads((noisy / "planner_failures.json").read_text())
     conf = np.array(result["confusion"])
     assert conf.sum() > np.trace(conf, axis1=1, axis2=2).sum()
+    assert result["episodes"][0]["phantom_cells_max"] > 0
+    assert np.array(result["phantom_sources"]).sum() > 10 * max(outvoted, 1)
