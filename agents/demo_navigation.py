@@ -37,7 +37,7 @@ def navigate(run: DemoRun, ckpt: Path, shipped):
 
     from agents.baseline import EvalConfig, GapFollowerConfig, evaluate_baseline
     from agents.observations import ObsConfig
-    from agents.planner import NETWORK, NOT_EXACT, PlannerConfig
+    from agents.planner import NOT_EXACT, PlannerConfig, network_settings
 
     torch.set_num_threads(1)  # rendering and torch threads fight otherwise
     b = run.budget
@@ -66,7 +66,9 @@ def navigate(run: DemoRun, ckpt: Path, shipped):
             t0 = stage(f"navigate: {name} on {title}")
             # The planner's error allowance for depth that is not exact, and for a network's
             # depth its edge filter (docs/agents.md).
-            settings = {"true-depth": {}, "no-depth": NOT_EXACT}.get(key, NETWORK)
+            settings = {"true-depth": {}, "no-depth": NOT_EXACT}.get(
+                key, network_settings(ocfg.env_id)
+            )
             planner = PlannerConfig(**settings)
             tag = key if policy == "gap" else f"{policy}_{key}"
             video_here = key == "pred-depth" and policy == "gap"

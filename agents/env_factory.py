@@ -73,11 +73,16 @@ def _waypoint(env: gym.Env, cfg: ObsConfig) -> gym.Env:
     depth the agent is handed, so after any noise or depth-prediction wrapper."""
     if not cfg.waypoint:
         return env
-    from agents.planner import NOT_EXACT, PlannerConfig
+    from agents.planner import NOT_EXACT, PlannerConfig, network_settings
     from agents.waypoint import PlannerWaypoint
 
-    # predicted and stereo depth: the planner's error allowance, as the baselines drive on them
-    config = PlannerConfig(scan=False, **(NOT_EXACT if cfg.predicted or cfg.stereo else {}))
+    # As the baselines drive: a network's depth (predicted, fused) with the world's filters
+    # for its errors, stereo depth with the error allowance alone, exact depth as it is.
+    if cfg.predicted:
+        settings = network_settings(cfg.env_id)
+    else:
+        settings = NOT_EXACT if cfg.stereo else {}
+    config = PlannerConfig(scan=False, **settings)
     return PlannerWaypoint(env, config, shield=cfg.shield, shield_steer=cfg.shield_steer)
 
 

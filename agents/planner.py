@@ -53,11 +53,13 @@ import numpy as np
 from agents.astar import astar
 from agents.depth_readings import column_median, depth_edges, floor_scale, masked_median
 from agents.gap_follower import GapFollower, GapFollowerConfig
-from agents.planner_config import NETWORK, NOT_EXACT, PlannerConfig
+from agents.planner_config import (
+    NETWORK, NETWORK_STREET, NOT_EXACT, PlannerConfig, network_settings,
+)  # fmt: skip
 
 __all__ = [
-    "FINE", "NETWORK", "NOT_EXACT", "MappingPlanner", "PlannerConfig", "astar", "column_median",
-    "floor_scale", "masked_median",
+    "FINE", "NETWORK", "NETWORK_STREET", "NOT_EXACT", "MappingPlanner", "PlannerConfig", "astar",
+    "column_median", "floor_scale", "masked_median", "network_settings",
 ]  # fmt: skip
 
 #: The step check measures clearance to obstacle points on a grid this many times finer than

@@ -1,5 +1,6 @@
 """The mapping planner's knobs (:class:`PlannerConfig`) and its settings for depth that is not
-exact (:data:`NOT_EXACT`); :mod:`agents.planner` is the planner."""
+exact (:data:`NOT_EXACT`) or a network's (:func:`network_settings`); :mod:`agents.planner` is
+the planner."""
 
 from __future__ import annotations
 
@@ -14,6 +15,17 @@ NETWORK = {**NOT_EXACT, "edge_filter": 0.12, "edge_rows": True}
 """The planner's settings for a depth network's output: :data:`NOT_EXACT` and the readings
 behind depth edges dropped, where the network blurs silhouettes (docs/agents.md; measured on
 the shipped models in experiments/results/planner_filters.json)."""
+
+NETWORK_STREET = {**NETWORK, "bottom_rows": 4}
+""":data:`NETWORK` and the image's bottom 4 rows left off the map: the street model reads the
+floor there too near (experiments/results/planner_filters.json; indoors those rows are where
+the robot sees near obstacles, and leaving them off costs it)."""
+
+
+def network_settings(env_id: str) -> dict:
+    """The planner's measured settings for a depth network's output in ``env_id``'s world:
+    :data:`NETWORK_STREET` on the street, :data:`NETWORK` elsewhere."""
+    return NETWORK_STREET if "Street" in env_id else NETWORK
 
 
 @dataclass

@@ -10,7 +10,7 @@ import pytest
 
 from agents.env_factory import make_eval_env, make_train_env
 from agents.observations import ObsConfig
-from agents.planner import MappingPlanner, PlannerConfig
+from agents.planner import MappingPlanner, PlannerConfig, network_settings
 from agents.waypoint import PlannerWaypoint
 from envs.nav_world import ROBOT_RADIUS
 from simdepth.errors import UserError
@@ -111,7 +111,11 @@ def test_waypoint_training_on_predicted_depth_maps_the_prediction():
     assert set(obs) == {"depth", "pointgoal", "waypoint"}
     env = venv.envs[0]
     wrapper = env.get_wrapper_attr("planner")  # the waypoint's planner...
+    # ... with the filters measured for each world's network (the street's bottom rows too)
     assert wrapper.config.depth_filter == 5 and wrapper.config.depth_error == 0.1
+    assert wrapper.config.edge_filter == 0.12 and wrapper.config.edge_rows
+    assert wrapper.config.bottom_rows == 0
+    assert network_settings("SimDepth/PointNav-Street-v0")["bottom_rows"] == 4
     chain, e = [], env
     while hasattr(e, "env"):
         chain.append(type(e).__name__)
