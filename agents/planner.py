@@ -332,12 +332,28 @@ class MappingPlanner:
             near = np.clip(1.0 - d / self.config.proximity_range, 0.0, 1.0)
             costs = costs + self.config.proximity_cost * near
         for inflate in self.inflations():
-            path = astar(self.blocked(inflate), start, goal, costs)
+            grid = self.blocked(inflate)
+            if self.config.goal_free and grid[goal]:
+                grid = self._goal_cleared(grid, inflate)
+            path = astar(grid, start, goal, costs)
             if path is not None:
                 self._no_path = False
                 return np.array([self._world(i, j) for i, j in path[1:]] + [self._goal_w])
         self._no_path = True
         return self._goal_w[None].copy()  # no path on the map: head for the goal
+
+    def _goal_cleared(self, grid: np.ndarray, inflate: float) -> np.ndarray:
+        """``grid`` with the cells within ``inflate`` of the goal unblocked (``goal_free``)."""
+        r = self.config.map_resolution
+        gi, gj = self._cell(self._goal_w)
+        k = int(math.ceil(inflate / r))
+        ii, jj = np.mgrid[-k : k + 1, -k : k + 1]
+        near = np.hypot(ii, jj) * r <= inflate
+        i, j = (ii[near] + gi), (jj[near] + gj)
+        inside = (i >= 0) & (i < grid.shape[0]) & (j >= 0) & (j < grid.shape[1])
+        grid = grid.copy()
+        grid[i[inside], j[inside]] = False
+        return grid
 
     def inflations(self) -> tuple[float, float, float]:
         """The obstacle growths a plan is tried with, in turn: the robot's radius plus

@@ -129,6 +129,11 @@ class PlannerConfig:
     neither floor nor obstacle (0: it counts as floor): its ray meets the floor nearer than
     it reads, so the reading is wrong (a network reads a near surface without texture as far
     away), and taken as floor where it lands it would clear the obstacles seen there before"""
+    goal_free: bool = False
+    """the goal and the cells within the robot's grown radius of it are free for the plan,
+    whatever the map holds there: the episode put the goal on free floor, and obstacles the
+    map grows over it (a network's false ones beside a wall near the goal) would leave no
+    path at all, and the robot standing at the nearest wall towards the goal"""
     floor_memory: float = 0.3
     """weight of each frame's floor scale in the running estimate after the first frame that
     shows floor (1: each frame's alone)"""

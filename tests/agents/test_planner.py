@@ -615,3 +615,19 @@ def test_the_bottom_rows_read_too_near_stay_off_the_map():
     assert false_cells(bottom_rows=4) == 0
     with pytest.raises(UserError, match="bottom-rows"):
         PlannerConfig(bottom_rows=-1)
+
+
+@pytest.mark.parametrize("goal_free", [False, True])
+def test_a_goal_the_map_grows_over_is_still_planned_to(goal_free):
+    # The goal just behind a pillar, nearer to its mapped face than the robot's grown radius:
+    # the grown map covers the goal, and only with goal_free is there a path to it.
+    from envs.depth_encoding import encode_depth
+
+    planner, depth, far = _pillar_planner(PlannerConfig(scan=False, goal_free=goal_free), 1.5, 3.5)
+    goal = np.array([1.5 + 0.5 * planner.inflate, 0.0], np.float32)
+    planner.observe({"depth": encode_depth(depth, "uint8", far), "pointgoal": goal})
+    assert planner.blocked()[planner._cell(planner._goal_w)]
+    planner.waypoint()
+    assert planner._no_path is not goal_free
+    if goal_free:  # around the pillar, not through it
+        assert np.abs(planner.path_w[:-1, 1]).max() > 0.15 + 0.5 * planner.inflate
