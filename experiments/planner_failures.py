@@ -22,7 +22,10 @@ map had a path to the goal where the driving map had none (walled in by phantoms
         --obs pred-depth --depth-checkpoint indoor --episodes 20 --seed 3000 \\
         --scene-seeds 120-127 --out runs/failures_indoor
 
-Writes ``OUT/planner_failures.json`` and ``.md``.
+Writes ``OUT/planner_failures.json`` and ``.md``; with ``--last-frames N`` also
+``OUT/end_SEED.png`` for each episode that does not reach its goal: its last N frames, a row
+each, with the camera image, the exact depth and the depth as the driving map read it (after
+its filters), to look at what the robot drove into or stopped at.
 """
 
 from __future__ import annotations
@@ -30,13 +33,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections import deque
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from agents.planner import NOT_EXACT, MappingPlanner, PlannerConfig
-from simdepth.io import atomic_write_text, markdown_table
+from simdepth.io import atomic_write_png, atomic_write_text, markdown_table
 
 BANDS = (0.0, 0.5, 1.0, 2.0, 3.0, math.inf)
 """Bands of exact distance (planar depth, m) of the pixel tables."""
@@ -106,6 +110,7 @@ def run(args: argparse.Namespace) -> dict:
     sources = np.zeros((nb, len(CLASSES)), np.int64)  # band, exact class of phantom pixels
     ratio_hist = np.zeros((nb, len(RATIO_EDGES) + 1), np.int64)  # obstacle pixels' range ratio
     rows = []
+    out = Path(args.out)
     for i in tqdm(range(args.episodes), desc="episodes", disable=not args.progress):
         obs, info = env.reset(seed=args.seed + i)
         drive, shadow = MappingPlanner(driving_cfg), MappingPlanner(PlannerConfig())
@@ -114,6 +119,7 @@ def run(args: argparse.Namespace) -> dict:
         centres = None  # the map's cell centres, once the first frame has made the map
         steps, done, action = 0, False, None
         phantom_cells, missed_cells, walled, held, no_path = [], [], 0, 0, 0
+        last: deque = deque(maxlen=args.last_frames)  # (rgb, exact, as mapped) per step
         while not done:
             truth = info["depth_true"]
             exact_obs = dict(obs, depth=encode_depth(truth, "uint8", max_depth))
@@ -147,6 +153,10 @@ def run(args: argparse.Namespace) -> dict:
                 walled += 1
             held += drive._held > 0
             no_path += drive._no_path
+            if args.last_frames:
+                last.append((obs.get("rgb"), truth, drive.mapped_depth))
+            # Clearance (m, up to 1) of the robot in each map, before the step it is driven.
+            clearance = (drive._clearance(drive._pos), shadow._clearance(shadow._pos))
             obs, _, terminated, truncated, info = env.step(action)
             steps += 1
             done = terminated or truncated
@@ -155,9 +165,14 @@ def run(args: argparse.Namespace) -> dict:
             if info["is_success"]
             else ("collision" if info.get("collision_ended") else "time")
         )
+        if last and end != "goal":
+            out.mkdir(parents=True, exist_ok=True)
+            write_frames(out / f"end_{args.seed + i}.png", last, args.frame_range)
         rows.append({
             "episode": i, "seed": args.seed + i, "scene_seed": int(info["scene_seed"]),
             "end": end, "steps": steps,
+            "map_clearance_last": round(clearance[0], 3),
+            "exact_clearance_last": round(clearance[1], 3),
             "phantom_cells_mean": float(np.mean(phantom_cells)),
             "phantom_cells_max": int(np.max(phantom_cells)),
             "missed_cells_near_mean": float(np.mean(missed_cells)),
@@ -170,6 +185,25 @@ def run(args: argparse.Namespace) -> dict:
             "confusion": confusion.tolist(), "phantom_sources": sources.tolist(),
             "ratio_edges": RATIO_EDGES.tolist(), "obstacle_ratio_hist": ratio_hist.tolist(),
             "episodes": rows}  # fmt: skip
+
+
+def write_frames(path: Path, frames, depth_range: float) -> None:
+    """One row per frame of ``frames`` ((rgb or None, exact depth, depth as the driving map
+    read it), oldest first): the camera image, the exact depth and the mapped depth, both
+    coloured from near (blue) to ``depth_range`` m and beyond (red); no reading black."""
+    import cv2
+
+    def colour(depth: np.ndarray) -> np.ndarray:
+        level = (np.clip(depth / depth_range, 0.0, 1.0) * 255).astype(np.uint8)
+        image = cv2.applyColorMap(level, cv2.COLORMAP_TURBO)[..., ::-1]  # BGR to RGB
+        image[depth <= 0] = 0
+        return image
+
+    rows = [
+        np.concatenate([*([] if rgb is None else [rgb]), colour(exact), colour(mapped)], 1)
+        for rgb, exact, mapped in frames
+    ]
+    atomic_write_png(path, np.ascontiguousarray(np.concatenate(rows, 0)))
 
 
 def _cell_centres(planner: MappingPlanner) -> tuple[np.ndarray, np.ndarray]:
@@ -261,9 +295,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--path-every", type=int, default=10, help="steps between path checks")
     p.add_argument("--planner", default="{}", help="JSON of PlannerConfig fields")
     p.add_argument("--obs-extra", default="{}", help="JSON of ObsConfig fields")
+    p.add_argument("--last-frames", type=int, default=0,
+                   help="write OUT/end_SEED.png, the last N frames of each episode that does "
+                        "not reach its goal (camera, exact depth, mapped depth)")
+    p.add_argument("--frame-range", type=float, default=5.0,
+                   help="the depth at the far end of those pictures' colours, m")
     p.add_argument("--out", default="runs/planner_failures")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     args = p.parse_args(argv)
+    if args.last_frames < 0 or args.frame_range <= 0:
+        p.error("--last-frames must be >= 0 and --frame-range > 0")
     result = run(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

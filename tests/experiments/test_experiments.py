@@ -328,3 +328,24 @@ def test_planner_failures_finds_nothing_when_both_maps_read_the_same_depth(tmp_p
     assert conf.sum() > np.trace(conf, axis1=1, axis2=2).sum()
     assert result["episodes"][0]["phantom_cells_max"] > 0
     assert np.array(result["phantom_sources"]).sum() > 10 * max(outvoted, 1)
+
+
+def test_planner_failures_pictures_the_last_frames_of_an_episode_short_of_its_goal(tmp_path):
+    import cv2
+
+    from experiments import planner_failures
+
+    out = tmp_path / "failures"
+    # 6 steps do not reach the goal: the episode ends on time, and its last 3 frames are drawn.
+    args = ["--obs", "pred-depth", "--depth-checkpoint", "indoor", "--episodes", "1",
+            "--max-episode-steps", "6", "--scene-seeds", "120", "--out", str(out),
+            "--no-progress", "--last-frames", "3",
+            "--obs-extra", json.dumps({"texture_size": 16})]  # fmt: skip
+    assert planner_failures.main(args) == 0
+    episode = json.loads((out / "planner_failures.json").read_text())["episodes"][0]
+    assert episode["end"] == "time"
+    assert 0 < episode["exact_clearance_last"] <= 1.0 and 0 < episode["map_clearance_last"] <= 1
+    image = cv2.imread(str(out / f"end_{episode['seed']}.png"))
+    assert image.shape == (3 * 96, 3 * 320, 3)  # a row per frame: camera, exact, as mapped
+    with pytest.raises(SystemExit):
+        planner_failures.main([*args[:-2], "--last-frames", "-1"])
