@@ -155,8 +155,6 @@ def run(args: argparse.Namespace) -> dict:
             no_path += drive._no_path
             if args.last_frames:
                 last.append((obs.get("rgb"), truth, drive.mapped_depth))
-            # Clearance (m, up to 1) of the robot in each map, before the step it is driven.
-            clearance = (drive._clearance(drive._pos), shadow._clearance(shadow._pos))
             obs, _, terminated, truncated, info = env.step(action)
             steps += 1
             done = terminated or truncated
@@ -165,6 +163,9 @@ def run(args: argparse.Namespace) -> dict:
             if info["is_success"]
             else ("collision" if info.get("collision_ended") else "time")
         )
+        # The robot's clearance in each map (m, up to 1) from the pose of the last frame, before
+        # the last step was driven.
+        clearance = (drive._clearance(drive._pos), shadow._clearance(shadow._pos))
         if last and end != "goal":
             out.mkdir(parents=True, exist_ok=True)
             write_frames(out / f"end_{args.seed + i}.png", last, args.frame_range)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from agents.env_factory import make_eval_env, make_train_env
+from agents.env_factory import _waypoint, make_eval_env, make_train_env
 from agents.observations import ObsConfig
 from agents.planner import MappingPlanner, PlannerConfig, network_settings
 from agents.waypoint import PlannerWaypoint
@@ -115,7 +115,14 @@ def test_waypoint_training_on_predicted_depth_maps_the_prediction():
     assert wrapper.config.depth_filter == 5 and wrapper.config.depth_error == 0.1
     assert wrapper.config.edge_filter == 0.12 and wrapper.config.edge_rows
     assert wrapper.config.bottom_rows == 0
-    assert network_settings("SimDepth/PointNav-Street-v0")["bottom_rows"] == 4
+    # On the street's network the waypoint leaves the bottom rows off the map as well.
+    street = ObsConfig(obs="pred-depth", depth_checkpoint="street", waypoint=True,
+                       env_id="SimDepth/PointNav-Street-v0", texture_size=16, scene_seeds="100")  # fmt: skip
+    street_env = _waypoint(make_eval_env(ObsConfig(obs="true-depth", **ROOM)), street)
+    config = street_env.planner.config
+    street_env.close()
+    assert config.bottom_rows == 4 and config.edge_filter == 0.12
+    assert network_settings(street.env_id)["bottom_rows"] == 4
     chain, e = [], env
     while hasattr(e, "env"):
         chain.append(type(e).__name__)

@@ -347,5 +347,8 @@ def test_planner_failures_pictures_the_last_frames_of_an_episode_short_of_its_go
     assert 0 < episode["exact_clearance_last"] <= 1.0 and 0 < episode["map_clearance_last"] <= 1
     image = cv2.imread(str(out / f"end_{episode['seed']}.png"))
     assert image.shape == (3 * 96, 3 * 320, 3)  # a row per frame: camera, exact, as mapped
+    # The predicted depth is not the exact one, and the robot turns between the frames.
+    assert (image[:, 320:640] != image[:, 640:]).mean() > 0.1
+    assert (image[:96] != image[-96:]).mean() > 0.1
     with pytest.raises(SystemExit):
         planner_failures.main([*args[:-2], "--last-frames", "-1"])
