@@ -159,8 +159,29 @@ def ppo_section() -> list[str]:
                         [[r["condition"], str(r["seed"]), str(r["steps"]),
                           _f(r["eval"]["success_rate"]), _f(r["eval"]["spl"], 3),
                           _f(r["eval"]["collisions"])] for r in ppo["runs"]])  # fmt: skip
+        lines += _ppo_means(ppo["runs"])
         lines += ["", f"- `{ppo['command']}` (`experiments/results/{path.name}`)", ""]
     return lines
+
+
+def _ppo_means(runs: list[dict]) -> list[str]:
+    """Mean ± standard deviation over seeds per condition, where one has several seeds."""
+    by_cond: dict[str, list[dict]] = {}
+    for r in runs:
+        by_cond.setdefault(r["condition"], []).append(r["eval"])
+    if all(len(v) < 2 for v in by_cond.values()):
+        return []
+    rows = []
+    for cond, evals in by_cond.items():
+        cells = []
+        for key, digits in (("success_rate", 2), ("spl", 3)):
+            vals = [e[key] for e in evals]
+            mean = sum(vals) / len(vals)
+            std = (sum((v - mean) ** 2 for v in vals) / len(vals)) ** 0.5
+            cells.append(f"{mean:.{digits}f} ± {std:.{digits}f}")
+        rows.append([cond, str(len(evals)), *cells])
+    return ["", "Over the seeds (mean ± standard deviation):", "",
+            *markdown_table(["condition", "seeds", "success", "SPL"], rows)]  # fmt: skip
 
 
 def speed_section() -> list[str]:
