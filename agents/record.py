@@ -349,11 +349,21 @@ def _open_manifest(cfg: RecordConfig, out: Path, resume: bool) -> dict:
     }
 
 
-def record(cfg: RecordConfig, out: str | Path, resume: bool = False, progress: bool = True):
-    """Record the dataset of ``cfg`` into ``out``; returns the manifest."""
+def record(
+    cfg: RecordConfig,
+    out: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    workers: int = 1,
+):
+    """Record the dataset of ``cfg`` into ``out``; returns the manifest. ``workers`` > 1
+    drives that many sequences at once, each in its own process with its own environment:
+    the same files as one worker writes (a sequence depends on the config alone)."""
     from tqdm import tqdm
 
     cfg.validate()
+    if workers < 1:
+        raise UserError(f"--workers must be 1 or more, got {workers}")
     out = Path(out)
     manifest = _open_manifest(cfg, out, resume)
     out.mkdir(parents=True, exist_ok=True)
@@ -363,18 +373,20 @@ def record(cfg: RecordConfig, out: str | Path, resume: bool = False, progress: b
         raise UserError(f"not enough disk space in {out}: about {need / 1e9:.2f} GB needed")
     atomic_write_json(out / "manifest.json", manifest)
     names = cfg.sequence_names()
+    todo = [k for k in range(cfg.sequences)
+            if not manifest["sequences"].get(names[k], {}).get("complete")]  # fmt: skip
     t0 = time.perf_counter()
-    env = make_env(cfg)
-    bar = tqdm(range(cfg.sequences), desc=f"record {cfg.scene}", unit="seq", disable=not progress)
+    bar = tqdm(total=cfg.sequences, initial=cfg.sequences - len(todo), desc=f"record {cfg.scene}",
+               unit="seq", disable=not progress)  # fmt: skip
     try:
-        for k in bar:
-            if manifest["sequences"].get(names[k], {}).get("complete"):
-                continue
-            manifest["sequences"][names[k]] = record_sequence(env, cfg, k, out)
+        for k, entry in _drive(cfg, todo, out, workers):
+            manifest["sequences"][names[k]] = entry
             atomic_write_json(out / "manifest.json", manifest)
+            bar.update()
     finally:
-        env.close()
         bar.close()
+    order = {name: i for i, name in enumerate(names)}  # workers finish in any order
+    manifest["sequences"] = dict(sorted(manifest["sequences"].items(), key=lambda e: order[e[0]]))
     write_splits(cfg, out, manifest)
     manifest["complete"] = all(manifest["sequences"].get(n, {}).get("complete") for n in names)
     manifest["seconds"] = round(manifest.get("seconds", 0.0) + time.perf_counter() - t0, 2)
@@ -383,6 +395,44 @@ def record(cfg: RecordConfig, out: str | Path, resume: bool = False, progress: b
     manifest["depth_bands"] = depth_bands(out, ROBOT_BINS[cfg.scene])
     atomic_write_json(out / "manifest.json", manifest)
     return manifest
+
+
+_worker_env = None  # a worker process's environment (``_drive`` with several workers)
+
+
+def _worker_start(cfg: RecordConfig) -> None:
+    global _worker_env
+    _worker_env = make_env(cfg)
+
+
+def _worker_sequence(cfg: RecordConfig, k: int, out: Path) -> tuple[int, dict]:
+    return k, record_sequence(_worker_env, cfg, k, out)
+
+
+def _drive(cfg: RecordConfig, todo: list[int], out: Path, workers: int):
+    """Record sequences ``todo``, yielding ``(k, manifest entry)`` as each one finishes: in
+    this process, or in ``workers`` processes (spawned: each opens its own GL context)."""
+    if workers == 1 or len(todo) <= 1:
+        env = make_env(cfg)
+        try:
+            for k in todo:
+                yield k, record_sequence(env, cfg, k, out)
+        finally:
+            env.close()
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    n = min(workers, len(todo))
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(n, mp_context=ctx, initializer=_worker_start, initargs=(cfg,)) as pool:
+        futures = [pool.submit(_worker_sequence, cfg, k, out) for k in todo]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            for future in futures:
+                future.cancel()
 
 
 # ------------------------------------------------------------------------------------------
@@ -395,6 +445,10 @@ def add_arguments(p) -> None:
     add_dataclass_arguments(p, RecordConfig)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--resume", action="store_true", help="continue an interrupted recording")
+    p.add_argument(
+        "--workers", type=int, default=1,
+        help="sequences driven at once, one process each (the same files as one)",
+    )  # fmt: skip
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
 
 
@@ -402,7 +456,9 @@ def run(args) -> int:
     from simdepth.options import dataclass_from_args
 
     cfg = dataclass_from_args(RecordConfig, args)
-    manifest = record(cfg, args.out, resume=args.resume, progress=args.progress)
+    manifest = record(
+        cfg, args.out, resume=args.resume, progress=args.progress, workers=args.workers
+    )
     seqs = manifest["sequences"].values()
     frames = sum(s["frames"] for s in seqs)
     bands = ", ".join(f"{k} m {v:.1%}" for k, v in manifest["depth_bands"].items())

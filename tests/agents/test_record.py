@@ -197,3 +197,16 @@ def test_the_robot_protocol_scores_a_recording_per_near_band(tmp_path):
     assert report["eval"]["bin_edges"] == list(ROBOT_BINS["indoor"])
     assert report["n_images"] == len(ds.split("test"))
     assert 0 < report["metrics"]["abs_rel"] < 1
+
+
+def test_workers_write_the_files_of_one(recording, tmp_path):
+    """Sequences driven in two processes at once, each with its own environment and GL
+    context, are the files one process writes; so is the manifest's list of sequences."""
+    import json
+
+    manifest = record(SMALL, tmp_path, progress=False, workers=2)
+    assert _files(tmp_path) == _files(recording)
+    one = json.loads((recording / "manifest.json").read_text())
+    assert manifest["sequences"] == one["sequences"] and manifest["complete"]
+    with pytest.raises(UserError, match="--workers"):
+        record(SMALL, tmp_path / "w0", progress=False, workers=0)
