@@ -208,5 +208,7 @@ def test_workers_write_the_files_of_one(recording, tmp_path):
     assert _files(tmp_path) == _files(recording)
     one = json.loads((recording / "manifest.json").read_text())
     assert manifest["sequences"] == one["sequences"] and manifest["complete"]
+    record(SMALL, tmp_path, resume=True, progress=False, workers=1)  # another count resumes it
+    assert _files(tmp_path) == _files(recording)
     with pytest.raises(UserError, match="--workers"):
         record(SMALL, tmp_path / "w0", progress=False, workers=0)
