@@ -37,6 +37,9 @@ if [ "${NO_DEBS:-0}" != 1 ]; then
     for f in .gpu/debs/*.deb; do dpkg -x "$f" /; done
     ldconfig
 fi
+# The NVIDIA driver's EGL vendor file, where the loaders do not find it on their own.
+vendor=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
+[ -f "$vendor" ] && export __EGL_VENDOR_LIBRARY_FILENAMES="$vendor"
 mkdir -p "$KEEP/site" "$OUT"
 tar -xJf .gpu/site.tar.xz -C "$KEEP/site"
 export PYTHONPATH="$KEEP/site:$PWD" MUJOCO_GL=egl PYTHONUNBUFFERED=1
