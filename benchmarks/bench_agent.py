@@ -8,8 +8,10 @@ Each cell trains a fresh agent for ``--warmup`` steps (process start, scene buil
 update), then times ``--steps`` more. ``pred-depth`` runs the default BDEdepth network
 (ResNet18, grid decoder, full-scale branch) with untrained weights: speed does not depend on
 them; it runs on each of ``--engines`` (depth.engine), with the fast path (bf16 where the CPU
-has it natively), and its rows give the speed-up over the torch engine at the same number of
-environments. Prints a Markdown table (for ``docs/benchmarks.md``) with the CPU's name.
+has it natively), and ``torch-float32`` is the torch engine without it (eager float32, the
+path before the engines existed). Its rows give the speed-up over the torch engine at the same
+number of environments, and over torch float32 where that ran. Prints a Markdown table (for
+``docs/benchmarks.md``) with the CPU's name.
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ class BenchConfig:
     envs: str = "1,4"
     """environment counts, comma-separated"""
     engines: str = "torch,openvino"
-    """depth engines of the pred-depth cells, comma-separated"""
+    """depth engines of the pred-depth cells, comma-separated (torch-float32: torch without the
+    fast path)"""
     steps: int = 512
     """timed steps per cell"""
     warmup: int = 128
@@ -66,7 +69,8 @@ def bench_cell(kind: str, n_envs: int, cfg: BenchConfig, ckpt: Path, engine: str
         height=cfg.height,
         width=cfg.width,
         depth_checkpoint=str(ckpt) if kind == "pred-depth" else "",
-        depth_engine=engine,
+        depth_engine="torch" if engine == "torch-float32" else engine,
+        depth_fast=engine != "torch-float32",
     )
     subprocess = n_envs > 1 and (os.cpu_count() or 1) > 1
     venv = make_train_env(obs, n_envs, 0, subprocess)
@@ -125,15 +129,19 @@ def main(argv: list[str] | None = None) -> int:
         f"envs, batch 64, 4 epochs, {cfg.steps} timed steps, {os.cpu_count()} CPU cores, "
         f"{cpu_description()}):\n"
     )
-    torch_speed = {r["envs"]: r["steps_per_s"] for r in rows if r["engine"] == "torch"}
-    print(
-        "| observation | engine | envs | vec env | steps/s | × torch |\n|---|---|---|---|---|---|"
-    )
+    base = {e: {r["envs"]: r["steps_per_s"] for r in rows if r["engine"] == e}
+            for e in ("torch", "torch-float32")}  # fmt: skip
+
+    def ratio(r: dict, engine: str) -> str:
+        b = base[engine].get(r["envs"])
+        return f"{r['steps_per_s'] / b:.2f}" if r["engine"] and b else ""
+
+    print("| observation | engine | envs | vec env | steps/s | × torch | × torch float32 |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        ratio = f"{r['steps_per_s'] / torch_speed[r['envs']]:.2f}" if r["engine"] else ""
         print(
             f"| {r['kind']} | {r['engine']} | {r['envs']} | {r['vec']} "
-            f"| {r['steps_per_s']:.1f} | {ratio} |"
+            f"| {r['steps_per_s']:.1f} | {ratio(r, 'torch')} | {ratio(r, 'torch-float32')} |"
         )
     if cfg.json:
         from simdepth.io import atomic_write_json
