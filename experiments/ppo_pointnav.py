@@ -190,6 +190,14 @@ class PPOPointNavOptions(EvalEpisodes):
     """also drive each agent not trained on predicted depth on it"""
     report: bool = field(default=False, metadata={"action": "store_true"})
     """train nothing: the tables and curves of the runs already trained"""
+    keep: Path | None = None
+    """also write the result file kept in the repository (experiments/results/ppo_*.json:
+    per run its condition, seed, steps, minutes and evaluation, with --what, the command and
+    the CPU; docs/status.md is generated from it); before --train-extra"""
+    keep_figure: Path | None = None
+    """with --keep: the curves copied here too (docs/images/...)"""
+    what: str = ""
+    """with --keep: what the runs are, a sentence for docs/status.md"""
 
 
 def main(argv=None) -> int:
@@ -249,7 +257,39 @@ def main(argv=None) -> int:
         text,
         {"args": {k: str(v) for k, v in asdict(args).items()}, "runs": runs},
     )
+    if args.keep is not None:
+        keep(args, runs, argv if argv is not None else sys.argv[1:])
     return 0
+
+
+def keep(args: PPOPointNavOptions, runs: list[dict], argv: list[str]) -> None:
+    """The repository's copy of the result (``--keep``): the numbers without the curves and
+    run folders, and the command without the options that only report."""
+    import shutil
+
+    from depth.hardware import cpu_description
+    from simdepth.io import atomic_write_json
+
+    if not args.what:
+        raise SystemExit("--keep needs --what: a sentence saying what the runs are")
+    words, skip = [], False
+    for word in argv:
+        if skip:
+            skip = False
+        elif word in ("--keep", "--keep-figure", "--what"):
+            skip = True
+        elif word not in ("--report", "--no-progress"):
+            words.append(f'"{word}"' if " " in word else word)
+    atomic_write_json(args.keep, {
+        "what": args.what,
+        "command": " ".join(["python -m experiments.ppo_pointnav", *words]),
+        "cpu": cpu_description(),
+        "runs": [{k: r[k] for k in ("condition", "seed", "steps", "minutes", "eval")} for r in runs],
+    })  # fmt: skip
+    print(f"kept {args.keep}")
+    if args.keep_figure is not None:
+        shutil.copy(args.out / "ppo_pointnav.png", args.keep_figure)
+        print(f"kept {args.keep_figure}")
 
 
 if __name__ == "__main__":

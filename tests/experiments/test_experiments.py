@@ -352,3 +352,42 @@ def test_planner_failures_pictures_the_last_frames_of_an_episode_short_of_its_go
     assert (image[:96] != image[-96:]).mean() > 0.1
     with pytest.raises(SystemExit):
         planner_failures.main([*args[:-2], "--last-frames", "-1"])
+
+
+def test_ppo_pointnav_keeps_the_numbers_and_the_training_command(tmp_path):
+    """``--keep`` writes the repository's copy of a PPO result: each run's condition, seed,
+    steps, minutes and evaluation (no curves, no run folders), and the command that trained
+    them, without the options that only report or keep."""
+    from pathlib import Path
+
+    from experiments import ppo_pointnav
+    from simdepth.options import parse_dataclasses
+
+    out = tmp_path / "runs"
+    out.mkdir()
+    (out / "ppo_pointnav.png").write_bytes(b"png")
+    argv = ["--conditions", "exact", "no depth", "--seeds", "0", "--out", str(out), "--report",
+            "--keep", str(tmp_path / "ppo_x.json"), "--keep-figure", str(tmp_path / "c.png"),
+            "--what", "two agents", "--train-extra", "--image-pool", "4"]  # fmt: skip
+    import argparse
+
+    (args,) = parse_dataclasses(
+        argparse.ArgumentParser(), ppo_pointnav.PPOPointNavOptions, argv=argv
+    )
+    assert args.train_extra == ["--image-pool", "4"] and args.keep == Path(tmp_path / "ppo_x.json")
+    ev = {"success_rate": 0.5, "spl": 0.4, "collisions": 0.1}
+    runs = [{"condition": "exact", "seed": 0, "run": "x", "steps": 9, "minutes": 1.0, "eval": ev,
+             "curves": {"success_rate": [(1, 0.1)]}}]  # fmt: skip
+    ppo_pointnav.keep(args, runs, argv)
+    kept = json.loads((tmp_path / "ppo_x.json").read_text())
+    assert kept["what"] == "two agents" and kept["cpu"]
+    assert kept["command"] == (
+        'python -m experiments.ppo_pointnav --conditions exact "no depth" --seeds 0 --out '
+        f"{out} --train-extra --image-pool 4"
+    )
+    assert kept["runs"] == [
+        {k: runs[0][k] for k in ("condition", "seed", "steps", "minutes", "eval")}
+    ]
+    assert (tmp_path / "c.png").read_bytes() == b"png"
+    with pytest.raises(SystemExit, match="--what"):
+        ppo_pointnav.keep(args.__class__(**{**vars(args), "what": ""}), runs, argv)
