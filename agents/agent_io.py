@@ -64,7 +64,7 @@ def policy_spaces_env(obs: ObsConfig) -> VecEnv:
     if obs.waypoint:
         from agents.waypoint import with_waypoint
 
-        spaces = (with_waypoint(spaces[0]), spaces[1])
+        spaces = (with_waypoint(spaces[0], obs.residual), spaces[1])
     return DummyVecEnv([lambda: _Spaces(*spaces)])
 
 

@@ -83,7 +83,9 @@ def _waypoint(env: gym.Env, cfg: ObsConfig) -> gym.Env:
     else:
         settings = NOT_EXACT if cfg.stereo else {}
     config = PlannerConfig(scan=False, **settings)
-    return PlannerWaypoint(env, config, shield=cfg.shield, shield_steer=cfg.shield_steer)
+    return PlannerWaypoint(
+        env, config, shield=cfg.shield, shield_steer=cfg.shield_steer, residual=cfg.residual
+    )
 
 
 class _EnvFactory:

@@ -47,14 +47,17 @@ class DepthGoalExtractor(BaseFeaturesExtractor):
         self.vectors = (
             ("pointgoal", "waypoint") if "waypoint" in observation_space.spaces else ("pointgoal",)
         )
-        self.goal = torch.nn.Sequential(torch.nn.Linear(3 * len(self.vectors), 32), torch.nn.ReLU())
+        # The planner's own action (the residual waypoint): two numbers in [-1, 1], as they are.
+        self.actions = ("planner_action",) if "planner_action" in observation_space.spaces else ()
+        n_in = 3 * len(self.vectors) + 2 * len(self.actions)
+        self.goal = torch.nn.Sequential(torch.nn.Linear(n_in, 32), torch.nn.ReLU())
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         polar = []
         for key in self.vectors:
             dist, bearing = obs[key][:, 0], obs[key][:, 1]
             polar += [torch.log1p(dist), torch.cos(bearing), torch.sin(bearing)]
-        goal = torch.stack(polar, 1)
+        goal = torch.cat([torch.stack(polar, 1), *(obs[k] for k in self.actions)], 1)
         image = obs[self.image_key]
         if self.pool > 1:
             if self.image_key == "depth":  # the nearest reading of each block (0: none)

@@ -103,6 +103,8 @@ class ObsConfig:
     """with --waypoint: a forward command the planner's step check refuses (nearer than the robot's radius and 5 cm to a mapped obstacle point, and nearer than it is) is steered round it (--shield-steer), and any backward one (blind: the camera looks ahead) is driven as a turn on the spot"""
     shield_steer: bool = True
     """with --shield: a refused forward command is steered to the allowed heading nearest the one asked for (an arc, or a turn on the spot toward it), as the planner steers round what it refuses; --no-shield-steer: turned on the spot with the policy's own turn (the shield of the first PPO runs, where a policy turning little stood at the wall)"""
+    residual: bool = False
+    """with --waypoint: the agent's action is added to the planner's own (residual policy learning: a policy of zeros drives as the planner does), and the policy sees the planner's action (agents.waypoint)"""
     depth_fast: bool = True
     """run the depth network channels-last, with bf16 autocast where the device has native bf16 (depth.estimator.FastPath.recommended; about 1 % depth difference)"""
     depth_engine: str = field(default="auto", metadata={"choices": ENGINE_CHOICES})
@@ -145,6 +147,10 @@ class ObsConfig:
                 problems.append("--device cuda: PyTorch sees no CUDA device here; use --device cpu")
         if self.shield and not self.waypoint:
             problems.append("--shield is the waypoint planner's step check: add --waypoint")
+        if self.residual and not self.waypoint:
+            problems.append(
+                "--residual adds the agent's action to the waypoint planner's: add --waypoint"
+            )
         if self.waypoint and self.obs == "rgb":
             problems.append("--waypoint maps the depth: choose a depth --obs, not rgb")
         if problems:
@@ -170,7 +176,10 @@ class ObsConfig:
 
     @property
     def policy_keys(self) -> tuple[str, ...]:
-        return (self.image_key, "pointgoal", *(("waypoint",) if self.waypoint else ()))
+        extra = (
+            ("waypoint", *(("planner_action",) if self.residual else ())) if self.waypoint else ()
+        )
+        return (self.image_key, "pointgoal", *extra)
 
     def noise_config(self) -> DepthNoiseConfig:
         """The ``noisy-depth`` sensor model: each ``noise_*`` option as the

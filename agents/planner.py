@@ -54,7 +54,11 @@ from agents.astar import astar
 from agents.depth_readings import column_median, depth_edges, floor_scale, masked_median
 from agents.gap_follower import GapFollower, GapFollowerConfig
 from agents.planner_config import (
-    NETWORK, NETWORK_STREET, NOT_EXACT, PlannerConfig, network_settings,
+    NETWORK,
+    NETWORK_STREET,
+    NOT_EXACT,
+    PlannerConfig,
+    network_settings,
 )  # fmt: skip
 
 __all__ = [
@@ -451,6 +455,12 @@ class MappingPlanner:
             if c < need and c < now:
                 return True
         return False
+
+    def next_action(self, dist: float) -> np.ndarray:
+        """The action the planner would take now, ``dist`` metres from the goal (after
+        :meth:`observe`): its steering toward the path and its step check, as it drives
+        itself (the residual waypoint's base action)."""
+        return self._drive(dist)
 
     def _drive(self, dist: float) -> np.ndarray:
         cfg = self.config

@@ -25,11 +25,14 @@ from agents.planner import MappingPlanner, PlannerConfig
 WAYPOINT_SPACE = spaces.Box(
     np.array([0.0, -math.pi], np.float32), np.array([1000.0, math.pi], np.float32)
 )
+ACTION_SPACE = spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
-def with_waypoint(space: spaces.Dict) -> spaces.Dict:
-    """``space`` with the ``waypoint`` key that :class:`PlannerWaypoint` adds."""
-    return spaces.Dict({**space.spaces, "waypoint": WAYPOINT_SPACE})
+def with_waypoint(space: spaces.Dict, residual: bool = False) -> spaces.Dict:
+    """``space`` with the keys :class:`PlannerWaypoint` adds: ``waypoint``, and with
+    ``residual`` the planner's own next action ``planner_action``."""
+    extra = {"waypoint": WAYPOINT_SPACE, **({"planner_action": ACTION_SPACE} if residual else {})}
+    return spaces.Dict({**space.spaces, **extra})
 
 
 class PlannerWaypoint(gym.Wrapper):
@@ -39,7 +42,12 @@ class PlannerWaypoint(gym.Wrapper):
     depth-prediction wrapper). ``shield``: every action is driven as the planner's step
     check lets it (:meth:`MappingPlanner.shield`, safe RL's shielding): a refused forward
     command steered to the nearest allowed heading (``shield_steer``) or turned on the spot,
-    a backward one (the camera does not see behind) turned on the spot."""
+    a backward one (the camera does not see behind) turned on the spot.
+
+    ``residual`` (residual policy learning, Silver et al. 2018): the policy's action is added
+    to the action the planner would take itself (its steering and step check on the same
+    map), which the observation holds as ``planner_action``; a policy that outputs zeros
+    drives as the planner does, and what it learns is the correction."""
 
     def __init__(
         self,
@@ -47,6 +55,7 @@ class PlannerWaypoint(gym.Wrapper):
         config: PlannerConfig | None = None,
         shield: bool = False,
         shield_steer: bool = True,
+        residual: bool = False,
     ) -> None:
         super().__init__(env)
         space = env.observation_space
@@ -59,9 +68,10 @@ class PlannerWaypoint(gym.Wrapper):
             raise ValueError("PlannerWaypoint drives continuous actions (forward, turn)")
         if space["depth"].dtype != np.uint8:
             raise ValueError("PlannerWaypoint reads uint8 depth (the default depth_encoding)")
-        self.observation_space = with_waypoint(space)
+        self.observation_space = with_waypoint(space, residual)
         self.planner = MappingPlanner(config or PlannerConfig(scan=False))
-        self.shield, self.shield_steer = shield, shield_steer
+        self.shield, self.shield_steer, self.residual = shield, shield_steer, residual
+        self._base = np.zeros(2, np.float32)  # the planner's own next action (residual)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -70,7 +80,10 @@ class PlannerWaypoint(gym.Wrapper):
         return self._with_waypoint(obs), info
 
     def step(self, action):
-        action = np.clip(np.asarray(action, np.float32).reshape(2), -1.0, 1.0)
+        action = np.asarray(action, np.float32).reshape(2)
+        if self.residual:
+            action = action + self._base
+        action = np.clip(action, -1.0, 1.0)
         if self.shield:
             action = self.planner.shield(action, steer=self.shield_steer)
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -78,4 +91,8 @@ class PlannerWaypoint(gym.Wrapper):
         return self._with_waypoint(obs), reward, terminated, truncated, info
 
     def _with_waypoint(self, obs: dict) -> dict:
-        return {**obs, "waypoint": self.planner.waypoint()}
+        out = {**obs, "waypoint": self.planner.waypoint()}
+        if self.residual:
+            self._base = self.planner.next_action(float(obs["pointgoal"][0]))
+            out["planner_action"] = self._base.copy()
+        return out

@@ -296,11 +296,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--path-every", type=int, default=10, help="steps between path checks")
     p.add_argument("--planner", default="{}", help="JSON of PlannerConfig fields")
     p.add_argument("--obs-extra", default="{}", help="JSON of ObsConfig fields")
-    p.add_argument("--last-frames", type=int, default=0,
-                   help="write OUT/end_SEED.png, the last N frames of each episode that does "
-                        "not reach its goal (camera, exact depth, mapped depth)")
-    p.add_argument("--frame-range", type=float, default=5.0,
-                   help="the depth at the far end of those pictures' colours, m")
+    p.add_argument(
+        "--last-frames",
+        type=int,
+        default=0,
+        help="write OUT/end_SEED.png, the last N frames of each episode that does "
+        "not reach its goal (camera, exact depth, mapped depth)",
+    )
+    p.add_argument(
+        "--frame-range",
+        type=float,
+        default=5.0,
+        help="the depth at the far end of those pictures' colours, m",
+    )
     p.add_argument("--out", default="runs/planner_failures")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     args = p.parse_args(argv)

@@ -80,19 +80,22 @@ def test_without_depth_the_waypoint_is_the_goal_line():
     env.close()
 
 
-def test_ppo_trains_and_evaluates_on_the_waypoint(tmp_path):
+@pytest.mark.parametrize("residual", [False, True])
+def test_ppo_trains_and_evaluates_on_the_waypoint(tmp_path, residual):
     from agents.baseline import EvalConfig
     from agents.eval_agent import evaluate_agent, load_agent
     from agents.train_agent import AgentConfig, train_agent
 
-    obs = ObsConfig(obs="true-depth", waypoint=True, height=48, width=64, **ROOM)
+    obs = ObsConfig(obs="true-depth", waypoint=True, residual=residual, height=48, width=64,
+                    **ROOM)  # fmt: skip
     cfg = AgentConfig(out=str(tmp_path / "run"), steps=128, eval_every=0, progress=False,
                       envs=2, vec="dummy", n_steps=64, batch_size=64, n_epochs=1, cnn_dim=32,
                       log_std_init=-1.0, image_pool=2)  # fmt: skip
     train_agent(obs, cfg)
     model, loaded = load_agent(tmp_path / "run")
-    assert set(model.observation_space.spaces) == {"depth", "pointgoal", "waypoint"}
-    assert loaded.waypoint
+    keys = {"depth", "pointgoal", "waypoint", *(("planner_action",) if residual else ())}
+    assert set(model.observation_space.spaces) == keys
+    assert loaded.waypoint and loaded.residual == residual
     # The Gaussian's log std starts where asked (two minibatch steps move it a little).
     assert model.policy.log_std.detach().mean().item() == pytest.approx(-1.0, abs=0.05)
     assert model.policy.features_extractor.pool == 2
@@ -274,3 +277,39 @@ def test_ppo_pointnav_experiment_runs_end_to_end(tmp_path):
     assert "train-agent" not in r.stderr and "seed1: not trained, left out" in r.stderr
     runs = json.loads((out / "ppo_pointnav.json").read_text())["runs"]
     assert [(x["condition"], x["seed"]) for x in runs] == [("exact", 0), ("no depth", 0)]
+
+
+def test_a_residual_policy_of_zeros_drives_as_the_planner_does():
+    # The residual waypoint adds the agent's action to the planner's own next action: zeros
+    # drive the robot exactly where the planner driving itself takes it, and the observation
+    # holds that action.
+    cfg = ObsConfig(obs="true-depth", waypoint=True, residual=True, **ROOM)
+    env = make_eval_env(cfg)
+    assert env.residual and "planner_action" in env.observation_space.spaces
+    assert cfg.policy_keys == ("depth", "pointgoal", "waypoint", "planner_action")
+    obs, _ = env.reset(seed=1)
+    twin = make_eval_env(ObsConfig(obs="true-depth", **ROOM))
+    tobs, _ = twin.reset(seed=1)
+    planner = MappingPlanner(PlannerConfig(scan=False))
+    planner.reset(twin)
+    moved = 0.0
+    for _ in range(25):
+        want = planner(tobs)
+        np.testing.assert_array_equal(obs["planner_action"], want)
+        obs, _, term, trunc, info = env.step(np.zeros(2, np.float32))
+        tobs, _, tterm, ttrunc, tinfo = twin.step(want)
+        np.testing.assert_array_equal(obs["depth"], tobs["depth"])
+        np.testing.assert_array_equal(obs["pointgoal"], tobs["pointgoal"])
+        moved += float(want[0])
+        if term or trunc:
+            assert tterm or ttrunc
+            break
+    assert moved > 2.0  # it drove, not only turned
+    # A non-zero residual changes what is driven: a full left turn on top of the planner's.
+    before = obs["pointgoal"].copy()
+    obs, *_ = env.step(np.array([-1.0, 1.0], np.float32))
+    assert not np.array_equal(obs["pointgoal"], before)
+    env.close()
+    twin.close()
+    with pytest.raises(UserError, match="--residual"):
+        ObsConfig(obs="true-depth", residual=True)
