@@ -456,15 +456,17 @@ class MappingPlanner:
                 return True
         return False
 
-    def next_action(self, dist: float) -> np.ndarray:
-        """The action the planner would take now, ``dist`` metres from the goal (after
-        :meth:`observe`): its steering toward the path and its step check, as it drives
-        itself (the residual waypoint's base action)."""
-        return self._drive(dist)
-
-    def _drive(self, dist: float) -> np.ndarray:
-        cfg = self.config
+    def waypoint_and_action(self, dist: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`waypoint` and the action the planner would take now, ``dist`` metres from
+        the goal, from one steering step (one replan count, as the planner driving itself):
+        the residual waypoint's observation and base action."""
         d, error = self._steer()
+        waypoint = np.array([np.linalg.norm(d), error], np.float32)
+        return waypoint, self._drive(dist, (d, error))
+
+    def _drive(self, dist: float, steer: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+        cfg = self.config
+        d, error = self._steer() if steer is None else steer
         turn = float(np.clip(error / self._sensor.step_turn, -1.0, 1.0))
         # Success needs the centre within success_distance: no need to go all the way.
         need = max(dist - 0.5 * self.success_distance, 0.0)

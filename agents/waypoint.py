@@ -91,8 +91,7 @@ class PlannerWaypoint(gym.Wrapper):
         return self._with_waypoint(obs), reward, terminated, truncated, info
 
     def _with_waypoint(self, obs: dict) -> dict:
-        out = {**obs, "waypoint": self.planner.waypoint()}
-        if self.residual:
-            self._base = self.planner.next_action(float(obs["pointgoal"][0]))
-            out["planner_action"] = self._base.copy()
-        return out
+        if not self.residual:
+            return {**obs, "waypoint": self.planner.waypoint()}
+        waypoint, self._base = self.planner.waypoint_and_action(float(obs["pointgoal"][0]))
+        return {**obs, "waypoint": waypoint, "planner_action": self._base.copy()}

@@ -283,19 +283,27 @@ def test_a_residual_policy_of_zeros_drives_as_the_planner_does():
     # The residual waypoint adds the agent's action to the planner's own next action: zeros
     # drive the robot exactly where the planner driving itself takes it, and the observation
     # holds that action.
-    cfg = ObsConfig(obs="true-depth", waypoint=True, residual=True, **ROOM)
+    # A multi-room episode (as the steering test's): paths long enough that the planner keeps
+    # a plan between its replans.
+    world = dict(texture_size=16, max_episode_steps=200, scene_seeds="100")
+    cfg = ObsConfig(obs="true-depth", waypoint=True, residual=True, **world)
     env = make_eval_env(cfg)
     assert env.residual and "planner_action" in env.observation_space.spaces
     assert cfg.policy_keys == ("depth", "pointgoal", "waypoint", "planner_action")
-    obs, _ = env.reset(seed=1)
-    twin = make_eval_env(ObsConfig(obs="true-depth", **ROOM))
-    tobs, _ = twin.reset(seed=1)
+    obs, _ = env.reset(seed=2)
+    twin = make_eval_env(ObsConfig(obs="true-depth", **world))
+    tobs, _ = twin.reset(seed=2)
     planner = MappingPlanner(PlannerConfig(scan=False))
     planner.reset(twin)
     moved = 0.0
-    for _ in range(25):
+    kept = 0
+    for _ in range(60):
         want = planner(tobs)
         np.testing.assert_array_equal(obs["planner_action"], want)
+        # the same planner state: one steering (and replanning) step per environment step
+        assert env.planner._since_plan == planner._since_plan
+        kept += planner._since_plan > 0
+        np.testing.assert_array_equal(env.planner.path_w, planner.path_w)
         obs, _, term, trunc, info = env.step(np.zeros(2, np.float32))
         tobs, _, tterm, ttrunc, tinfo = twin.step(want)
         np.testing.assert_array_equal(obs["depth"], tobs["depth"])
@@ -304,7 +312,7 @@ def test_a_residual_policy_of_zeros_drives_as_the_planner_does():
         if term or trunc:
             assert tterm or ttrunc
             break
-    assert moved > 2.0  # it drove, not only turned
+    assert moved > 2.0 and kept > 5  # it drove, and on a kept plan between replans
     # A non-zero residual changes what is driven: a full left turn on top of the planner's.
     before = obs["pointgoal"].copy()
     obs, *_ = env.step(np.array([-1.0, 1.0], np.float32))
