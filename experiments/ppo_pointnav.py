@@ -148,13 +148,21 @@ def tables(runs: list[dict]) -> str:
             for r in runs]  # fmt: skip
     text = "\n".join(markdown_table(head, rows))
     head = ["condition", "seeds", *("mean ± std " + k for k in ("success", "SPL"))]
-    agg = []
+    agg = [[cond, str(n), *(f"{m:.2f} ± {sd:.2f}" for m, sd in stats)]
+           for cond, n, stats in seed_means(runs)]  # fmt: skip
+    return text + "\n\n" + "\n".join(markdown_table(head, agg))
+
+
+def seed_means(runs: list[dict]) -> list[tuple[str, int, list[tuple[float, float]]]]:
+    """Per condition, in first-seen order: its number of seeds and the mean and standard
+    deviation over them of success and SPL."""
+    out = []
     for cond in dict.fromkeys(r["condition"] for r in runs):
         mine = [r["eval"] for r in runs if r["condition"] == cond]
-        cells = [f"{np.mean([m[k] for m in mine]):.2f} ± {np.std([m[k] for m in mine]):.2f}"
+        stats = [(float(np.mean([m[k] for m in mine])), float(np.std([m[k] for m in mine])))
                  for k in ("success_rate", "spl")]  # fmt: skip
-        agg.append([cond, str(len(mine)), *cells])
-    return text + "\n\n" + "\n".join(markdown_table(head, agg))
+        out.append((cond, len(mine), stats))
+    return out
 
 
 @dataclass

@@ -166,20 +166,13 @@ def ppo_section() -> list[str]:
 
 def _ppo_means(runs: list[dict]) -> list[str]:
     """Mean ± standard deviation over seeds per condition, where one has several seeds."""
-    by_cond: dict[str, list[dict]] = {}
-    for r in runs:
-        by_cond.setdefault(r["condition"], []).append(r["eval"])
-    if all(len(v) < 2 for v in by_cond.values()):
+    from experiments.ppo_pointnav import seed_means
+
+    means = seed_means(runs)
+    if all(n < 2 for _, n, _ in means):
         return []
-    rows = []
-    for cond, evals in by_cond.items():
-        cells = []
-        for key, digits in (("success_rate", 2), ("spl", 3)):
-            vals = [e[key] for e in evals]
-            mean = sum(vals) / len(vals)
-            std = (sum((v - mean) ** 2 for v in vals) / len(vals)) ** 0.5
-            cells.append(f"{mean:.{digits}f} ± {std:.{digits}f}")
-        rows.append([cond, str(len(evals)), *cells])
+    rows = [[cond, str(n), *(f"{m:.{d}f} ± {sd:.{d}f}" for (m, sd), d in zip(stats, (2, 3), strict=True))]
+            for cond, n, stats in means]  # fmt: skip
     return ["", "Over the seeds (mean ± standard deviation):", "",
             *markdown_table(["condition", "seeds", "success", "SPL"], rows)]  # fmt: skip
 
