@@ -199,12 +199,19 @@ def test_the_robot_protocol_scores_a_recording_per_near_band(tmp_path):
     assert 0 < report["metrics"]["abs_rel"] < 1
 
 
-def test_workers_write_the_files_of_one(recording, tmp_path):
+def test_workers_write_the_files_of_one(recording, tmp_path, monkeypatch):
     """Sequences driven in two processes at once, each with its own environment and GL
     context, are the files one process writes; so is the manifest's list of sequences."""
     import json
 
-    manifest = record(SMALL, tmp_path, progress=False, workers=2)
+    import agents.record as rec
+
+    def no_env_here(cfg):
+        raise AssertionError("a sequence was driven in the main process")
+
+    with monkeypatch.context() as m:  # the spawned workers import the module afresh
+        m.setattr(rec, "make_env", no_env_here)
+        manifest = record(SMALL, tmp_path, progress=False, workers=2)
     assert _files(tmp_path) == _files(recording)
     one = json.loads((recording / "manifest.json").read_text())
     assert manifest["sequences"] == one["sequences"] and manifest["complete"]
